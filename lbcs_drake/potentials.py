@@ -1,0 +1,479 @@
+"""The LbCS potentials (4)–(11), the Lyapunov function L (12), its analytic gradient and law (13).
+
+Pure NumPy. One call of :func:`evaluate` computes, at a state x, everything the controller
+and the run's bookkeeping need: L, ∇L, the acceleration-based control (13), dL/dt = ∇L·f and
+the dissipation −(δ1 v² + δ2 ϖ² + Σ δ ωi²), the closest points of the minimum-distance
+technique and every avoidance function (for the domain check).
+
+The gradient is analytic. Obstacle terms use the envelope theorem (ERRATA E6): the gradient
+of a minimum distance is its partial derivative with the closest-point parameters held fixed,
+i.e. (p − o)ᵀ ∂p/∂x for the closest point p on a body and o on the obstacle. Every term of
+∇L is therefore a "force" g at a point p of a body, mapped to the configuration by the
+body's Jacobian (:func:`_configuration_gradient`).
+
+The two-step switch (ERRATA E11) enters through the weight h of the end-effector terms and
+the factor k3 of V3:
+
+=================  ==========================  ====================================
+mode               h                           k3 (V3 = κ/2 · k3 · Σ(θi − θi(0))²)
+=================  ==========================  ====================================
+exact              h_c(d²) (E3)                1 − h_c/c⁴ (E2)
+gain_scheduled     h_c(d²), ∇h_c dropped       1 − h_c/c⁴, ∇ dropped
+latched, phase 1   0                           1
+latched, phase 2   end_effector_attraction     0
+=================  ==========================  ====================================
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import numpy as np
+
+from lbcs_drake import geometry
+from lbcs_drake.kinematics import (
+    CORNER_NAMES,
+    SIDE_NAMES,
+    RobotGeometry,
+    StateIndex,
+    dynamics,
+    joint_positions,
+    link_direction_derivatives,
+    link_directions,
+    platform_corners,
+    platform_sides,
+)
+
+TWO_STEP_MODES = ("exact", "gain_scheduled", "latched")
+
+
+@dataclasses.dataclass(frozen=True)
+class LbcsParameters:
+    """Everything law (13) needs, as numbers and arrays (from a scenario).
+
+    One value per gain family applies to every index (ERRATA E4).
+    """
+
+    robot: RobotGeometry
+    v_max: float  # [ft/s]
+    varpi_max: float  # v_max |tan φ_max| / ℓ0 [rad/s] (section 5.1, item 3)
+    u_max: float  # [rad/s]
+    theta_initial: np.ndarray  # θ0(0)..θn(0) [rad], (n+1,)
+    pseudo_target: np.ndarray  # e0 = (τ1, τ2) [ft]
+    target: np.ndarray  # ea = (p1, p2, p3) [ft]
+    switch_distance: float  # c [ft]
+    eta: np.ndarray  # (η1, η2, η3) [ft]
+    bound_all_corners: bool  # ERRATA E5
+    sphere_centers: np.ndarray  # (q, 3) [ft]
+    sphere_radii: np.ndarray  # (q,) [ft]
+    rod_starts: np.ndarray  # (m, 3) [ft]
+    rod_ends: np.ndarray  # (m, 3) [ft]
+    rod_radii: np.ndarray  # (m,) [ft]
+    convergence: float  # δ
+    angle_restoring: float  # κ
+    velocity_limits: float  # α
+    joint_limits: float  # β
+    sphere_avoidance: float  # ζ
+    rod_avoidance: float  # ξ
+    arm_workspace: float  # ς
+    platform_workspace: float  # μ
+    end_effector_attraction: float  # h (latched, phase 2)
+    two_step: str  # one of TWO_STEP_MODES
+
+    @property
+    def n(self) -> int:
+        return self.robot.n
+
+    @property
+    def num_obstacles(self) -> int:
+        return len(self.sphere_radii) + len(self.rod_radii)
+
+    @classmethod
+    def from_scenario(cls, scenario) -> "LbcsParameters":
+        """Builds the parameters of a ``config.Scenario``."""
+        robot = RobotGeometry.from_config(scenario.robot)
+        lim, goal, ws, g = scenario.limits, scenario.goal, scenario.workspace, scenario.gains
+        if scenario.two_step not in TWO_STEP_MODES:
+            raise ValueError(f"two_step must be one of {TWO_STEP_MODES}, got {scenario.two_step!r}")
+        spheres, rods = scenario.spheres, scenario.rods
+        start = scenario.start
+        return cls(
+            robot=robot,
+            v_max=float(lim.max_speed),
+            varpi_max=float(
+                lim.max_speed * abs(math.tan(math.radians(lim.max_steering_angle_deg)))
+                / robot.axle_distance
+            ),
+            u_max=float(lim.max_joint_speed),
+            theta_initial=np.radians([start.base_angle_deg, *start.link_angles_deg]),
+            pseudo_target=np.array(goal.pseudo_target, dtype=float),
+            target=np.array(goal.end_effector_target, dtype=float),
+            switch_distance=float(goal.switch_distance),
+            eta=np.array([ws.half_length, ws.half_width, ws.height], dtype=float),
+            bound_all_corners=bool(ws.bound_all_corners),
+            sphere_centers=np.array([s.center for s in spheres], dtype=float).reshape(-1, 3),
+            sphere_radii=np.array([s.radius for s in spheres], dtype=float),
+            rod_starts=np.array([r.start for r in rods], dtype=float).reshape(-1, 3),
+            rod_ends=np.array([r.end for r in rods], dtype=float).reshape(-1, 3),
+            rod_radii=np.array([r.radius for r in rods], dtype=float),
+            convergence=float(g.convergence),
+            angle_restoring=float(g.angle_restoring),
+            velocity_limits=float(g.velocity_limits),
+            joint_limits=float(g.joint_limits),
+            sphere_avoidance=float(g.sphere_avoidance),
+            rod_avoidance=float(g.rod_avoidance),
+            arm_workspace=float(g.arm_workspace),
+            platform_workspace=float(g.platform_workspace),
+            end_effector_attraction=float(g.end_effector_attraction),
+            two_step=scenario.two_step,
+        )
+
+    def initial_state(self, scenario) -> np.ndarray:
+        """x(0): the start pose at rest."""
+        index = StateIndex(self.n)
+        x = np.zeros(index.size)
+        x[0:2] = scenario.start.position
+        x[2] = math.radians(scenario.start.heading_deg)
+        x[index.theta] = self.theta_initial
+        return x
+
+
+@dataclasses.dataclass
+class AvoidanceFunctions:
+    """Every avoidance function of (6)–(11) at one state; all must be > 0 in the domain D.
+
+    Attributes:
+        U: (n+3,) velocity limits (6a–c): v, ϖ, ω0..ωn.
+        S: (2n,) joint-angle limits (7a–d).
+        W: (n+4, q) sphere avoidance (8), bodies front, rear, right, left, link 1..n.
+        R: (n+4, m) rod avoidance (9), same bodies.
+        B: (n, 6) arm workspace (10a–f) for the ends of links 1..n.
+        H: (4, 4) platform workspace (11) for the corners front-right, rear-right,
+           front-left, rear-left, each (x + η1, η1 − x, y + η2, η2 − y). The paper's eight
+           functions H1..H8 are the first two rows (ERRATA E5).
+    """
+
+    U: np.ndarray
+    S: np.ndarray
+    W: np.ndarray
+    R: np.ndarray
+    B: np.ndarray
+    H: np.ndarray
+
+
+@dataclasses.dataclass
+class Evaluation:
+    """Everything computed at one state (see :func:`evaluate`)."""
+
+    lyapunov: float  # L (12)
+    gradient: np.ndarray  # ∇L, (2n+7,): the true gradient of the L in force
+    law_gradient: np.ndarray  # the gradient law (13) uses (≠ gradient only in gain_scheduled)
+    control: np.ndarray  # (ρ1, ρ2, σ0..σn), law (13)
+    lyapunov_rate: float  # dL/dt = ∇L · f(x, u)
+    dissipation: float  # −(δ1 v² + δ2 ϖ² + Σ δ ωi²)
+    auxiliary: float  # G
+    h: float  # the weight of the end-effector terms in force (h_c, or h in latched)
+    pseudo_target_distance: float  # d = ‖(x0, y0) − e0‖ [ft]
+    end_effector: np.ndarray  # p_WE (3,) [ft]
+    end_effector_error: float  # ‖p_WE − ea‖ [ft]
+    joints: np.ndarray  # (n+1, 3) anchor and link ends [ft]
+    avoidance: AvoidanceFunctions
+    spheres: geometry.ClosestPoints
+    rods: geometry.ClosestPoints
+    clearance: np.ndarray  # (q+m,) min over bodies of distance − radius, spheres then rods
+
+
+def body_names(n: int) -> list[str]:
+    """Names of the n+4 bodies of the minimum-distance technique."""
+    return list(SIDE_NAMES) + [f"link {i}" for i in range(1, n + 1)]
+
+
+def _weights(h_c_mode: str, phase: int, d2: float, P: LbcsParameters):
+    """The end-effector weight h, V3's factor k3, and their derivatives wrt d²."""
+    c2 = P.switch_distance**2
+    if h_c_mode == "latched":
+        if phase >= 2:
+            return P.end_effector_attraction, 0.0, 0.0, 0.0
+        return 0.0, 1.0, 0.0, 0.0
+    if d2 > c2:  # ERRATA E3: h_c = 0 outside the disc
+        return 0.0, 1.0, 0.0, 0.0
+    h = (c2 - d2) ** 2
+    # ∂h_c/∂(x0, y0) = −4 (c² − d²) (x0 − τ1, y0 − τ2), assembled by the caller
+    dh_dd2 = -2.0 * (c2 - d2)
+    c4 = c2 * c2
+    return h, 1.0 - h / c4, dh_dd2, -dh_dd2 / c4  # ERRATA E2: V3's factor 1 − h_c/c⁴
+
+
+def _point_gradient(x, P, u_prime, plat_p, plat_g, link_p, link_g, link_lam, end_g):
+    """Maps point forces to the gradient wrt (x0, y0, ϑ, θ0..θn).
+
+    Each force g at a point p contributes gᵀ ∂p/∂q (ERRATA E6, envelope theorem).
+
+    Args:
+        plat_p, plat_g: (K, 3) points on the platform and forces there.
+        link_p, link_g: (n, N, 3) points on link i and forces there; link_lam: (n, N), their
+            fraction along the link.
+        end_g: (n, 3) forces at the far end of each link.
+
+    Returns:
+        (n+4,) gradient wrt (x0, y0, ϑ, θ0, ..., θn).
+    """
+    n = P.n
+    out = np.zeros(n + 4)
+    # the centre of rotation of ϑ and θ0 is the vertical axis through (x0, y0)
+    torque_p = (plat_p[:, 1] - x[1]) * plat_g[:, 0] - (plat_p[:, 0] - x[0]) * plat_g[:, 1]
+    link_f = link_g.sum(axis=1)  # (n, 3)
+    link_r = link_p[..., :2] - x[:2]
+    torque_arm = (link_r[..., 1] * link_g[..., 0] - link_r[..., 0] * link_g[..., 1]).sum()
+    joints = joint_positions(x, P.robot)[1:]
+    torque_arm += ((joints[:, 1] - x[1]) * end_g[:, 0] - (joints[:, 0] - x[0]) * end_g[:, 1]).sum()
+    force = plat_g.sum(axis=0) + link_f.sum(axis=0) + end_g.sum(axis=0)
+    out[0], out[1] = force[0], force[1]
+    out[2] = -torque_p.sum() - torque_arm
+    out[3] = -torque_arm
+    # θj moves link j and everything beyond it: link j's points by λ ℓj u'_j, later ones by ℓj u'_j
+    beyond = np.cumsum((link_f + end_g)[::-1], axis=0)[::-1]  # Σ_{i ≥ j}
+    own = (link_lam[..., None] * link_g).sum(axis=1) + end_g
+    lever = beyond - link_f - end_g + own
+    out[4:] = np.asarray(P.robot.link_lengths) * np.einsum("jk,jk->j", u_prime, lever)
+    return out
+
+
+def evaluate(x, P: LbcsParameters, phase: int = 1) -> Evaluation:
+    """L (12), ∇L, law (13) and the bookkeeping at state x.
+
+    Args:
+        x: the state (2n+7,) in the paper's order.
+        P: the parameters.
+        phase: the latched mode's discrete phase (1 before the switch, 2 after); ignored by
+            the other modes.
+    """
+    x = np.asarray(x, dtype=float)
+    n = P.n
+    idx = StateIndex(n)
+    robot = P.robot
+    v, varpi = x[3], x[4]
+    theta, omega = x[idx.theta], x[idx.omega]
+    yaw = x[2] + theta[0]
+
+    # kinematics
+    joints = joint_positions(x, robot)
+    p_WE = joints[-1]
+    u_prime = link_direction_derivatives(yaw, theta[1:])
+    sides = platform_sides(x, robot)
+    corners = platform_corners(x, robot)
+
+    # attraction (4), (5), G, with the two-step weights (ERRATA E1–E3, E11)
+    dxy = x[:2] - P.pseudo_target
+    d2 = float(dxy @ dxy)
+    e_E = p_WE - P.target
+    E2 = float(e_E @ e_E)
+    h, k3, dh_dd2, dk3_dd2 = _weights(P.two_step, phase, d2, P)
+    dtheta = theta - P.theta_initial
+    sum_dtheta2 = float(dtheta @ dtheta)
+    G = 0.5 * d2 + 0.5 * h * E2
+
+    # artificial obstacles (6), (7)
+    U = 0.5 * np.concatenate(
+        [[P.v_max**2 - v * v, P.varpi_max**2 - varpi * varpi], P.u_max**2 - omega * omega]
+    )
+    rel = theta[2:] - theta[1:-1]  # θi − θi−1, i = 2..n
+    abs_rel = np.abs(rel)
+    S = np.concatenate([[theta[1], math.pi - theta[1]], abs_rel, math.pi - abs_rel])
+
+    # fixed obstacles (8), (9) by the minimum-distance technique (ERRATA E6)
+    sph = geometry.closest_points_to_spheres(*sides, joints[:-1], joints[1:], P.sphere_centers)
+    rod = geometry.closest_points_to_rods(
+        *sides, joints[:-1], joints[1:], P.rod_starts, P.rod_ends
+    )
+    W = 0.5 * (sph.distance**2 - P.sphere_radii**2)
+    R = 0.5 * (rod.distance**2 - P.rod_radii**2)
+
+    # workspace (10), (11); ERRATA E5: the printed H bound the two right-hand corners
+    ends = joints[1:]
+    B = np.concatenate([ends + P.eta, P.eta - ends], axis=1)[:, [0, 3, 1, 4, 2, 5]]
+    B[:, 4] = ends[:, 2]  # B_i5 = z_i (the floor is z = 0, not −η3)
+    H = np.concatenate([corners + P.eta[:2], P.eta[:2] - corners], axis=1)[:, [0, 2, 1, 3]]
+    n_corners = 4 if P.bound_all_corners else 2
+
+    alpha, beta = P.velocity_limits, P.joint_limits
+    zeta, xi, vsig, mu = P.sphere_avoidance, P.rod_avoidance, P.arm_workspace, P.platform_workspace
+    A = (
+        alpha * np.sum(1.0 / U)
+        + beta * np.sum(1.0 / S)
+        + zeta * np.sum(1.0 / W)
+        + xi * np.sum(1.0 / R)
+        + vsig * np.sum(1.0 / B)
+        + mu * np.sum(1.0 / H[:n_corners])
+    )
+    kappa = P.angle_restoring
+    L = (
+        0.5 * d2
+        + 0.5 * (v * v + varpi * varpi)
+        + 0.5 * h * E2
+        + 0.5 * float(omega @ omega)
+        + 0.5 * kappa * k3 * sum_dtheta2
+        + G * A
+    )
+
+    # ---- the gradient ----
+    grad = np.zeros(idx.size)
+    # velocities: ∂L/∂v = v (1 + G α/U1²), likewise ϖ and ωi (ERRATA E1)
+    denominators = 1.0 + G * alpha / U**2
+    grad[3] = v * denominators[0]
+    grad[4] = varpi * denominators[1]
+    grad[idx.omega] = omega * denominators[2:]
+
+    # point forces: G ∇A for the obstacle and workspace terms, (1 + A) ∇(h/2 E²) at p_WE
+    gW = (-zeta * G / W**2)[..., None] * (sph.body_points - sph.obstacle_points)
+    gR = (-xi * G / R**2)[..., None] * (rod.body_points - rod.obstacle_points)
+    inv_B2 = 1.0 / B**2
+    end_g = -vsig * G * (inv_B2[:, 0::2] - inv_B2[:, 1::2])
+    end_g[-1] += (1.0 + A) * h * e_E
+    inv_H2 = 1.0 / H[:n_corners] ** 2
+    corner_g = np.zeros((n_corners, 3))
+    corner_g[:, :2] = -mu * G * (inv_H2[:, 0::2] - inv_H2[:, 1::2])
+    corner_p = np.zeros((n_corners, 3))
+    corner_p[:, :2] = corners[:n_corners]
+
+    plat_p = np.concatenate([sph.body_points[:4].reshape(-1, 3), rod.body_points[:4].reshape(-1, 3), corner_p])
+    plat_g = np.concatenate([gW[:4].reshape(-1, 3), gR[:4].reshape(-1, 3), corner_g])
+    link_p = np.concatenate([sph.body_points[4:], rod.body_points[4:]], axis=1)
+    link_g = np.concatenate([gW[4:], gR[4:]], axis=1)
+    u = link_directions(yaw, theta[1:])
+    lengths = np.asarray(robot.link_lengths)
+    link_lam = np.einsum("jnk,jk->jn", link_p - joints[:-1, None, :], u) / lengths[:, None]
+    q_grad = _point_gradient(x, P, u_prime, plat_p, plat_g, link_p, link_g, link_lam, end_g)
+
+    # (1 + A) ∇(½ d²): V1 and A ∇G
+    q_grad[0:2] += (1.0 + A) * dxy
+    # V3: κ k3 (θ − θ(0))
+    q_grad[3:] += kappa * k3 * dtheta
+    # G ∇(β Σ 1/S), (7a–d)
+    inv_S2 = 1.0 / S**2
+    q_grad[4] += beta * G * (inv_S2[1] - inv_S2[0])
+    if n > 1:
+        k_rel = beta * G * np.sign(rel) * (inv_S2[n + 1 :] - inv_S2[2 : n + 1])
+        q_grad[5:] += k_rel  # θi, i = 2..n
+        q_grad[4:-1] -= k_rel  # θi−1
+    grad[0:3] = q_grad[0:3]
+    grad[idx.theta] = q_grad[3:]
+
+    # ∂L/∂h · ∇h: ∂L/∂h = E²/2 (1 + A) + κ/2 Σ(θ−θ(0))² ∂k3/∂h; ∇h = dh/d(d²) · 2 (x0−τ1, y0−τ2)
+    grad_h = np.zeros(2)
+    if dh_dd2 != 0.0:
+        dL_dd2 = 0.5 * E2 * (1.0 + A) * dh_dd2 + 0.5 * kappa * sum_dtheta2 * dk3_dd2
+        grad_h = dL_dd2 * 2.0 * dxy
+    grad[0:2] += grad_h
+    if P.two_step == "gain_scheduled":  # h_c is a gain in the law (ERRATA E11)
+        law_grad = grad.copy()
+        law_grad[0:2] -= grad_h
+    else:
+        law_grad = grad
+
+    # ---- law (13) ----
+    delta = P.convergence
+    c, s = math.cos(x[2]), math.sin(x[2])
+    half = 0.5 * robot.axle_distance
+    control = np.empty(idx.control_size)
+    control[0] = -(delta * v + law_grad[0] * c + law_grad[1] * s) / denominators[0]
+    control[1] = -(
+        delta * varpi - law_grad[0] * half * s + law_grad[1] * half * c + law_grad[2]
+    ) / denominators[1]
+    control[2:] = -(delta * omega + law_grad[idx.theta]) / denominators[2:]
+
+    rate = float(grad @ dynamics(x, control, robot))
+    dissipation = -delta * (v * v + varpi * varpi + float(omega @ omega))
+
+    clearance = np.concatenate(
+        [
+            (sph.distance - P.sphere_radii).min(axis=0, initial=np.inf),
+            (rod.distance - P.rod_radii).min(axis=0, initial=np.inf),
+        ]
+    )
+    return Evaluation(
+        lyapunov=float(L),
+        gradient=grad,
+        law_gradient=law_grad,
+        control=control,
+        lyapunov_rate=rate,
+        dissipation=dissipation,
+        auxiliary=float(G),
+        h=float(h),
+        pseudo_target_distance=math.sqrt(d2),
+        end_effector=p_WE,
+        end_effector_error=math.sqrt(E2),
+        joints=joints,
+        avoidance=AvoidanceFunctions(U=U, S=S, W=W, R=R, B=B, H=H),
+        spheres=sph,
+        rods=rod,
+        clearance=clearance,
+    )
+
+
+def lyapunov(x, P: LbcsParameters, phase: int = 1) -> float:
+    """L (12) alone (e.g. for finite differences)."""
+    return evaluate(x, P, phase).lyapunov
+
+
+def phase_of(x, P: LbcsParameters) -> int:
+    """The geometric phase: 2 inside the switch disc d ≤ c, else 1 (exact, gain_scheduled)."""
+    d2 = float((x[0] - P.pseudo_target[0]) ** 2 + (x[1] - P.pseudo_target[1]) ** 2)
+    return 2 if d2 <= P.switch_distance**2 else 1
+
+
+# ---- the domain D (section 6.1) and its margins, by name ----
+
+
+def constraint_families(ev: Evaluation, P: LbcsParameters):
+    """Every avoidance function with a readable name, as (names, values) per family.
+
+    The platform's four corners are always checked against the walls, whatever
+    ``bound_all_corners`` (ERRATA E5).
+    """
+    n = P.n
+    a = ev.avoidance
+    bodies = body_names(n)
+    speed_names = ["U1 (|v| < v_max)", "U2 (|ϖ| < ϖ_max)"] + [
+        f"U{3 + i} (|ω{i}| < u_max)" for i in range(n + 1)
+    ]
+    angle_names = ["S1 (θ1 > 0)", "S2 (θ1 < π)"]
+    angle_names += [f"S{i + 1} (links {i - 1} and {i} fully stretched)" for i in range(2, n + 1)]
+    angle_names += [f"S{i + n} (links {i - 1} and {i} fold back)" for i in range(2, n + 1)]
+    q, m = a.W.shape[1], a.R.shape[1]
+    sphere_names = [f"W (platform side '{b}' / sphere {k + 1})" if j < 4 else f"W ({b} / sphere {k + 1})"
+                    for j, b in enumerate(bodies) for k in range(q)]
+    rod_names = [f"R (platform side '{b}' / rod {k + 1})" if j < 4 else f"R ({b} / rod {k + 1})"
+                 for j, b in enumerate(bodies) for k in range(m)]
+    walls = ["x ≥ −η1", "x ≤ η1", "y ≥ −η2", "y ≤ η2", "z ≥ 0", "z ≤ η3"]
+    arm_names = [f"B (end of link {i + 1}: {w})" for i in range(n) for w in walls]
+    corner_names = [f"H ({c} corner: {w})" for c in CORNER_NAMES for w in walls[:4]]
+    return [
+        ("speed", speed_names, a.U),
+        ("joint angle", angle_names, a.S),
+        ("sphere", sphere_names, a.W.ravel()),
+        ("rod", rod_names, a.R.ravel()),
+        ("arm workspace", arm_names, a.B.ravel()),
+        ("platform workspace", corner_names, a.H.ravel()),
+    ]
+
+
+def worst_constraint(ev: Evaluation, P: LbcsParameters):
+    """The smallest avoidance function: (name, value)."""
+    best = ("", math.inf)
+    for _, names, values in constraint_families(ev, P):
+        if len(values):
+            k = int(np.argmin(values))
+            if values[k] < best[1]:
+                best = (names[k], float(values[k]))
+    return best
+
+
+def is_in_domain(ev: Evaluation) -> bool:
+    """True when every avoidance function is positive and finite."""
+    a = ev.avoidance
+    return all(
+        (arr.size == 0) or (np.all(np.isfinite(arr)) and arr.min() > 0.0)
+        for arr in (a.U, a.S, a.W, a.R, a.B, a.H)
+    )

@@ -1,0 +1,364 @@
+"""simulate: run a scenario through Drake's Simulator and summarise the run.
+
+A monitor, called by the Simulator after every step, ends the run with one outcome:
+
+- ``converged``: platform error and end-effector error below ``convergence_tolerance`` [ft]
+  and every speed (|v| [ft/s], |ϖ| and |ωi| [rad/s]) below the same number;
+- ``stalled`` (ERRATA E12): for ``stall_time`` seconds within one phase, L has fallen by less
+  than 0.1 % and the motion has dissipated less than 0.1 % of L, and the run has not converged;
+- ``constraint_violated`` (ERRATA E13): an avoidance function ≤ 0 (named in the message), or a
+  non-finite state;
+- ``time_limit``: ``duration`` reached;
+- ``integrator_failure``: the integrator gave up (the message says why);
+- ``interrupted``: the user pressed Ctrl-C; everything up to then is kept.
+"""
+
+from __future__ import annotations
+
+import collections
+import dataclasses
+import json
+import math
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+from pydrake.systems.analysis import ApplySimulatorConfig, Simulator
+from pydrake.systems.framework import EventStatus
+
+from lbcs_drake import potentials
+from lbcs_drake.diagram import build_diagram
+from lbcs_drake.kinematics import StateIndex, end_effector_trajectory
+
+OUTCOMES = (
+    "converged",
+    "stalled",
+    "constraint_violated",
+    "time_limit",
+    "integrator_failure",
+    "interrupted",
+)
+
+#: Relative fall of L below which a window of ``stall_time`` counts as a stall (ERRATA E12).
+STALL_RELATIVE_FALL = 1e-3
+
+
+@dataclasses.dataclass
+class SimulationResult:
+    """The logs of one run (sampled every ``log_period``, plus the final instant) and its summary.
+
+    Arrays have time along the first axis: ``state`` (T, 2n+7), ``control`` (T, n+3),
+    ``end_effector`` (T, 3), ``clearance`` (T, q+m).
+    """
+
+    scenario: object  # config.Scenario
+    scenario_name: str
+    time: np.ndarray
+    state: np.ndarray
+    control: np.ndarray
+    lyapunov: np.ndarray
+    lyapunov_rate: np.ndarray
+    dissipation: np.ndarray
+    end_effector: np.ndarray
+    clearance: np.ndarray
+    phase: np.ndarray
+    summary: dict
+
+    @property
+    def outcome(self) -> str:
+        return self.summary["outcome"]
+
+    def arrays(self) -> dict[str, np.ndarray]:
+        """The arrays saved in ``trajectory.npz``."""
+        names = (
+            "time state control lyapunov lyapunov_rate dissipation end_effector clearance phase"
+        )
+        return {name: getattr(self, name) for name in names.split()}
+
+    def save(self, output_dir) -> Path:
+        """Writes ``summary.json``, ``trajectory.npz`` and ``scenario.yaml`` into output_dir."""
+        from lbcs_drake.config import save_scenario
+
+        out = Path(output_dir)
+        out.mkdir(parents=True, exist_ok=True)
+        (out / "summary.json").write_text(json.dumps(self.summary, indent=2) + "\n")
+        np.savez_compressed(out / "trajectory.npz", **self.arrays())
+        save_scenario(self.scenario, out / "scenario.yaml", self.scenario_name)
+        return out
+
+
+class _RunMonitor:
+    """Watches every step: outcome detection, running extrema and the progress line."""
+
+    def __init__(self, diagram, handles, scenario, progress: bool):
+        self._diagram = diagram
+        self._plant = handles.plant
+        self._controller = handles.controller
+        self._params = handles.params
+        sim = scenario.simulation
+        self._duration = sim.duration
+        self._tolerance = sim.convergence_tolerance
+        self._stall_time = sim.stall_time
+        self._progress = progress
+        self._tty = progress and sys.stderr.isatty()
+        self._last_print = -math.inf
+        self._next_line = 0.0
+        self._window = collections.deque()  # (t, L, ∫ −dissipation dt) within the current phase
+        self._window_phase = None
+        self._dissipated = 0.0
+        self._last = None  # (t, dissipation) of the previous step
+        self.outcome = None
+        self.message = ""
+        q = len(self._params.sphere_radii)
+        m = len(self._params.rod_radii)
+        self.min_clearance = np.full(q + m, np.inf)
+        self.min_workspace_margin = math.inf
+        self.min_joint_margin = math.inf
+        self.max_speed_ratio = 0.0
+        self.converged_time = None
+        self._index = StateIndex(self._params.n)
+
+    def _finish(self, outcome: str, message: str):
+        self.outcome, self.message = outcome, message
+        return EventStatus.ReachedTermination(self._diagram, message)
+
+    def __call__(self, root_context):
+        t = root_context.get_time()
+        plant_context = self._plant.GetMyContextFromRoot(root_context)
+        x = plant_context.get_continuous_state_vector().CopyToVector()
+        self._print_progress(t)
+        if not np.all(np.isfinite(x)):
+            return self._finish("constraint_violated", f"non-finite state at t = {t:.3f} s")
+        controller_context = self._controller.GetMyContextFromRoot(root_context)
+        ev = self._controller.evaluation(controller_context)
+        self._track_extrema(x, ev)
+        if not potentials.is_in_domain(ev) or not np.isfinite(ev.lyapunov):
+            name, value = potentials.worst_constraint(ev, self._params)
+            return self._finish(
+                "constraint_violated",
+                f"left the domain D at t = {t:.3f} s: {name} = {value:.3g} ≤ 0",
+            )
+        if self._converged(x, ev):
+            self.converged_time = t
+            return self._finish(
+                "converged",
+                f"converged at t = {t:.1f} s: platform error "
+                f"{np.linalg.norm(x[:2] - self._params.pseudo_target):.3g} ft, end-effector "
+                f"error {ev.end_effector_error:.3g} ft",
+            )
+        stall = self._stalled(t, ev, self._controller.phase(controller_context))
+        if stall:
+            return self._finish("stalled", stall)
+        return EventStatus.DidNothing()
+
+    def _track_extrema(self, x, ev):
+        a = ev.avoidance
+        self.min_clearance = np.minimum(self.min_clearance, ev.clearance)
+        self.min_workspace_margin = min(self.min_workspace_margin, a.H.min(), a.B.min())
+        self.min_joint_margin = min(self.min_joint_margin, a.S.min())
+        p = self._params
+        ratios = np.abs(np.concatenate([[x[3] / p.v_max, x[4] / p.varpi_max],
+                                        x[self._index.omega] / p.u_max]))
+        self.max_speed_ratio = max(self.max_speed_ratio, float(ratios.max()))
+
+    def _converged(self, x, ev) -> bool:
+        tol = self._tolerance
+        speeds = np.concatenate([[x[3], x[4]], x[self._index.omega]])
+        return (
+            np.linalg.norm(x[:2] - self._params.pseudo_target) < tol
+            and ev.end_effector_error < tol
+            and np.abs(speeds).max() < tol
+        )
+
+    def _stalled(self, t, ev, phase) -> str:
+        """ERRATA E12: L has not fallen (nor energy been dissipated) for stall_time seconds."""
+        if phase != self._window_phase:
+            self._window.clear()
+            self._window_phase = phase
+            self._dissipated = 0.0
+            self._last = None
+        if self._last is not None:
+            t0, d0 = self._last
+            self._dissipated += -0.5 * (d0 + ev.dissipation) * (t - t0)
+        self._last = (t, ev.dissipation)
+        self._window.append((t, ev.lyapunov, self._dissipated))
+        # keep the newest sample at least stall_time old as the window's start
+        while len(self._window) >= 2 and self._window[1][0] <= t - self._stall_time:
+            self._window.popleft()
+        t_start, L_start, dissipated_start = self._window[0]
+        if t - t_start < self._stall_time or L_start <= 0.0:
+            return ""
+        fall = L_start - ev.lyapunov
+        work = self._dissipated - dissipated_start
+        if max(fall, work) < STALL_RELATIVE_FALL * L_start:
+            return (
+                f"stalled at t = {t:.1f} s: L = {ev.lyapunov:.4g} fell by {fall:.3g} "
+                f"({100 * fall / L_start:.3g} %) over the last {t - t_start:.1f} s; platform "
+                f"{ev.pseudo_target_distance:.3g} ft from the pseudo-target, end-effector "
+                f"{ev.end_effector_error:.3g} ft from the target"
+            )
+        return ""
+
+    def _print_progress(self, t):
+        if not self._progress:
+            return
+        if self._tty:
+            now = time.monotonic()
+            if now - self._last_print > 0.25:
+                self._last_print = now
+                sys.stderr.write(f"\r  t = {t:7.1f} / {self._duration:g} s")
+                sys.stderr.flush()
+        elif t >= self._next_line:
+            self._next_line = t + 0.1 * self._duration
+            sys.stderr.write(f"  t = {t:7.1f} / {self._duration:g} s\n")
+            sys.stderr.flush()
+
+    def end_progress(self):
+        if self._tty:
+            sys.stderr.write("\n")
+            sys.stderr.flush()
+
+
+def simulate(scenario, scenario_name: str = "scenario", progress: bool = False) -> SimulationResult:
+    """Runs a scenario to its outcome.
+
+    Args:
+        scenario: a ``config.Scenario``.
+        scenario_name: the name recorded in the summary.
+        progress: print a progress line with the simulated time on stderr.
+
+    Returns:
+        The :class:`SimulationResult`, with the summary of the run.
+    """
+    diagram, handles = build_diagram(scenario)
+    simulator = Simulator(diagram)
+    config = scenario.simulation.simulator_config
+    ApplySimulatorConfig(config, simulator)
+    root = simulator.get_mutable_context()
+    root.SetAccuracy(config.accuracy)  # the witness function's localisation needs it
+    monitor = _RunMonitor(diagram, handles, scenario, progress)
+    simulator.set_monitor(monitor)
+
+    start = time.perf_counter()
+    try:
+        simulator.Initialize()
+        if monitor.outcome is None:
+            simulator.AdvanceTo(scenario.simulation.duration)
+    except KeyboardInterrupt:
+        monitor.outcome, monitor.message = "interrupted", (
+            f"interrupted by the user at t = {root.get_time():.1f} s"
+        )
+    except RuntimeError as error:
+        monitor.outcome = "integrator_failure"
+        monitor.message = f"integrator failure at t = {root.get_time():.3f} s: " + " ".join(
+            str(error).split()
+        )
+    wall = time.perf_counter() - start
+    monitor.end_progress()
+    if monitor.outcome is None:
+        monitor.outcome = "time_limit"
+        monitor.message = f"time limit {scenario.simulation.duration:g} s reached"
+
+    result = _collect(diagram, handles, simulator, scenario, scenario_name)
+    result.summary = _summarise(result, handles, simulator, monitor, wall)
+    return result
+
+
+def _collect(diagram, handles, simulator, scenario, scenario_name) -> SimulationResult:
+    """The logs, with the final instant appended when the last log is older."""
+    root = simulator.get_context()
+    logs = {name: logger.FindLog(root) for name, logger in handles.loggers.items()}
+    times = logs["state"].sample_times()
+    data = {name: log.data().T for name, log in logs.items()}
+    t_final = root.get_time()
+    if len(times) == 0 or times[-1] < t_final:
+        controller_context = handles.controller.GetMyContextFromRoot(root)
+        plant_context = handles.plant.GetMyContextFromRoot(root)
+        final = {"state": plant_context.get_continuous_state_vector().CopyToVector()}
+        for name in ("control", "lyapunov", "clearance", "phase"):
+            final[name] = handles.controller.GetOutputPort(name).Eval(controller_context)
+        times = np.append(times, t_final)
+        data = {name: np.vstack([data[name], np.atleast_2d(final[name])]) for name in data}
+    robot = handles.plant.robot
+    return SimulationResult(
+        scenario=scenario,
+        scenario_name=scenario_name,
+        time=np.asarray(times),
+        state=data["state"],
+        control=data["control"],
+        lyapunov=data["lyapunov"][:, 0],
+        lyapunov_rate=data["lyapunov"][:, 1],
+        dissipation=data["lyapunov"][:, 2],
+        end_effector=end_effector_trajectory(data["state"], robot),
+        clearance=data["clearance"],
+        phase=data["phase"][:, 0],
+        summary={},
+    )
+
+
+def _max_rise_within_phase(lyapunov, phase) -> float:
+    """The largest rise of L between consecutive samples of the same phase (0 if none)."""
+    same = phase[1:] == phase[:-1]
+    rises = np.diff(lyapunov)[same]
+    return float(max(0.0, rises.max())) if rises.size else 0.0
+
+
+def _identity_error(rate, dissipation) -> float:
+    """max |dL/dt − dissipation| / max(1, max |dissipation|)."""
+    if rate.size == 0:
+        return 0.0
+    scale = max(1.0, float(np.abs(dissipation).max()))
+    return float(np.abs(rate - dissipation).max() / scale)
+
+
+def _finite_or_none(value):
+    value = float(value)
+    return value if math.isfinite(value) else None
+
+
+def _summarise(result: SimulationResult, handles, simulator, monitor, wall) -> dict:
+    params = handles.params
+    root = simulator.get_context()
+    x = result.state[-1]
+    logged_clearance = (
+        result.clearance.min(axis=0) if result.clearance.size else np.zeros(0)
+    )
+    by_obstacle = np.minimum(monitor.min_clearance, logged_clearance)
+    switch_time, before, after = handles.controller.switch_record(
+        handles.controller.GetMyContextFromRoot(root)
+    )
+    phases = sorted({int(p) for p in result.phase})
+    integrator = simulator.get_integrator()
+    converged = monitor.outcome == "converged"
+    return {
+        "scenario": result.scenario_name,
+        "two_step": params.two_step,
+        "outcome": monitor.outcome,
+        "message": monitor.message,
+        "final_time": float(result.time[-1]),
+        "time_to_converge": float(monitor.converged_time) if converged else None,
+        "platform_error": float(np.linalg.norm(x[:2] - params.pseudo_target)),
+        "end_effector_error": float(np.linalg.norm(result.end_effector[-1] - params.target)),
+        "min_clearance": _finite_or_none(by_obstacle.min()) if by_obstacle.size else None,
+        "min_clearance_by_obstacle": [float(c) for c in by_obstacle],
+        "min_workspace_margin": _finite_or_none(monitor.min_workspace_margin),
+        "min_joint_margin": _finite_or_none(monitor.min_joint_margin),
+        "max_speed_ratio": float(monitor.max_speed_ratio),
+        "lyapunov_initial": float(result.lyapunov[0]),
+        "lyapunov_final": float(result.lyapunov[-1]),
+        "lyapunov_max_rise": _max_rise_within_phase(result.lyapunov, result.phase),
+        "lyapunov_identity_error": _identity_error(result.lyapunov_rate, result.dissipation),
+        "lyapunov_identity_error_by_phase": {
+            str(p): _identity_error(
+                result.lyapunov_rate[result.phase == p], result.dissipation[result.phase == p]
+            )
+            for p in phases
+        },
+        "switch_time": _finite_or_none(switch_time),
+        "lyapunov_jump": _finite_or_none(after - before),
+        "steps": int(simulator.get_num_steps_taken()),
+        "derivative_evaluations": int(integrator.get_num_derivative_evaluations()),
+        "wall_time_s": float(wall),
+        "realtime_factor": float(result.time[-1] / wall) if wall > 0 else None,
+    }
