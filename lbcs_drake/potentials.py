@@ -240,38 +240,61 @@ def _point_gradient(x, P, u_prime, plat_p, plat_g, link_p, link_g, link_lam, end
     return out
 
 
-def evaluate(x, P: LbcsParameters, phase: int = 1) -> Evaluation:
-    """L (12), ∇L, law (13) and the bookkeeping at state x.
+@dataclasses.dataclass
+class _Terms:
+    """The values of the potentials at one state (floats, or AutoDiffXd objects)."""
 
-    Args:
-        x: the state (2n+7,) in the paper's order.
-        P: the parameters.
-        phase: the latched mode's discrete phase (1 before the switch, 2 after); ignored by
-            the other modes.
+    joints: np.ndarray
+    sides: tuple
+    corners: np.ndarray
+    dxy: np.ndarray
+    d2: object
+    e_E: np.ndarray
+    E2: object
+    h: object
+    k3: object
+    dh_dd2: object
+    dk3_dd2: object
+    dtheta: np.ndarray
+    sum_dtheta2: object
+    G: object
+    U: np.ndarray
+    S: np.ndarray
+    rel: np.ndarray
+    W: np.ndarray
+    R: np.ndarray
+    B: np.ndarray
+    H: np.ndarray
+    n_corners: int
+    A: object
+    L: object
+    spheres: geometry.ClosestPoints
+    rods: geometry.ClosestPoints
+
+
+def _terms(x, P: LbcsParameters, phase: int) -> _Terms:
+    """Every potential of (4)–(12) at x.
+
+    Written with NumPy operations only, so that it runs on arrays of AutoDiffXd as well
+    (``pydrake.autodiffutils``): the tests and benchmarks differentiate L through it.
     """
-    x = np.asarray(x, dtype=float)
     n = P.n
     idx = StateIndex(n)
-    robot = P.robot
     v, varpi = x[3], x[4]
     theta, omega = x[idx.theta], x[idx.omega]
-    yaw = x[2] + theta[0]
 
-    # kinematics
-    joints = joint_positions(x, robot)
-    p_WE = joints[-1]
-    u_prime = link_direction_derivatives(yaw, theta[1:])
-    sides = platform_sides(x, robot)
-    corners = platform_corners(x, robot)
+    joints = joint_positions(x, P.robot)
+    sides = platform_sides(x, P.robot)
+    corners = platform_corners(x, P.robot)
 
     # attraction (4), (5), G, with the two-step weights (ERRATA E1–E3, E11)
     dxy = x[:2] - P.pseudo_target
-    d2 = float(dxy @ dxy)
-    e_E = p_WE - P.target
-    E2 = float(e_E @ e_E)
+    d2 = dxy @ dxy
+    e_E = joints[-1] - P.target
+    E2 = e_E @ e_E
     h, k3, dh_dd2, dk3_dd2 = _weights(P.two_step, phase, d2, P)
     dtheta = theta - P.theta_initial
-    sum_dtheta2 = float(dtheta @ dtheta)
+    sum_dtheta2 = dtheta @ dtheta
     G = 0.5 * d2 + 0.5 * h * E2
 
     # artificial obstacles (6), (7)
@@ -292,30 +315,69 @@ def evaluate(x, P: LbcsParameters, phase: int = 1) -> Evaluation:
 
     # workspace (10), (11); ERRATA E5: the printed H bound the two right-hand corners
     ends = joints[1:]
-    B = np.concatenate([ends + P.eta, P.eta - ends], axis=1)[:, [0, 3, 1, 4, 2, 5]]
-    B[:, 4] = ends[:, 2]  # B_i5 = z_i (the floor is z = 0, not −η3)
+    zero = 0.0 * ends[:, 2]
+    B = np.stack(
+        [ends[:, 0] + P.eta[0], P.eta[0] - ends[:, 0], ends[:, 1] + P.eta[1],
+         P.eta[1] - ends[:, 1], ends[:, 2] + zero, P.eta[2] - ends[:, 2]],
+        axis=1,
+    )
     H = np.concatenate([corners + P.eta[:2], P.eta[:2] - corners], axis=1)[:, [0, 2, 1, 3]]
     n_corners = 4 if P.bound_all_corners else 2
 
-    alpha, beta = P.velocity_limits, P.joint_limits
-    zeta, xi, vsig, mu = P.sphere_avoidance, P.rod_avoidance, P.arm_workspace, P.platform_workspace
     A = (
-        alpha * np.sum(1.0 / U)
-        + beta * np.sum(1.0 / S)
-        + zeta * np.sum(1.0 / W)
-        + xi * np.sum(1.0 / R)
-        + vsig * np.sum(1.0 / B)
-        + mu * np.sum(1.0 / H[:n_corners])
+        P.velocity_limits * np.sum(1.0 / U)
+        + P.joint_limits * np.sum(1.0 / S)
+        + P.sphere_avoidance * np.sum(1.0 / W)
+        + P.rod_avoidance * np.sum(1.0 / R)
+        + P.arm_workspace * np.sum(1.0 / B)
+        + P.platform_workspace * np.sum(1.0 / H[:n_corners])
     )
-    kappa = P.angle_restoring
     L = (
         0.5 * d2
         + 0.5 * (v * v + varpi * varpi)
         + 0.5 * h * E2
-        + 0.5 * float(omega @ omega)
-        + 0.5 * kappa * k3 * sum_dtheta2
+        + 0.5 * (omega @ omega)
+        + 0.5 * P.angle_restoring * k3 * sum_dtheta2
         + G * A
     )
+    return _Terms(joints, sides, corners, dxy, d2, e_E, E2, h, k3, dh_dd2, dk3_dd2, dtheta,
+                  sum_dtheta2, G, U, S, rel, W, R, B, H, n_corners, A, L, sph, rod)
+
+
+def lyapunov(x, P: LbcsParameters, phase: int = 1):
+    """L (12) alone. Accepts an array of AutoDiffXd as well as floats."""
+    x = np.asarray(x)
+    if x.dtype != object:
+        x = x.astype(float)
+    return _terms(x, P, phase).L
+
+
+def evaluate(x, P: LbcsParameters, phase: int = 1) -> Evaluation:
+    """L (12), ∇L, law (13) and the bookkeeping at state x.
+
+    Args:
+        x: the state (2n+7,) in the paper's order.
+        P: the parameters.
+        phase: the latched mode's discrete phase (1 before the switch, 2 after); ignored by
+            the other modes.
+    """
+    x = np.asarray(x, dtype=float)
+    n = P.n
+    idx = StateIndex(n)
+    robot = P.robot
+    v, varpi = x[3], x[4]
+    theta, omega = x[idx.theta], x[idx.omega]
+    yaw = x[2] + theta[0]
+    t = _terms(x, P, phase)
+    joints, corners, dxy, e_E = t.joints, t.corners, t.dxy, t.e_E
+    d2, E2, h, k3, G, A = t.d2, t.E2, t.h, t.k3, t.G, t.A
+    dh_dd2, dk3_dd2, dtheta, sum_dtheta2 = t.dh_dd2, t.dk3_dd2, t.dtheta, t.sum_dtheta2
+    U, S, rel, W, R, B, H, n_corners = t.U, t.S, t.rel, t.W, t.R, t.B, t.H, t.n_corners
+    sph, rod = t.spheres, t.rods
+    u_prime = link_direction_derivatives(yaw, theta[1:])
+    alpha, beta = P.velocity_limits, P.joint_limits
+    zeta, xi, vsig, mu = P.sphere_avoidance, P.rod_avoidance, P.arm_workspace, P.platform_workspace
+    kappa = P.angle_restoring
 
     # ---- the gradient ----
     grad = np.zeros(idx.size)
@@ -393,7 +455,7 @@ def evaluate(x, P: LbcsParameters, phase: int = 1) -> Evaluation:
         ]
     )
     return Evaluation(
-        lyapunov=float(L),
+        lyapunov=float(t.L),
         gradient=grad,
         law_gradient=law_grad,
         control=control,
@@ -402,7 +464,7 @@ def evaluate(x, P: LbcsParameters, phase: int = 1) -> Evaluation:
         auxiliary=float(G),
         h=float(h),
         pseudo_target_distance=math.sqrt(d2),
-        end_effector=p_WE,
+        end_effector=joints[-1],
         end_effector_error=math.sqrt(E2),
         joints=joints,
         avoidance=AvoidanceFunctions(U=U, S=S, W=W, R=R, B=B, H=H),
@@ -410,11 +472,6 @@ def evaluate(x, P: LbcsParameters, phase: int = 1) -> Evaluation:
         rods=rod,
         clearance=clearance,
     )
-
-
-def lyapunov(x, P: LbcsParameters, phase: int = 1) -> float:
-    """L (12) alone (e.g. for finite differences)."""
-    return evaluate(x, P, phase).lyapunov
 
 
 def phase_of(x, P: LbcsParameters) -> int:

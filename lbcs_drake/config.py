@@ -1,0 +1,403 @@
+"""A scenario as dataclasses, loaded strictly from and saved to Drake YAML (section 7).
+
+A scenario file maps names to scenarios (see ``scenarios/paper.yaml``). A file may leave
+keys out (the dataclass defaults fill them) but may not add unknown ones. Every problem is
+reported as a one-line :class:`ScenarioError` naming the file, the scenario and the field.
+Angles are degrees in files and radians inside the controller; lengths are feet.
+"""
+
+import dataclasses
+import math
+import re
+import typing
+from collections.abc import Callable, Iterator
+from dataclasses import field
+from pathlib import Path
+
+import yaml
+from pydrake.common.yaml import yaml_dump_typed, yaml_load_data, yaml_load_typed
+from pydrake.systems.analysis import GetIntegrationSchemes, SimulatorConfig
+
+TWO_STEP_MODES = ("exact", "gain_scheduled", "latched")  # ERRATA E11
+DEFAULT_SCENARIO_FILE = Path(__file__).resolve().parent.parent / "scenarios" / "paper.yaml"
+DEFAULT_SCENARIO_NAME = "scenario1"
+
+
+class ScenarioError(ValueError):
+    """A scenario file or scenario that cannot be used; the message is one line."""
+
+
+@dataclasses.dataclass
+class Robot:
+    axle_distance: float = 5.0  # ℓ0, distance between the axles [ft]
+    axle_length: float = 4.3  # w, length of each axle [ft]
+    safety_margin: float = 1.0  # ε, clearance around the platform [ft]
+    base_height: float = 1.0  # a, height of the arm's anchor point [ft]
+    link_lengths: list[float] = field(default_factory=lambda: [6.0, 6.0])  # ℓ1..ℓn [ft]
+
+
+@dataclasses.dataclass
+class Limits:
+    max_speed: float = 5.0  # v_max, platform speed bound [ft/s]
+    max_steering_angle_deg: float = 70.0  # φ_max, steering angle bound [deg]
+    max_joint_speed: float = 1.0  # u_max, base and link rate bound [rad/s]
+
+
+@dataclasses.dataclass
+class Start:
+    position: list[float] = field(default_factory=lambda: [-15.0, 10.0])  # (x0, y0) [ft]
+    heading_deg: float = 0.0  # ϑ(0), platform heading [deg]
+    base_angle_deg: float = 0.0  # θ0(0), base yaw relative to the platform [deg]
+    link_angles_deg: list[float] = field(default_factory=lambda: [90.0, -45.0])  # θi(0) [deg]
+
+
+@dataclasses.dataclass
+class Goal:
+    pseudo_target: list[float] = field(default_factory=lambda: [10.0, -10.0])  # e0 [ft]
+    end_effector_target: list[float] = field(default_factory=lambda: [15.0, -10.0, 8.8])  # ea [ft]
+    switch_distance: float = 1.0  # c, two-step switch radius around e0 [ft]
+
+
+@dataclasses.dataclass
+class Workspace:
+    half_length: float = 20.0  # η1, |z1| ≤ η1 [ft]
+    half_width: float = 20.0  # η2, |z2| ≤ η2 [ft]
+    height: float = 10.0  # η3, 0 ≤ z3 ≤ η3 [ft]
+    bound_all_corners: bool = False  # also bound the left-hand corners (ERRATA E5) [-]
+
+
+@dataclasses.dataclass
+class Sphere:
+    """A spherical obstacle (definition 5.1). A list element: a file gives every field."""
+
+    center: list[float] = field(default_factory=lambda: [0.0, 0.0, 0.0])  # [ft]
+    radius: float = 1.0  # [ft]
+
+
+@dataclasses.dataclass
+class Rod:
+    """A rod obstacle (definition 5.2). A list element: a file gives every field."""
+
+    start: list[float] = field(default_factory=lambda: [0.0, 0.0, 0.0])  # end point [ft]
+    end: list[float] = field(default_factory=lambda: [0.0, 0.0, 1.0])  # end point [ft]
+    radius: float = 1.0  # half the cross-sectional diameter (ERRATA E8) [ft]
+
+
+@dataclasses.dataclass
+class Gains:
+    """One value per family applies to every index (ERRATA E4)."""
+
+    convergence: float = 10.0  # δ [-]
+    angle_restoring: float = 5.0  # κ [-]
+    velocity_limits: float = 0.01  # α [-]
+    joint_limits: float = 0.01  # β [-]
+    sphere_avoidance: float = 0.5  # ζ [-]
+    rod_avoidance: float = 0.5  # ξ [-]
+    arm_workspace: float = 0.1  # ς [-]
+    platform_workspace: float = 0.1  # μ [-]
+    end_effector_attraction: float = 0.1  # h, phase-2 weight of `latched` (ERRATA E11) [-]
+
+
+def _default_simulator_config() -> SimulatorConfig:
+    return SimulatorConfig(integration_scheme="runge_kutta3", accuracy=1e-6)
+
+
+@dataclasses.dataclass
+class Simulation:
+    duration: float = 500.0  # longest simulated time [s]
+    convergence_tolerance: float = 0.1  # distance counted as arrived [ft]
+    stall_time: float = 20.0  # time at rest away from the goal that is a stall (E12) [s]
+    log_period: float = 0.1  # sampling period of the logs [s]
+    simulator_config: SimulatorConfig = field(default_factory=_default_simulator_config)
+
+    def __eq__(self, other):
+        # SimulatorConfig has no __eq__ of its own (it compares by identity).
+        if not isinstance(other, Simulation):
+            return NotImplemented
+        return list(_leaves(self)) == list(_leaves(other))
+
+
+@dataclasses.dataclass
+class Scenario:
+    robot: Robot = field(default_factory=Robot)
+    limits: Limits = field(default_factory=Limits)
+    start: Start = field(default_factory=Start)
+    goal: Goal = field(default_factory=Goal)
+    two_step: str = "latched"  # one of TWO_STEP_MODES (ERRATA E11)
+    workspace: Workspace = field(default_factory=Workspace)
+    spheres: list[Sphere] = field(default_factory=list)
+    rods: list[Rod] = field(default_factory=list)
+    gains: Gains = field(default_factory=Gains)
+    simulation: Simulation = field(default_factory=Simulation)
+
+
+def scenario_n(scenario: Scenario) -> int:
+    """Returns n, the number of links of the arm."""
+    return len(scenario.robot.link_lengths)
+
+
+def _fields(schema: type) -> dict[str, type]:
+    """The field names and types of a dataclass or of a Drake-bound config struct."""
+    if dataclasses.is_dataclass(schema):
+        return {f.name: f.type for f in dataclasses.fields(schema)}
+    return {f.name: f.type for f in schema.__fields__}
+
+
+def _leaves(obj, path: str = "") -> Iterator[tuple[str, object]]:
+    """Yields (dotted.path, value) for every scalar inside ``obj``."""
+    if isinstance(obj, list):
+        for i, item in enumerate(obj):
+            yield from _leaves(item, f"{path}[{i}]")
+    elif isinstance(obj, (bool, int, float, str)):
+        yield path, obj
+    else:
+        for name in _fields(type(obj)):
+            yield from _leaves(getattr(obj, name), f"{path}.{name}" if path else name)
+
+
+def _yaml_problems(node, schema, path: str, complete: bool = False) -> Iterator[tuple[str, str]]:
+    """Checks raw YAML data against a schema, naming the dotted path of each problem.
+
+    Drake's own messages name neither the path nor, in a list, the key. List elements are
+    built fresh, not merged over defaults, so they must be ``complete``.
+    """
+    if typing.get_origin(schema) is list:
+        if not isinstance(node, list):
+            yield path, f"expected a list, got {node!r}"
+            return
+        for i, item in enumerate(node):
+            yield from _yaml_problems(item, typing.get_args(schema)[0], f"{path}[{i}]", True)
+    elif schema is float:
+        if not _is_number(node):
+            yield path, f"expected a number, got {node!r}"
+    elif schema in (bool, str):
+        if not isinstance(node, schema):
+            yield path, f"expected a {schema.__name__}, got {node!r}"
+    elif not isinstance(node, dict):
+        yield path, f"expected a mapping, got {node!r}"
+    else:
+        fields = _fields(schema)
+        for key in node:
+            if key not in fields:
+                known = ", ".join(fields)
+                yield f"{path}.{key}" if path else str(key), f"unknown key (known: {known})"
+        missing = [key for key in fields if key not in node]
+        if complete and missing:
+            yield path, f"missing {', '.join(missing)} (a list element must be given in full)"
+        for key, sub_schema in fields.items():
+            if key in node:
+                yield from _yaml_problems(node[key], sub_schema, f"{path}.{key}" if path else key)
+
+
+def _is_number(node) -> bool:
+    """Whether Drake reads ``node`` as a float (YAML 1.1 reads `1e-6` as a string)."""
+    if isinstance(node, str):
+        try:
+            return float(node) is not None
+        except ValueError:
+            return False
+    return isinstance(node, (int, float)) and not isinstance(node, bool)
+
+
+def _duplicated_key(node) -> str | None:
+    """The first key given twice in one mapping of a composed YAML node tree, if any."""
+    if isinstance(node, yaml.MappingNode):
+        keys = [key.value for key, _ in node.value if isinstance(key, yaml.ScalarNode)]
+        if dup := next((key for key in keys if keys.count(key) > 1), None):
+            return dup
+        children = [value for _, value in node.value]
+    else:
+        children = node.value if isinstance(node, yaml.SequenceNode) else []
+    return next((dup for child in children if (dup := _duplicated_key(child))), None)
+
+
+def _parse(text: str, where: str) -> dict:
+    """Parses YAML text to a mapping; raises ScenarioError on syntax, duplicates, non-mapping."""
+    try:
+        # PyYAML silently keeps the last of a duplicated key; refuse it instead.
+        if dup := _duplicated_key(yaml.compose(text, Loader=yaml.SafeLoader)):
+            raise ScenarioError(f"{where}: duplicated key {dup!r}")
+        data = yaml_load_data(text, private=True)
+    except yaml.YAMLError as e:
+        mark = getattr(e, "problem_mark", None)
+        at = f" (line {mark.line + 1}, column {mark.column + 1})" if mark else ""
+        problem = getattr(e, "problem", None) or str(e)
+        raise ScenarioError(f"{where}: YAML syntax error{at}: {' '.join(problem.split())}")
+    if not isinstance(data, dict):
+        got = "an empty document" if data is None else type(data).__name__
+        raise ScenarioError(f"{where}: expected a mapping, got {got}")
+    return data
+
+
+def _typed(where: str, raw: dict, **kwargs) -> Scenario:
+    """Checks ``raw`` against the schema, then loads it with Drake's strict loader."""
+    for path, problem in _yaml_problems(raw, Scenario, ""):
+        raise ScenarioError(f"{where}: {path}: {problem}")
+    try:
+        return yaml_load_typed(
+            schema=Scenario,
+            allow_yaml_with_no_schema=False,  # an unknown key is an error
+            allow_schema_with_no_yaml=True,  # a missing key keeps its default
+            retain_map_defaults=True,  # (no mapping fields yet) merge, do not replace
+            **kwargs,
+        )
+    except (RuntimeError, ValueError, TypeError, KeyError, AssertionError) as e:
+        raise ScenarioError(f"{where}: {' '.join(str(e).split())}") from None
+
+
+def _read(path) -> dict:
+    try:
+        text = Path(path).read_text(encoding="utf-8")
+    except OSError as e:
+        raise ScenarioError(f"{path}: cannot read: {e.strerror}") from None
+    # Like Drake, ignore top-level names starting with "_" (templates for YAML anchors).
+    data = {k: v for k, v in _parse(text, str(path)).items() if not str(k).startswith("_")}
+    for name, raw in data.items():
+        if not isinstance(raw, dict):
+            raise ScenarioError(f"{path}: scenario {name!r}: expected a mapping, got {raw!r}")
+    return data
+
+
+def load_scenarios(path) -> dict[str, Scenario]:
+    """Loads and validates every scenario of a file.
+
+    Args:
+        path: a YAML file mapping scenario names to scenarios.
+
+    Returns:
+        The scenarios by name, in file order.
+
+    Raises:
+        ScenarioError: for any problem, naming the file, the scenario and the field.
+    """
+    scenarios = {}
+    for name, raw in _read(path).items():
+        where = f"{path}: scenario '{name}'"
+        scenarios[name] = _typed(where, raw, filename=str(path), child_name=name)
+        validate(scenarios[name], where)
+    return scenarios
+
+
+def load_scenario(path=None, name: str | None = None, text: str | None = None) -> Scenario:
+    """Loads one scenario, optionally overridden by YAML text, and validates it.
+
+    Args:
+        path: the scenario file; default DEFAULT_SCENARIO_FILE.
+        name: the scenario's name in the file; default DEFAULT_SCENARIO_NAME.
+        text: YAML merged over the scenario, e.g. ``'{simulation: {duration: 50}}'``: a given
+            mapping updates only its keys (recursively); a given list replaces the list.
+
+    Returns:
+        The scenario.
+
+    Raises:
+        ScenarioError: for any problem, naming the file, the scenario and the field.
+    """
+    path = DEFAULT_SCENARIO_FILE if path is None else path
+    name = DEFAULT_SCENARIO_NAME if name is None else name
+    data = _read(path)
+    if name not in data:
+        available = ", ".join(map(str, data)) or "none"
+        raise ScenarioError(f"{path}: no scenario {name!r} (available: {available})")
+    where = f"{path}: scenario '{name}'"
+    scenario = _typed(where, data[name], filename=str(path), child_name=name)
+    if text is not None and text.strip():
+        text_where = f"{where}: text override"
+        scenario = _typed(text_where, _parse(text, text_where), data=text, defaults=scenario)
+    validate(scenario, where)
+    return scenario
+
+
+def save_scenario(scenario: Scenario, path, name: str) -> None:
+    """Writes ``{name: scenario}`` to ``path``, every field written out.
+
+    Args:
+        scenario: the scenario to save.
+        path: the YAML file to (over)write.
+        name: the scenario's name in the file.
+    """
+    yaml_dump_typed(scenario, filename=str(path), schema=Scenario, child_name=name)
+
+
+_Check = Callable[[Scenario], Iterator[tuple[str, str]]]  # yields (dotted.field, problem)
+_POSITIVE = (
+    "robot.",
+    "limits.",
+    "gains.",
+    "workspace.",
+    "goal.switch_distance",
+    "spheres.radius",
+    "rods.radius",
+    "simulation.duration",
+    "simulation.convergence_tolerance",
+    "simulation.stall_time",
+    "simulation.log_period",
+    "simulation.simulator_config.accuracy",
+    "simulation.simulator_config.max_step_size",
+)
+
+
+def _unindexed(path: str) -> str:
+    return re.sub(r"\[\d+\]", "", path)  # rods[2].radius -> rods.radius
+
+
+def _check_sizes(s: Scenario) -> Iterator[tuple[str, str]]:
+    n = scenario_n(s)
+    if n < 1:
+        yield "robot.link_lengths", "must have at least 1 entry, got 0"
+    sizes = [
+        ("start.link_angles_deg", s.start.link_angles_deg, n),
+        ("start.position", s.start.position, 2),
+        ("goal.pseudo_target", s.goal.pseudo_target, 2),
+        ("goal.end_effector_target", s.goal.end_effector_target, 3),
+    ]
+    sizes += [(f"spheres[{i}].center", o.center, 3) for i, o in enumerate(s.spheres)]
+    sizes += [(f"rods[{i}].start", o.start, 3) for i, o in enumerate(s.rods)]
+    sizes += [(f"rods[{i}].end", o.end, 3) for i, o in enumerate(s.rods)]
+    for path, value, size in sizes:
+        if len(value) != size:
+            yield path, f"must have {size} entries, got {len(value)}"
+
+
+def _check_numbers(s: Scenario) -> Iterator[tuple[str, str]]:
+    for path, value in _leaves(s):
+        if isinstance(value, float) and not math.isfinite(value):
+            yield path, f"must be finite, got {value}"
+        elif isinstance(value, float) and value <= 0 and _unindexed(path).startswith(_POSITIVE):
+            yield path, f"must be positive, got {value}"
+    if not (steering := s.limits.max_steering_angle_deg) < 90.0:
+        yield "limits.max_steering_angle_deg", f"must be in (0, 90), got {steering}"
+
+
+def _check_choices(s: Scenario) -> Iterator[tuple[str, str]]:
+    if s.two_step not in TWO_STEP_MODES:
+        yield "two_step", f"must be one of {', '.join(TWO_STEP_MODES)}, got {s.two_step!r}"
+    scheme, schemes = s.simulation.simulator_config.integration_scheme, GetIntegrationSchemes()
+    if scheme not in schemes:
+        choices = ", ".join(schemes)
+        yield (
+            "simulation.simulator_config.integration_scheme",
+            f"must be one of {choices}, got {scheme!r}",
+        )
+    for i, rod in enumerate(s.rods):
+        if list(rod.start) == list(rod.end):
+            yield f"rods[{i}]", f"start and end coincide at {rod.start}"
+
+
+# The checks `validate` runs, in order; append a function to add one.
+CHECKS: list[_Check] = [_check_sizes, _check_numbers, _check_choices]
+
+
+def validate(scenario: Scenario, where: str = "") -> None:
+    """Raises ScenarioError for the first problem found by the functions in ``CHECKS``.
+
+    Args:
+        scenario: the scenario to check.
+        where: prefix of the message, e.g. ``"scenarios/x.yaml: scenario 'foo'"``.
+
+    Raises:
+        ScenarioError: ``<where>: <dotted.field>: <problem>``.
+    """
+    for check in CHECKS:
+        for path, problem in check(scenario):
+            raise ScenarioError(f"{where}: {path}: {problem}" if where else f"{path}: {problem}")
