@@ -1,0 +1,224 @@
+"""Tests of lbcs_drake.plotting on hand-made SimulationResults (no simulation)."""
+
+import dataclasses
+import struct
+
+import matplotlib.pyplot as plt
+import numpy as np
+import pytest
+from matplotlib.colors import to_rgba
+
+from lbcs_drake import plotting
+from lbcs_drake.config import Rod, Sphere, load_scenario
+from lbcs_drake.kinematics import RobotGeometry, end_effector_trajectory
+from lbcs_drake.simulate import SimulationResult
+
+FIGURE_NAMES = ["trajectory", "controls", "angles", "lyapunov", "clearance"]
+SWITCH_TIME = 80.0  # [s]
+
+
+def make_result(n=2, obstacles=True, lyapunov=None, samples=101, duration=100.0):
+    """A straight run of the platform from its start to e0, arm angles interpolated.
+
+    θ0 goes 0 → 0.5 rad, θi goes from ±60° to 0; L decays over six decades unless given.
+    """
+    base = load_scenario()
+    robot = dataclasses.replace(
+        base.robot, link_lengths=[8.0 / n] * n
+    )  # reach 8 ft: inside the box
+    start_angles = [60.0 * (-1) ** i for i in range(n)]
+    scenario = dataclasses.replace(
+        base,
+        robot=robot,
+        start=dataclasses.replace(base.start, link_angles_deg=start_angles),
+        spheres=[Sphere(center=[0.0, -6.0, 1.0], radius=2.0)] if obstacles else [],
+        rods=[Rod(start=[0.0, 3.0, 0.0], end=[0.0, 3.0, 4.0], radius=2.0)] if obstacles else [],
+    )
+    t = np.linspace(0.0, duration, samples)
+    s = t / duration
+    p0, e0 = np.asarray(base.start.position), np.asarray(base.goal.pseudo_target)
+    path = p0 + s[:, None] * (e0 - p0)
+    theta_start = np.concatenate([[0.0], np.radians(start_angles)])
+    theta_end = np.concatenate([[0.5], np.zeros(n)])
+    theta = theta_start + s[:, None] * (theta_end - theta_start)
+    omega = np.tile((theta_end - theta_start) / duration, (samples, 1))
+    delta = e0 - p0
+    heading = np.full(samples, np.arctan2(delta[1], delta[0]))
+    speed = np.full(samples, np.linalg.norm(delta) / duration)
+    state = np.column_stack([path, heading, speed, np.zeros(samples), theta, omega])
+    control = np.column_stack([np.sin(t / 10.0 + k) for k in range(n + 3)])
+    if lyapunov is None:
+        lyapunov = 1e4 * np.exp(-t / 5.0) + 1e-2
+    rate = np.gradient(lyapunov, t) if samples > 1 else np.zeros(samples)
+    q_m = len(scenario.spheres) + len(scenario.rods)
+    clearance = 3.0 + np.cos(t[:, None] / 20.0 + np.arange(q_m))
+    return SimulationResult(
+        scenario=scenario,
+        scenario_name=f"synthetic_n{n}",
+        time=t,
+        state=state,
+        control=control,
+        lyapunov=lyapunov,
+        lyapunov_rate=rate,
+        dissipation=1.1 * rate,
+        end_effector=end_effector_trajectory(state, RobotGeometry.from_config(robot)),
+        clearance=clearance,
+        phase=np.where(t < SWITCH_TIME, 1.0, 2.0),
+        summary={"outcome": "converged", "switch_time": SWITCH_TIME},
+    )
+
+
+@pytest.fixture(autouse=True)
+def close_figures():
+    yield
+    plt.close("all")
+
+
+def png_size(path):
+    """(width, height) in pixels, from the PNG's IHDR chunk."""
+    data = path.read_bytes()
+    assert data[:8] == b"\x89PNG\r\n\x1a\n"
+    return struct.unpack(">II", data[16:24])
+
+
+def lines_of_colour(ax, colour):
+    return [line for line in ax.get_lines() if to_rgba(line.get_color()) == to_rgba(colour)]
+
+
+def style(line):
+    return to_rgba(line.get_color()), line.get_linestyle()
+
+
+@pytest.mark.parametrize("n", [2, 4])
+def test_save_figures_writes_five_pngs(tmp_path, n):
+    before = plt.get_fignums()
+    paths = plotting.save_figures(make_result(n), tmp_path / "figures")
+    assert [p.name for p in paths] == [f"{name}.png" for name in FIGURE_NAMES]
+    for path in paths:
+        assert path.stat().st_size > 10_000
+        width, height = png_size(path)
+        assert 600 <= width <= 1600 and 300 <= height <= 1400, (path.name, width, height)
+    assert plt.get_fignums() == before  # every figure closed
+
+
+@pytest.mark.parametrize("n", [2, 4])
+def test_trajectory_draws_the_platform_and_end_effector_paths(n):
+    result = make_result(n)
+    ax = plotting.plot_trajectory(result).axes[0]
+    (blue,) = lines_of_colour(ax, "blue")
+    (red,) = lines_of_colour(ax, "red")
+    x0, y0 = result.state[:, 0], result.state[:, 1]
+    np.testing.assert_allclose(np.array(blue.get_data_3d()), [x0, y0, np.zeros_like(x0)])
+    np.testing.assert_allclose(np.array(red.get_data_3d()).T, result.end_effector)
+    ws = result.scenario.workspace
+    np.testing.assert_allclose(ax.get_xlim(), [-ws.half_length, ws.half_length])
+    np.testing.assert_allclose(ax.get_zlim(), [0.0, ws.height])
+    assert "synthetic" in ax.get_title() and "converged" in ax.get_title()
+
+
+def test_trajectory_limits_grow_to_hold_a_path_outside_the_workspace():
+    result = make_result(2)
+    result.end_effector[10] = [30.0, 0.0, 12.0]  # outside the 20 × 20 × 10 ft box
+    result.end_effector[-1] = np.nan  # a failed run's last sample
+    ax = plotting.plot_trajectory(result).axes[0]
+    np.testing.assert_allclose(ax.get_xlim(), [-20.0, 30.0])
+    np.testing.assert_allclose(ax.get_zlim(), [0.0, 12.0])
+    np.testing.assert_allclose(ax.get_box_aspect() / ax.get_box_aspect()[0], [1.0, 0.8, 0.24])
+
+
+def test_trajectory_draws_the_arm_at_evenly_spaced_instants():
+    result = make_result(2)
+    ax = plotting.plot_trajectory(result, instants=3).axes[0]
+    arms = lines_of_colour(ax, plotting._ARM_COLOUR)
+    assert len(arms) == 3
+    a = result.scenario.robot.base_height
+    for arm, k in zip(arms, [0, 50, 100]):  # t = 0, 50, 100 s
+        xs, ys, zs = arm.get_data_3d()
+        assert len(xs) == 3  # anchor and two link ends
+        np.testing.assert_allclose([xs[0], ys[0], zs[0]], [*result.state[k, :2], a])
+        np.testing.assert_allclose([xs[-1], ys[-1], zs[-1]], result.end_effector[k])
+
+
+@pytest.mark.parametrize("n", [2, 4])
+def test_controls_have_one_line_per_control_in_the_papers_colours(n):
+    ax_a, ax_b = plotting.plot_controls(make_result(n)).axes
+    lines = ax_a.get_lines() + ax_b.get_lines()
+    assert len(lines) == n + 3
+    assert [style(line) for line in ax_a.get_lines()] == [
+        (to_rgba("black"), "-"),
+        (to_rgba("red"), "-"),
+    ]
+    expected = [("black", "-"), ("blue", "-"), ("red", "-"), ("red", "--"), ("blue", "--")]
+    assert [style(line) for line in ax_b.get_lines()] == [
+        (to_rgba(c), ls) for c, ls in expected[: n + 1]
+    ]
+    np.testing.assert_allclose(ax_b.get_lines()[1].get_ydata(), make_result(n).control[:, 3])
+
+
+def test_angles_plot_theta_in_radians_with_distinct_styles_up_to_eight_links():
+    result = make_result(8)
+    (ax,) = plotting.plot_angles(result).axes
+    lines = ax.get_lines()
+    assert len(lines) == 9
+    assert len({style(line) for line in lines}) == 9
+    assert "rad" in ax.get_ylabel()
+    np.testing.assert_allclose(lines[3].get_ydata(), result.state[:, 8])  # θ3
+    assert style(lines[3]) == (to_rgba("red"), "--")
+
+
+@pytest.mark.parametrize(
+    "lyapunov, scale",
+    [
+        (None, "log"),  # six decades
+        (np.linspace(10.0, 1.0, 101), "linear"),
+        (np.linspace(1e4, 0.0, 101), "linear"),  # reaches zero: no log scale
+    ],
+)
+def test_lyapunov_scale_and_switch_marker(lyapunov, scale):
+    result = make_result(2, lyapunov=lyapunov)
+    ax_l, ax_rate = plotting.plot_lyapunov(result).axes
+    assert ax_l.get_yscale() == scale
+    np.testing.assert_allclose(ax_l.get_lines()[0].get_ydata(), result.lyapunov)
+    for ax in (ax_l, ax_rate):
+        verticals = [line for line in ax.get_lines() if np.ptp(line.get_xdata()) == 0]
+        assert [line.get_xdata()[0] for line in verticals] == [SWITCH_TIME]
+    dashed = [line for line in ax_rate.get_lines() if line.get_linestyle() == "--"]
+    np.testing.assert_allclose(dashed[0].get_ydata(), result.dissipation)
+
+
+def test_no_switch_marker_without_a_switch():
+    result = make_result(2)
+    result.summary["switch_time"] = None
+    for fig in (plotting.plot_lyapunov(result), plotting.plot_clearance(result)):
+        for ax in fig.axes:
+            assert all(np.ptp(line.get_xdata()) > 0 for line in ax.get_lines())
+
+
+def test_clearance_has_a_line_per_obstacle_and_a_zero_line():
+    result = make_result(2)
+    (ax,) = plotting.plot_clearance(result).axes
+    labels = [line.get_label() for line in ax.get_lines()]
+    assert labels[:2] == ["sphere 1", "rod 1"]
+    np.testing.assert_allclose(ax.get_lines()[1].get_ydata(), result.clearance[:, 1])
+    assert any(np.all(np.asarray(line.get_ydata()) == 0.0) for line in ax.get_lines())
+
+
+def test_zero_obstacles(tmp_path):
+    result = make_result(4, obstacles=False)
+    (ax,) = plotting.plot_clearance(result).axes
+    assert "no obstacles" in [text.get_text() for text in ax.texts]
+    assert len(plotting.save_figures(result, tmp_path)) == 5
+
+
+def test_single_sample_and_no_instants(tmp_path):
+    result = make_result(1, samples=1, duration=1.0)
+    result.summary["switch_time"] = None
+    assert len(plotting.save_figures(result, tmp_path)) == 5
+    ax = plotting.plot_trajectory(result, instants=0).axes[0]
+    assert not lines_of_colour(ax, plotting._ARM_COLOUR)
+
+
+def test_line_style_follows_the_paper_then_stays_distinct():
+    styles = [plotting.line_style(i) for i in range(20)]
+    assert styles[:5] == [{"color": c, "linestyle": ls} for c, ls in plotting.PAPER_STYLES]
+    assert len({(s["color"], s["linestyle"]) for s in styles}) == 20

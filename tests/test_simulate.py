@@ -1,0 +1,114 @@
+"""Runs through Drake's Simulator: outcomes, the dL/dt identity and the paper's scenarios."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from lbcs_drake import config, plant
+from lbcs_drake.simulate import OUTCOMES, simulate
+
+PAPER = config.DEFAULT_SCENARIO_FILE
+
+
+def _run(name="scenario1", text=""):
+    return simulate(config.load_scenario(PAPER, name, text), name)
+
+
+def _all_scenarios():
+    files = sorted(PAPER.parent.glob("*.yaml"))
+    return [(f, name) for f in files for name in config.load_scenarios(f)]
+
+
+@pytest.mark.parametrize("path,name", _all_scenarios(), ids=lambda v: getattr(v, "name", v))
+def test_every_scenario_runs_briefly(path, name):
+    result = simulate(config.load_scenario(path, name, "{simulation: {duration: 1.0}}"), name)
+    assert result.outcome == "time_limit", result.summary["message"]
+    assert result.time[0] == 0.0 and result.time[-1] == pytest.approx(1.0)
+    assert np.all(np.isfinite(result.state))
+    assert result.summary["min_clearance"] > 0
+
+
+@pytest.mark.parametrize("mode", ["exact", "latched"])
+@pytest.mark.parametrize("name", ["scenario2", "scenario3"])
+def test_lyapunov_identity_along_a_short_run(name, mode):
+    """dL/dt = −(δ1 v² + δ2 ϖ² + Σ δ ωi²) at every logged sample, and L never rises."""
+    result = _run(name, f"{{two_step: {mode}, simulation: {{duration: 10.0, log_period: 0.01}}}}")
+    s = result.summary
+    assert s["lyapunov_identity_error"] <= 1e-6
+    assert s["lyapunov_max_rise"] <= 1e-9 * s["lyapunov_initial"]
+    # independent of the summary: L against the integral of the dissipation
+    dissipated = np.concatenate(
+        [[0], np.cumsum(0.5 * (result.dissipation[1:] + result.dissipation[:-1]) * np.diff(result.time))]
+    )
+    fall = result.lyapunov - result.lyapunov[0]
+    np.testing.assert_allclose(fall, dissipated, atol=1e-3 * result.lyapunov[0])
+
+
+@pytest.mark.parametrize("name", ["scenario1", "scenario2"])
+def test_latched_converges_without_touching_an_obstacle(name):
+    result = _run(name)
+    s = result.summary
+    assert s["outcome"] == "converged", s["message"]
+    assert s["min_clearance"] > 0 and s["min_workspace_margin"] > 0 and s["min_joint_margin"] > 0
+    assert s["platform_error"] < 0.1 and s["end_effector_error"] < 0.1
+    assert s["time_to_converge"] == pytest.approx(s["final_time"])
+    assert max(s["lyapunov_identity_error_by_phase"].values()) <= 1e-6
+    assert s["lyapunov_max_rise"] <= 1e-9 * s["lyapunov_initial"]
+    assert s["switch_time"] is not None and np.isfinite(s["lyapunov_jump"])
+    # one switch, at the recorded time, and the clearance log agrees with the summary
+    assert np.all(np.diff(result.phase) >= 0)
+    assert result.time[result.phase == 2].min() >= s["switch_time"]
+    assert result.clearance.min() >= s["min_clearance"] - 1e-12
+    assert np.max(np.abs(result.state[:, 3])) < 5.0  # |v| < v_max
+
+
+def test_exact_mode_stalls_on_the_ring():
+    """ERRATA E11: with the exact gradient the platform stops just inside d = c."""
+    result = _run("scenario1", "{two_step: exact}")
+    s = result.summary
+    assert s["outcome"] == "stalled", s["message"]
+    d = np.linalg.norm(result.state[-1, :2] - np.array([10.0, -10.0]))
+    assert 0.9 < d <= 1.0
+    assert s["end_effector_error"] > 1.0
+    assert s["lyapunov_identity_error"] <= 1e-6
+
+
+def test_start_outside_the_domain_is_a_violation():
+    scenario = config.load_scenario(PAPER, "scenario1")
+    inside_rod = dataclasses.replace(scenario.start, position=[-4.5, 3.0], base_angle_deg=180.0)
+    result = simulate(dataclasses.replace(scenario, start=inside_rod), "inside_rod")
+    assert result.outcome == "constraint_violated"
+    assert "R (platform side 'front' / rod 1)" in result.summary["message"]
+    assert result.summary["final_time"] == 0.0
+
+
+def test_integrator_failure_is_an_outcome(monkeypatch):
+    original = plant.dynamics
+
+    def failing(x, u, robot):
+        if x[0] > -14.0:
+            raise RuntimeError("step size  too small")
+        return original(x, u, robot)
+
+    monkeypatch.setattr(plant, "dynamics", failing)
+    result = _run("scenario1", "{simulation: {duration: 30.0}}")
+    assert result.outcome == "integrator_failure"
+    assert "step size too small" in result.summary["message"]
+    assert result.time[-1] > 0
+
+
+def test_summary_fields():
+    s = _run("scenario1", "{simulation: {duration: 0.5}}").summary
+    required = {
+        "scenario", "two_step", "outcome", "message", "final_time", "time_to_converge",
+        "platform_error", "end_effector_error", "min_clearance", "min_clearance_by_obstacle",
+        "min_workspace_margin", "min_joint_margin", "max_speed_ratio", "lyapunov_initial",
+        "lyapunov_final", "lyapunov_max_rise", "lyapunov_identity_error", "switch_time",
+        "lyapunov_jump", "steps", "derivative_evaluations", "wall_time_s", "realtime_factor",
+    }
+    assert required <= set(s)
+    assert s["outcome"] in OUTCOMES and s["time_to_converge"] is None
+    assert s["steps"] > 0 and s["derivative_evaluations"] >= s["steps"]

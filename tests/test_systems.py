@@ -1,0 +1,118 @@
+"""MobileManipulatorPlant and LbcsController, each alone through its ports."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import numpy as np
+import pytest
+from conftest import random_scenario, random_state
+from pydrake.autodiffutils import ExtractGradient, InitializeAutoDiff
+from pydrake.systems.analysis import Simulator
+
+from lbcs_drake import config, potentials
+from lbcs_drake.controller import LbcsController
+from lbcs_drake.diagram import build_diagram
+from lbcs_drake.kinematics import RobotGeometry
+from lbcs_drake.plant import MobileManipulatorPlant
+from lbcs_drake.potentials import LbcsParameters
+
+
+def test_plant_derivatives_are_system_3():
+    robot = RobotGeometry(5.0, 4.3, 1.0, 1.0, (6.0, 6.0))
+    x = np.array([1.0, 2.0, 0.3, 1.5, -0.2, 0.1, 1.2, -0.4, 0.05, -0.1, 0.2])
+    u = np.array([0.5, -0.3, 0.1, 0.2, -0.4])
+    plant = MobileManipulatorPlant(robot, x)
+    context = plant.CreateDefaultContext()
+    plant.GetInputPort("control").FixValue(context, u)
+    xdot = plant.EvalTimeDerivatives(context).CopyToVector()
+    c, s = math.cos(0.3), math.sin(0.3)
+    expected = [1.5 * c + 2.5 * 0.2 * s, 1.5 * s - 2.5 * 0.2 * c, -0.2, 0.5, -0.3,
+                0.05, -0.1, 0.2, 0.1, 0.2, -0.4]
+    np.testing.assert_allclose(xdot, expected, atol=1e-14)
+    np.testing.assert_array_equal(plant.GetOutputPort("state").Eval(context), x)
+    assert not plant.HasDirectFeedthrough(
+        plant.GetInputPort("control").get_index(), plant.GetOutputPort("state").get_index()
+    )
+
+
+@pytest.mark.parametrize("mode", ["exact", "latched"])
+def test_controller_output_dissipates_against_autodiff_gradient(rng, mode):
+    """The control port's value makes ∇L·f = dissipation, with ∇L from AutoDiffXd."""
+    scenario = random_scenario(rng, 3, spheres=1, rods=2, two_step=mode)
+    params = LbcsParameters.from_scenario(scenario)
+    x = random_state(rng, params, scenario, inside_disc=False)
+    controller = LbcsController(params)
+    context = controller.CreateDefaultContext()
+    controller.GetInputPort("state").FixValue(context, x)
+    u = controller.GetOutputPort("control").Eval(context)
+    lyap = controller.GetOutputPort("lyapunov").Eval(context)
+    value = potentials.lyapunov(InitializeAutoDiff(x).ravel(), params, 1)
+    gradient = ExtractGradient(np.array([value])).ravel()
+    from lbcs_drake.kinematics import dynamics
+
+    rate = gradient @ dynamics(x, u, params.robot)
+    assert lyap[0] == pytest.approx(value.value(), rel=1e-12)
+    assert rate == pytest.approx(lyap[2], rel=1e-9)
+    assert lyap[1] == pytest.approx(lyap[2], rel=1e-9)
+    assert controller.GetOutputPort("phase").Eval(context)[0] == 1.0
+    assert controller.GetOutputPort("clearance").size() == 3
+
+
+def test_controller_evaluates_once_per_context(monkeypatch):
+    calls = []
+    original = potentials.evaluate
+    monkeypatch.setattr(potentials, "evaluate", lambda *a: calls.append(1) or original(*a))
+    scenario = config.load_scenario()
+    params = LbcsParameters.from_scenario(scenario)
+    controller = LbcsController(params)
+    context = controller.CreateDefaultContext()
+    controller.GetInputPort("state").FixValue(context, params.initial_state(scenario))
+    for name in ("control", "lyapunov", "clearance", "control"):
+        controller.GetOutputPort(name).Eval(context)
+    assert len(calls) == 1
+
+
+def test_latched_switch_happens_once_at_the_disc():
+    """The witness function localises d = c; the phase is then 2 for good."""
+    scenario = config.load_scenario(text="{simulation: {duration: 40}}")
+    diagram, handles = build_diagram(scenario)
+    simulator = Simulator(diagram)
+    simulator.get_mutable_context().SetAccuracy(1e-8)
+    simulator.AdvanceTo(40.0)
+    controller_context = handles.controller.GetMyContextFromRoot(simulator.get_context())
+    switch_time, before, after = handles.controller.switch_record(controller_context)
+    assert handles.controller.phase(controller_context) == 2
+    assert 0 < switch_time < 40
+    log = handles.loggers["phase"].FindLog(simulator.get_context())
+    phase, times = log.data()[0], log.sample_times()
+    assert np.all(np.diff(phase) >= 0) and set(phase) == {1.0, 2.0}
+    assert times[phase == 2].min() >= switch_time
+    # the platform is on the circle d = c at the switch (re-run to that instant)
+    diagram, handles = build_diagram(scenario)
+    simulator = Simulator(diagram)
+    simulator.get_mutable_context().SetAccuracy(1e-8)
+    simulator.AdvanceTo(switch_time - 1e-9)
+    x = handles.plant.GetOutputPort("state").Eval(
+        handles.plant.GetMyContextFromRoot(simulator.get_context())
+    )
+    assert np.linalg.norm(x[:2] - handles.params.pseudo_target) == pytest.approx(1.0, abs=1e-3)
+    # the jump is L with phase 2's weights minus L with phase 1's, at that state
+    assert after - before == pytest.approx(
+        potentials.lyapunov(x, handles.params, 2) - potentials.lyapunov(x, handles.params, 1),
+        rel=1e-3,
+    )
+
+
+def test_latched_starts_in_phase_2_inside_the_disc():
+    scenario = config.load_scenario()
+    scenario = dataclasses.replace(
+        scenario, start=dataclasses.replace(scenario.start, position=[10.5, -10.0])
+    )
+    diagram, handles = build_diagram(scenario)
+    simulator = Simulator(diagram)
+    simulator.Initialize()
+    context = handles.controller.GetMyContextFromRoot(simulator.get_context())
+    assert handles.controller.phase(context) == 2
+    assert handles.controller.switch_record(context)[0] == 0.0
