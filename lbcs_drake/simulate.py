@@ -328,6 +328,8 @@ def _summarise(result: SimulationResult, handles, simulator, monitor, wall) -> d
     switch_time, before, after = handles.controller.switch_record(
         handles.controller.GetMyContextFromRoot(root)
     )
+    if params.two_step != "latched" and np.any(result.phase == 2):
+        switch_time = result.time[np.argmax(result.phase == 2)]  # first logged entry into the disc
     phases = sorted({int(p) for p in result.phase})
     integrator = simulator.get_integrator()
     converged = monitor.outcome == "converged"
