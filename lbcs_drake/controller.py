@@ -12,7 +12,7 @@ from pydrake.systems.framework import (
     WitnessFunctionDirection,
 )
 
-from lbcs_drake import potentials
+from lbcs_drake import kernel, potentials
 from lbcs_drake.kinematics import StateIndex
 from lbcs_drake.potentials import LbcsParameters
 
@@ -52,9 +52,18 @@ class LbcsController(LeafSystem):
         - phase
     """
 
-    def __init__(self, params: LbcsParameters):
+    def __init__(self, params: LbcsParameters, compiled: bool | None = None):
+        """
+        Args:
+            params: the scheme's parameters.
+            compiled: evaluate with the compiled kernel (:mod:`kernel`, numba) rather than the
+                NumPy reference :func:`potentials.evaluate`; default: when numba is available.
+        """
         super().__init__()
         self._params = params
+        self._fast = kernel.FastParameters(params) if (
+            kernel.AVAILABLE if compiled is None else compiled
+        ) else None
         index = StateIndex(params.n)
         self._state_port = self.DeclareVectorInputPort("state", index.size)
         prerequisites = {self.input_port_ticket(self._state_port.get_index())}
@@ -111,26 +120,43 @@ class LbcsController(LeafSystem):
         value = context.get_discrete_state(self._discrete_index).CopyToVector()
         return (value[SWITCH_TIME], value[LYAPUNOV_BEFORE], value[LYAPUNOV_AFTER])
 
-    def evaluation(self, context) -> potentials.Evaluation:
-        """The cached :class:`potentials.Evaluation` for this context."""
+    def cached_evaluation(self, context):
+        """The cache entry's value: L, dL/dt, the control, the clearances and the domain check.
+
+        A :class:`kernel.FastEvaluation` with the compiled kernel, else a full
+        :class:`potentials.Evaluation`; both have the attributes the outputs read.
+        """
         return self._evaluation.Eval(context)
+
+    def evaluation(self, context) -> potentials.Evaluation:
+        """The full :class:`potentials.Evaluation` (gradient, closest points, every avoidance
+        function) for this context, from the NumPy reference."""
+        if self._fast is None:
+            return self._evaluation.Eval(context)
+        return potentials.evaluate(self._state_port.Eval(context), self._params, self._phase_index(context))
+
+    def _phase_index(self, context) -> int:
+        return self.phase(context) if self._latched else 1
 
     def _calc_evaluation(self, context, abstract_value):
         x = self._state_port.Eval(context)
-        phase = self.phase(context) if self._latched else 1
-        abstract_value.set_value(potentials.evaluate(x, self._params, phase))
+        phase = self._phase_index(context)
+        if self._fast is not None:
+            abstract_value.set_value(kernel.FastEvaluation(x, self._fast, phase))
+        else:
+            abstract_value.set_value(potentials.evaluate(x, self._params, phase))
 
     # ---- outputs ----
 
     def _calc_control(self, context, output):
-        output.SetFromVector(self.evaluation(context).control)
+        output.SetFromVector(self.cached_evaluation(context).control)
 
     def _calc_lyapunov(self, context, output):
-        ev = self.evaluation(context)
+        ev = self.cached_evaluation(context)
         output.SetFromVector([ev.lyapunov, ev.lyapunov_rate, ev.dissipation])
 
     def _calc_clearance(self, context, output):
-        output.SetFromVector(self.evaluation(context).clearance)
+        output.SetFromVector(self.cached_evaluation(context).clearance)
 
     def _calc_phase(self, context, output):
         output.SetAtIndex(0, float(self.phase(context)))
@@ -143,7 +169,7 @@ class LbcsController(LeafSystem):
         return []
 
     def _switch_guard(self, context):
-        ev = self.evaluation(context)
+        ev = self.cached_evaluation(context)
         return ev.pseudo_target_distance - self._params.switch_distance
 
     def _latch(self, context, state):

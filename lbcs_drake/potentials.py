@@ -183,6 +183,21 @@ class Evaluation:
     rods: geometry.ClosestPoints
     clearance: np.ndarray  # (q+m,) min over bodies of distance − radius, spheres then rods
 
+    @property
+    def in_domain(self) -> bool:
+        """Every avoidance function positive and finite (all four corners, ERRATA E5)."""
+        return is_in_domain(self)
+
+    @property
+    def min_joint_margin(self) -> float:
+        """The smallest joint-angle avoidance function S [rad]."""
+        return float(self.avoidance.S.min())
+
+    @property
+    def min_workspace_margin(self) -> float:
+        """The smallest of B (link ends) and H (all four platform corners) [ft]."""
+        return float(min(self.avoidance.B.min(), self.avoidance.H.min()))
+
 
 def body_names(n: int) -> list[str]:
     """Names of the n+4 bodies of the minimum-distance technique."""

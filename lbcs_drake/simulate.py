@@ -131,10 +131,11 @@ class _RunMonitor:
         if not np.all(np.isfinite(x)):
             return self._finish("constraint_violated", f"non-finite state at t = {t:.3f} s")
         controller_context = self._controller.GetMyContextFromRoot(root_context)
-        ev = self._controller.evaluation(controller_context)
+        ev = self._controller.cached_evaluation(controller_context)
         self._track_extrema(x, ev)
-        if not potentials.is_in_domain(ev) or not np.isfinite(ev.lyapunov):
-            name, value = potentials.worst_constraint(ev, self._params)
+        if not ev.in_domain or not np.isfinite(ev.lyapunov):
+            full = self._controller.evaluation(controller_context)
+            name, value = potentials.worst_constraint(full, self._params)
             return self._finish(
                 "constraint_violated",
                 f"left the domain D at t = {t:.3f} s: {name} = {value:.3g} ≤ 0",
@@ -153,10 +154,9 @@ class _RunMonitor:
         return EventStatus.DidNothing()
 
     def _track_extrema(self, x, ev):
-        a = ev.avoidance
         self.min_clearance = np.minimum(self.min_clearance, ev.clearance)
-        self.min_workspace_margin = min(self.min_workspace_margin, a.H.min(), a.B.min())
-        self.min_joint_margin = min(self.min_joint_margin, a.S.min())
+        self.min_workspace_margin = min(self.min_workspace_margin, ev.min_workspace_margin)
+        self.min_joint_margin = min(self.min_joint_margin, ev.min_joint_margin)
         p = self._params
         ratios = np.abs(np.concatenate([[x[3] / p.v_max, x[4] / p.varpi_max],
                                         x[self._index.omega] / p.u_max]))

@@ -18,9 +18,13 @@ def random_scenario(rng, n: int, spheres: int = 1, rods: int = 1, two_step: str 
     terms are then large and their gradients matter) but not touching it.
     """
     lengths = list(rng.uniform(1.5, 4.0, size=n))
-    angles = [float(rng.uniform(30, 150))]
-    for _ in range(n - 1):
-        angles.append(float(angles[-1] + rng.choice([-1, 1]) * rng.uniform(20, 160)))
+    while True:  # every link end above the floor
+        angles = [float(rng.uniform(30, 150))]
+        for _ in range(n - 1):
+            angles.append(float(angles[-1] + rng.choice([-1, 1]) * rng.uniform(20, 160)))
+        heights = 1.0 + np.cumsum(np.array(lengths) * np.sin(np.radians(angles)))
+        if heights.min() > 0.3:
+            break
     base = config.Scenario()
     start = config.Start(
         position=[float(v) for v in rng.uniform(-5, 5, size=2)],
@@ -65,8 +69,10 @@ def random_scenario(rng, n: int, spheres: int = 1, rods: int = 1, two_step: str 
 
 def random_state(rng, params, scenario, inside_disc: bool | None = None):
     """A random generic state inside D, with moderate speeds."""
-    for _ in range(1000):
+    for attempt in range(1000):
         x = params.initial_state(scenario)
+        if attempt >= 10:  # the start pose touches an obstacle: turn the arm elsewhere
+            x[5] = rng.uniform(-math.pi, math.pi)
         n = params.n
         x[3] = rng.uniform(-0.8, 0.8) * params.v_max
         x[4] = rng.uniform(-0.8, 0.8) * params.varpi_max

@@ -11,7 +11,7 @@ from conftest import random_scenario, random_state
 from pydrake.autodiffutils import ExtractGradient, InitializeAutoDiff
 from pydrake.systems.analysis import Simulator
 
-from lbcs_drake import config, potentials
+from lbcs_drake import config, kernel, potentials
 from lbcs_drake.controller import LbcsController
 from lbcs_drake.diagram import build_diagram
 from lbcs_drake.kinematics import RobotGeometry
@@ -37,13 +37,14 @@ def test_plant_derivatives_are_system_3():
     )
 
 
+@pytest.mark.parametrize("compiled", [False, True])
 @pytest.mark.parametrize("mode", ["exact", "latched"])
-def test_controller_output_dissipates_against_autodiff_gradient(rng, mode):
+def test_controller_output_dissipates_against_autodiff_gradient(rng, mode, compiled):
     """The control port's value makes ∇L·f = dissipation, with ∇L from AutoDiffXd."""
     scenario = random_scenario(rng, 3, spheres=1, rods=2, two_step=mode)
     params = LbcsParameters.from_scenario(scenario)
     x = random_state(rng, params, scenario, inside_disc=False)
-    controller = LbcsController(params)
+    controller = LbcsController(params, compiled=compiled)
     context = controller.CreateDefaultContext()
     controller.GetInputPort("state").FixValue(context, x)
     u = controller.GetOutputPort("control").Eval(context)
@@ -60,13 +61,15 @@ def test_controller_output_dissipates_against_autodiff_gradient(rng, mode):
     assert controller.GetOutputPort("clearance").size() == 3
 
 
-def test_controller_evaluates_once_per_context(monkeypatch):
-    calls = []
-    original = potentials.evaluate
-    monkeypatch.setattr(potentials, "evaluate", lambda *a: calls.append(1) or original(*a))
+@pytest.mark.parametrize("compiled", [False, True])
+def test_controller_evaluates_once_per_context(monkeypatch, compiled):
     scenario = config.load_scenario()
     params = LbcsParameters.from_scenario(scenario)
-    controller = LbcsController(params)
+    controller = LbcsController(params, compiled=compiled)
+    calls = []
+    module, name = (kernel, "evaluate_fast") if compiled else (potentials, "evaluate")
+    original = getattr(module, name)
+    monkeypatch.setattr(module, name, lambda *a: calls.append(1) or original(*a))
     context = controller.CreateDefaultContext()
     controller.GetInputPort("state").FixValue(context, params.initial_state(scenario))
     for name in ("control", "lyapunov", "clearance", "control"):

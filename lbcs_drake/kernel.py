@@ -1,0 +1,528 @@
+"""A compiled (numba) evaluation of L (12), its gradient and law (13): the controller's fast path.
+
+:func:`potentials.evaluate` is the reference — vectorised NumPy, readable, differentiable
+with AutoDiffXd. This module computes the same numbers with scalar loops compiled by numba, for
+the simulation loop, where NumPy's per-call overhead dominates (hundreds of small array
+operations per evaluation). The tests hold the two to each other at random states.
+
+Without numba installed, :data:`AVAILABLE` is False and the controller uses the reference.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+try:
+    from numba import njit
+
+    AVAILABLE = True
+except ImportError:  # pragma: no cover - exercised only without numba
+    AVAILABLE = False
+
+    def njit(*args, **kwargs):
+        def wrap(f):
+            return f
+
+        return wrap if not args or not callable(args[0]) else args[0]
+
+
+MODES = {"exact": 0, "gain_scheduled": 1, "latched": 2}
+
+#: Entries of the ``info`` vector returned by :func:`evaluate_fast`.
+INFO = (
+    "pseudo_target_distance",
+    "end_effector_error",
+    "auxiliary",
+    "h",
+    "min_U",
+    "min_S",
+    "min_W",
+    "min_R",
+    "min_B",
+    "min_H",
+    "in_domain",
+)
+
+_EPS = 1e-30
+
+
+@njit(cache=True, inline="always")
+def _clip(v, lo, hi):
+    return lo if v < lo else (hi if v > hi else v)
+
+
+@njit(cache=True)
+def _segment_segment(a0, d1, b0, d2):
+    """(s, t) of the closest points of a0 + s d1 and b0 + t d2 (Ericson §5.1.9, robust denom)."""
+    r0, r1, r2 = a0[0] - b0[0], a0[1] - b0[1], a0[2] - b0[2]
+    a = d1[0] * d1[0] + d1[1] * d1[1] + d1[2] * d1[2]
+    e = d2[0] * d2[0] + d2[1] * d2[1] + d2[2] * d2[2]
+    b = d1[0] * d2[0] + d1[1] * d2[1] + d1[2] * d2[2]
+    c = d1[0] * r0 + d1[1] * r1 + d1[2] * r2
+    f = d2[0] * r0 + d2[1] * r1 + d2[2] * r2
+    if a <= _EPS:
+        if e <= _EPS:
+            return 0.0, 0.0
+        return 0.0, _clip(f / e, 0.0, 1.0)
+    if e <= _EPS:
+        return _clip(-c / a, 0.0, 1.0), 0.0
+    n0 = d1[1] * d2[2] - d1[2] * d2[1]
+    n1 = d1[2] * d2[0] - d1[0] * d2[2]
+    n2 = d1[0] * d2[1] - d1[1] * d2[0]
+    denom = n0 * n0 + n1 * n1 + n2 * n2
+    s = 0.0
+    if denom > 0.0:
+        m0 = d2[1] * r2 - d2[2] * r1
+        m1 = d2[2] * r0 - d2[0] * r2
+        m2 = d2[0] * r1 - d2[1] * r0
+        s = _clip((n0 * m0 + n1 * m1 + n2 * m2) / denom, 0.0, 1.0)
+    t = (b * s + f) / e
+    if t < 0.0:
+        t = 0.0
+        s = _clip(-c / a, 0.0, 1.0)
+    elif t > 1.0:
+        t = 1.0
+        s = _clip((b - c) / a, 0.0, 1.0)
+    return s, t
+
+
+@njit(cache=True)
+def _point_rectangle(p, c, u, e, out):
+    uu = u[0] * u[0] + u[1] * u[1] + u[2] * u[2]
+    ee = e[0] * e[0] + e[1] * e[1] + e[2] * e[2]
+    w0, w1, w2 = p[0] - c[0], p[1] - c[1], p[2] - c[2]
+    s = _clip((w0 * u[0] + w1 * u[1] + w2 * u[2]) / uu, -1.0, 1.0) if uu > _EPS else 0.0
+    t = _clip((w0 * e[0] + w1 * e[1] + w2 * e[2]) / ee, -1.0, 1.0) if ee > _EPS else 0.0
+    for k in range(3):
+        out[k] = c[k] + s * u[k] + t * e[k]
+
+
+@njit(cache=True)
+def _segment_rectangle(a0, a1, c, u, e, p_seg, p_rect):
+    """Closest points of the segment [a0, a1] and the rectangle (c, u, e); returns distance²."""
+    d = a1 - a0
+    best = np.inf
+    edge0 = np.empty(3)
+    edge_d = np.empty(3)
+    # (i) the four edges: bottom, top, s = −1, s = +1
+    for k in range(4):
+        es = -1.0 if k < 3 else 1.0
+        ee_ = -1.0 if k != 1 else 1.0
+        ds = 2.0 if k < 2 else 0.0
+        de = 0.0 if k < 2 else 2.0
+        for j in range(3):
+            edge0[j] = c[j] + es * u[j] + ee_ * e[j]
+            edge_d[j] = ds * u[j] + de * e[j]
+        s, t = _segment_segment(a0, d, edge0, edge_d)
+        dist2 = 0.0
+        for j in range(3):
+            diff = a0[j] + s * d[j] - edge0[j] - t * edge_d[j]
+            dist2 += diff * diff
+        if dist2 < best:
+            best = dist2
+            for j in range(3):
+                p_seg[j] = a0[j] + s * d[j]
+                p_rect[j] = edge0[j] + t * edge_d[j]
+    # (ii) the end points against the rectangle
+    q = np.empty(3)
+    for end in (a0, a1):
+        _point_rectangle(end, c, u, e, q)
+        dist2 = (end[0] - q[0]) ** 2 + (end[1] - q[1]) ** 2 + (end[2] - q[2]) ** 2
+        if dist2 < best:
+            best = dist2
+            for j in range(3):
+                p_seg[j] = end[j]
+                p_rect[j] = q[j]
+    # (iii) the segment crossing the rectangle
+    nx = u[1] * e[2] - u[2] * e[1]
+    ny = u[2] * e[0] - u[0] * e[2]
+    nz = u[0] * e[1] - u[1] * e[0]
+    h0 = (a0[0] - c[0]) * nx + (a0[1] - c[1]) * ny + (a0[2] - c[2]) * nz
+    h1 = (a1[0] - c[0]) * nx + (a1[1] - c[1]) * ny + (a1[2] - c[2]) * nz
+    if h0 * h1 <= 0.0 and h0 != h1:
+        lam = h0 / (h0 - h1)
+        uu = u[0] * u[0] + u[1] * u[1] + u[2] * u[2]
+        ee = e[0] * e[0] + e[1] * e[1] + e[2] * e[2]
+        for j in range(3):
+            q[j] = a0[j] + lam * d[j]
+        w0, w1, w2 = q[0] - c[0], q[1] - c[1], q[2] - c[2]
+        if abs(w0 * u[0] + w1 * u[1] + w2 * u[2]) <= uu and abs(
+            w0 * e[0] + w1 * e[1] + w2 * e[2]
+        ) <= ee:
+            best = 0.0
+            for j in range(3):
+                p_seg[j] = q[j]
+                p_rect[j] = q[j]
+    return best
+
+
+@njit(cache=True)
+def _kernel(x, phase, mode, geom, lengths, limits, theta0, e0, ea, eta, bound_all,
+            sph_c, sph_r, rod_a, rod_b, rod_r, gains):
+    n = lengths.shape[0]
+    q = sph_r.shape[0]
+    m = rod_r.shape[0]
+    ell0, half_len, half_wid, a_h = geom[0], geom[1], geom[2], geom[3]
+    v_max, varpi_max, u_max = limits[0], limits[1], limits[2]
+    delta, kappa, alpha, beta = gains[0], gains[1], gains[2], gains[3]
+    zeta, xi, vsig, mu, h_ee = gains[4], gains[5], gains[6], gains[7], gains[8]
+    cs = geom[4]  # the switch distance c
+    x0, y0, th, v, w = x[0], x[1], x[2], x[3], x[4]
+    theta = x[5 : 6 + n]
+    omega = x[6 + n : 7 + 2 * n]
+    yaw = th + theta[0]
+    cy, sy = math.cos(yaw), math.sin(yaw)
+    ch, sh = math.cos(th), math.sin(th)
+
+    # kinematics
+    joints = np.empty((n + 1, 3))
+    udir = np.empty((n, 3))
+    uprime = np.empty((n, 3))
+    joints[0, 0], joints[0, 1], joints[0, 2] = x0, y0, a_h
+    for i in range(n):
+        ct, st = math.cos(theta[1 + i]), math.sin(theta[1 + i])
+        udir[i, 0], udir[i, 1], udir[i, 2] = ct * cy, ct * sy, st
+        uprime[i, 0], uprime[i, 1], uprime[i, 2] = -st * cy, -st * sy, ct
+        for k in range(3):
+            joints[i + 1, k] = joints[i, k] + lengths[i] * udir[i, k]
+    # platform faces: front, rear, right, left (kinematics.platform_sides)
+    hx, hy = ch, sh
+    rx, ry = sh, -ch
+    centers = np.empty((4, 3))
+    half_u = np.empty((4, 3))
+    half_e = np.zeros((4, 3))
+    sgn = (1.0, -1.0)
+    for k in range(2):
+        centers[k, 0] = x0 + sgn[k] * half_len * hx
+        centers[k, 1] = y0 + sgn[k] * half_len * hy
+        half_u[k, 0], half_u[k, 1] = half_wid * rx, half_wid * ry
+        centers[2 + k, 0] = x0 + sgn[k] * half_wid * rx
+        centers[2 + k, 1] = y0 + sgn[k] * half_wid * ry
+        half_u[2 + k, 0], half_u[2 + k, 1] = half_len * hx, half_len * hy
+    for k in range(4):
+        centers[k, 2] = 0.5 * a_h
+        half_u[k, 2] = 0.0
+        half_e[k, 2] = 0.5 * a_h
+    # corners: front-right, rear-right, front-left, rear-left
+    corners = np.empty((4, 2))
+    for k in range(4):
+        s_h = 1.0 if k % 2 == 0 else -1.0
+        s_r = 1.0 if k < 2 else -1.0
+        corners[k, 0] = x0 + s_h * half_len * hx + s_r * half_wid * rx
+        corners[k, 1] = y0 + s_h * half_len * hy + s_r * half_wid * ry
+
+    # attraction and the two-step weights
+    dx, dy = x0 - e0[0], y0 - e0[1]
+    d2 = dx * dx + dy * dy
+    ex = joints[n, 0] - ea[0]
+    ey = joints[n, 1] - ea[1]
+    ez = joints[n, 2] - ea[2]
+    E2 = ex * ex + ey * ey + ez * ez
+    c2 = cs * cs
+    h, k3, dh_dd2, dk3_dd2 = 0.0, 1.0, 0.0, 0.0
+    if mode == 2:
+        if phase >= 2:
+            h, k3 = h_ee, 0.0
+    elif d2 <= c2:
+        h = (c2 - d2) ** 2
+        k3 = 1.0 - h / (c2 * c2)
+        dh_dd2 = -2.0 * (c2 - d2)
+        dk3_dd2 = -dh_dd2 / (c2 * c2)
+    sum_dth2 = 0.0
+    for i in range(n + 1):
+        sum_dth2 += (theta[i] - theta0[i]) ** 2
+    G = 0.5 * d2 + 0.5 * h * E2
+    in_domain = True
+
+    # U (6)
+    U = np.empty(n + 3)
+    U[0] = 0.5 * (v_max * v_max - v * v)
+    U[1] = 0.5 * (varpi_max * varpi_max - w * w)
+    for i in range(n + 1):
+        U[2 + i] = 0.5 * (u_max * u_max - omega[i] * omega[i])
+    # S (7)
+    S = np.empty(2 * n)
+    S[0], S[1] = theta[1], math.pi - theta[1]
+    for i in range(2, n + 1):
+        rel = abs(theta[i] - theta[i - 1])
+        S[i] = rel
+        S[i + n - 1] = math.pi - rel
+
+    # closest points (8), (9)
+    nb = n + 4
+    body_p = np.empty((nb, q + m, 3))
+    obst_p = np.empty((nb, q + m, 3))
+    dist = np.empty((nb, q + m))
+    tmp = np.empty(3)
+    tmp2 = np.empty(3)
+    for j in range(q):
+        o = sph_c[j]
+        for k in range(4):
+            _point_rectangle(o, centers[k], half_u[k], half_e[k], tmp)
+            body_p[k, j] = tmp
+        for i in range(n):
+            a0 = joints[i]
+            dd = lengths[i] * lengths[i]
+            t = ((o[0] - a0[0]) * (joints[i + 1, 0] - a0[0]) + (o[1] - a0[1]) * (
+                joints[i + 1, 1] - a0[1]) + (o[2] - a0[2]) * (joints[i + 1, 2] - a0[2])) / dd
+            t = _clip(t, 0.0, 1.0)
+            for kk in range(3):
+                body_p[4 + i, j, kk] = a0[kk] + t * (joints[i + 1, kk] - a0[kk])
+        for b in range(nb):
+            obst_p[b, j] = o
+    for jr in range(m):
+        j = q + jr
+        ra, rb = rod_a[jr], rod_b[jr]
+        for k in range(4):
+            _segment_rectangle(ra, rb, centers[k], half_u[k], half_e[k], tmp2, tmp)
+            body_p[k, j] = tmp
+            obst_p[k, j] = tmp2
+        rd = rb - ra
+        for i in range(n):
+            d_link = joints[i + 1] - joints[i]
+            s, t = _segment_segment(joints[i], d_link, ra, rd)
+            for kk in range(3):
+                body_p[4 + i, j, kk] = joints[i, kk] + s * d_link[kk]
+                obst_p[4 + i, j, kk] = ra[kk] + t * rd[kk]
+    for b in range(nb):
+        for j in range(q + m):
+            d0 = body_p[b, j, 0] - obst_p[b, j, 0]
+            d1 = body_p[b, j, 1] - obst_p[b, j, 1]
+            d2_ = body_p[b, j, 2] - obst_p[b, j, 2]
+            dist[b, j] = math.sqrt(d0 * d0 + d1 * d1 + d2_ * d2_)
+    radii = np.empty(q + m)
+    radii[:q] = sph_r
+    radii[q:] = rod_r
+    WR = np.empty((nb, q + m))
+    for b in range(nb):
+        for j in range(q + m):
+            WR[b, j] = 0.5 * (dist[b, j] ** 2 - radii[j] ** 2)
+
+    # B (10), H (11)
+    B = np.empty((n, 6))
+    for i in range(n):
+        p = joints[i + 1]
+        B[i, 0], B[i, 1] = p[0] + eta[0], eta[0] - p[0]
+        B[i, 2], B[i, 3] = p[1] + eta[1], eta[1] - p[1]
+        B[i, 4], B[i, 5] = p[2], eta[2] - p[2]
+    H = np.empty((4, 4))
+    for k in range(4):
+        H[k, 0], H[k, 1] = corners[k, 0] + eta[0], eta[0] - corners[k, 0]
+        H[k, 2], H[k, 3] = corners[k, 1] + eta[1], eta[1] - corners[k, 1]
+    n_corners = 4 if bound_all else 2
+
+    # A, L and the domain
+    A = 0.0
+    mins = np.full(6, np.inf)
+    for i in range(n + 3):
+        A += alpha / U[i]
+        mins[0] = min(mins[0], U[i])
+    for i in range(2 * n):
+        A += beta / S[i]
+        mins[1] = min(mins[1], S[i])
+    for b in range(nb):
+        for j in range(q + m):
+            gain = zeta if j < q else xi
+            A += gain / WR[b, j]
+            if j < q:
+                mins[2] = min(mins[2], WR[b, j])
+            else:
+                mins[3] = min(mins[3], WR[b, j])
+    for i in range(n):
+        for r in range(6):
+            A += vsig / B[i, r]
+            mins[4] = min(mins[4], B[i, r])
+    for k in range(4):
+        for r in range(4):
+            if k < n_corners:
+                A += mu / H[k, r]
+            mins[5] = min(mins[5], H[k, r])
+    for k in range(6):
+        if not mins[k] > 0.0:
+            in_domain = False
+    sum_w2 = 0.0
+    for i in range(n + 1):
+        sum_w2 += omega[i] * omega[i]
+    L = (0.5 * d2 + 0.5 * (v * v + w * w) + 0.5 * h * E2 + 0.5 * sum_w2
+         + 0.5 * kappa * k3 * sum_dth2 + G * A)
+
+    # gradient wrt (x0, y0, ϑ, θ0..θn): point forces through the Jacobians
+    qg = np.zeros(n + 4)
+    link_f = np.zeros((n, 3))
+    own = np.zeros((n, 3))
+    torque_plat = 0.0
+    torque_arm = 0.0
+    fx, fy = 0.0, 0.0
+    for b in range(nb):
+        for j in range(q + m):
+            gain = zeta if j < q else xi
+            wgt = -gain * G / (WR[b, j] * WR[b, j])
+            g0 = wgt * (body_p[b, j, 0] - obst_p[b, j, 0])
+            g1 = wgt * (body_p[b, j, 1] - obst_p[b, j, 1])
+            g2 = wgt * (body_p[b, j, 2] - obst_p[b, j, 2])
+            fx += g0
+            fy += g1
+            tq = (body_p[b, j, 1] - y0) * g0 - (body_p[b, j, 0] - x0) * g1
+            if b < 4:
+                torque_plat += tq
+            else:
+                i = b - 4
+                torque_arm += tq
+                lam = 0.0
+                for kk in range(3):
+                    lam += (body_p[b, j, kk] - joints[i, kk]) * udir[i, kk]
+                lam /= lengths[i]
+                link_f[i, 0] += g0
+                link_f[i, 1] += g1
+                link_f[i, 2] += g2
+                own[i, 0] += lam * g0
+                own[i, 1] += lam * g1
+                own[i, 2] += lam * g2
+    # link ends: B, and (1 + A) h e_E at the end-effector
+    for i in range(n):
+        g0 = -vsig * G * (1.0 / B[i, 0] ** 2 - 1.0 / B[i, 1] ** 2)
+        g1 = -vsig * G * (1.0 / B[i, 2] ** 2 - 1.0 / B[i, 3] ** 2)
+        g2 = -vsig * G * (1.0 / B[i, 4] ** 2 - 1.0 / B[i, 5] ** 2)
+        if i == n - 1:
+            g0 += (1.0 + A) * h * ex
+            g1 += (1.0 + A) * h * ey
+            g2 += (1.0 + A) * h * ez
+        fx += g0
+        fy += g1
+        torque_arm += (joints[i + 1, 1] - y0) * g0 - (joints[i + 1, 0] - x0) * g1
+        link_f[i, 0] += g0
+        link_f[i, 1] += g1
+        link_f[i, 2] += g2
+        own[i, 0] += g0
+        own[i, 1] += g1
+        own[i, 2] += g2
+    # corners
+    for k in range(n_corners):
+        g0 = -mu * G * (1.0 / H[k, 0] ** 2 - 1.0 / H[k, 1] ** 2)
+        g1 = -mu * G * (1.0 / H[k, 2] ** 2 - 1.0 / H[k, 3] ** 2)
+        fx += g0
+        fy += g1
+        torque_plat += (corners[k, 1] - y0) * g0 - (corners[k, 0] - x0) * g1
+    qg[0] = fx + (1.0 + A) * dx
+    qg[1] = fy + (1.0 + A) * dy
+    qg[2] = -torque_plat - torque_arm
+    qg[3] = -torque_arm
+    beyond0, beyond1, beyond2 = 0.0, 0.0, 0.0
+    for i in range(n - 1, -1, -1):
+        lever0 = beyond0 + own[i, 0]
+        lever1 = beyond1 + own[i, 1]
+        lever2 = beyond2 + own[i, 2]
+        qg[4 + i] = lengths[i] * (uprime[i, 0] * lever0 + uprime[i, 1] * lever1
+                                  + uprime[i, 2] * lever2)
+        beyond0 += link_f[i, 0]
+        beyond1 += link_f[i, 1]
+        beyond2 += link_f[i, 2]
+    for i in range(n + 1):
+        qg[3 + i] += kappa * k3 * (theta[i] - theta0[i])
+    qg[4] += beta * G * (1.0 / S[1] ** 2 - 1.0 / S[0] ** 2)
+    for i in range(2, n + 1):
+        sg = 1.0 if theta[i] - theta[i - 1] > 0 else (-1.0 if theta[i] - theta[i - 1] < 0 else 0.0)
+        kr = beta * G * sg * (1.0 / S[i + n - 1] ** 2 - 1.0 / S[i] ** 2)
+        qg[3 + i] += kr
+        qg[2 + i] -= kr
+    gh0, gh1 = 0.0, 0.0
+    if dh_dd2 != 0.0:
+        dL_dd2 = 0.5 * E2 * (1.0 + A) * dh_dd2 + 0.5 * kappa * sum_dth2 * dk3_dd2
+        gh0, gh1 = dL_dd2 * 2.0 * dx, dL_dd2 * 2.0 * dy
+    # the true gradient (position part) and the law's
+    gx, gy = qg[0] + gh0, qg[1] + gh1
+    lx, ly = gx, gy
+    if mode == 1:
+        lx, ly = qg[0], qg[1]
+
+    # law (13)
+    den = np.empty(n + 3)
+    for i in range(n + 3):
+        den[i] = 1.0 + G * alpha / (U[i] * U[i])
+    half = 0.5 * ell0
+    control = np.empty(n + 3)
+    control[0] = -(delta * v + lx * ch + ly * sh) / den[0]
+    control[1] = -(delta * w - lx * half * sh + ly * half * ch + qg[2]) / den[1]
+    for i in range(n + 1):
+        control[2 + i] = -(delta * omega[i] + qg[3 + i]) / den[2 + i]
+
+    # dL/dt = ∇L · f(x, u)
+    rate = gx * (v * ch - half * w * sh) + gy * (v * sh + half * w * ch) + qg[2] * w
+    rate += v * den[0] * control[0] + w * den[1] * control[1]
+    for i in range(n + 1):
+        rate += qg[3 + i] * omega[i] + omega[i] * den[2 + i] * control[2 + i]
+    dissipation = -delta * (v * v + w * w + sum_w2)
+
+    clearance = np.empty(q + m)
+    for j in range(q + m):
+        best = np.inf
+        for b in range(nb):
+            best = min(best, dist[b, j] - radii[j])
+        clearance[j] = best
+
+    lyap = np.empty(3)
+    lyap[0], lyap[1], lyap[2] = L, rate, dissipation
+    info = np.empty(11)
+    info[0] = math.sqrt(d2)
+    info[1] = math.sqrt(E2)
+    info[2] = G
+    info[3] = h
+    for k in range(6):
+        info[4 + k] = mins[k]
+    info[10] = 1.0 if in_domain else 0.0
+    return control, lyap, clearance, info
+
+
+class FastParameters:
+    """The arrays the kernel takes, built once from :class:`potentials.LbcsParameters`."""
+
+    def __init__(self, P):
+        r = P.robot
+        self.args = (
+            MODES[P.two_step],
+            np.array([r.axle_distance, r.half_length, r.half_width, r.base_height,
+                      P.switch_distance]),
+            np.asarray(r.link_lengths, dtype=float),
+            np.array([P.v_max, P.varpi_max, P.u_max]),
+            np.asarray(P.theta_initial, dtype=float),
+            np.asarray(P.pseudo_target, dtype=float),
+            np.asarray(P.target, dtype=float),
+            np.asarray(P.eta, dtype=float),
+            bool(P.bound_all_corners),
+            np.ascontiguousarray(P.sphere_centers, dtype=float).reshape(-1, 3),
+            np.asarray(P.sphere_radii, dtype=float),
+            np.ascontiguousarray(P.rod_starts, dtype=float).reshape(-1, 3),
+            np.ascontiguousarray(P.rod_ends, dtype=float).reshape(-1, 3),
+            np.asarray(P.rod_radii, dtype=float),
+            np.array([P.convergence, P.angle_restoring, P.velocity_limits, P.joint_limits,
+                      P.sphere_avoidance, P.rod_avoidance, P.arm_workspace,
+                      P.platform_workspace, P.end_effector_attraction]),
+        )
+
+
+def evaluate_fast(x, fast: FastParameters, phase: int = 1):
+    """(control, (L, dL/dt, dissipation), clearance, info) at x; ``info`` as :data:`INFO`."""
+    mode, *rest = fast.args
+    return _kernel(np.asarray(x, dtype=float), int(phase), mode, *rest)
+
+
+class FastEvaluation:
+    """The kernel's results under the names of :class:`potentials.Evaluation` that the
+    controller's outputs and the run's monitor read."""
+
+    __slots__ = ("control", "lyapunov", "lyapunov_rate", "dissipation", "clearance",
+                 "pseudo_target_distance", "end_effector_error", "in_domain",
+                 "min_joint_margin", "min_workspace_margin")
+
+    def __init__(self, x, fast: FastParameters, phase: int = 1):
+        control, lyap, clearance, info = evaluate_fast(x, fast, phase)
+        self.control = control
+        self.lyapunov, self.lyapunov_rate, self.dissipation = lyap[0], lyap[1], lyap[2]
+        self.clearance = clearance
+        self.pseudo_target_distance = info[0]
+        self.end_effector_error = info[1]
+        self.in_domain = bool(info[10]) and math.isfinite(lyap[0])
+        self.min_joint_margin = info[5]
+        self.min_workspace_margin = min(info[8], info[9])
