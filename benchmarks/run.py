@@ -1,0 +1,237 @@
+"""Performance figures of lbcs-drake: prints tables and writes benchmarks/results.json.
+
+    python benchmarks/run.py            # everything (a few minutes)
+    python benchmarks/run.py --quick    # fewer repetitions, no integrator study
+
+Figures, not pass/fail:
+
+1. microseconds per controller evaluation (L, gradient and law (13)) — the compiled kernel, the
+   NumPy reference with its analytic gradient, and the naive Drake baseline: the same NumPy
+   code on AutoDiffXd for the gradient — and per full diagram derivative evaluation, for
+   n = 2, 4, 8 links × 1, 8, 32 obstacles (half spheres, half rods);
+2. the paper's scenarios end to end, with the share of the wall time spent in our math;
+3. the integrator and accuracy trade-off on scenario 1 against a tight reference run.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import platform
+import statistics
+import time
+from pathlib import Path
+
+import numpy as np
+from pydrake.autodiffutils import ExtractGradient, InitializeAutoDiff
+
+from lbcs_drake import config, kernel, potentials
+from lbcs_drake.diagram import build_diagram
+from lbcs_drake.kinematics import StateIndex
+from lbcs_drake.simulate import simulate
+
+HERE = Path(__file__).resolve().parent
+
+
+def _median_us(f, repeats):
+    times = []
+    for _ in range(repeats):
+        t = time.perf_counter()
+        f()
+        times.append(time.perf_counter() - t)
+    return 1e6 * statistics.median(times)
+
+
+def _scenario(n: int, obstacles: int):
+    """scenario1 with n links (total length 12 ft) and obstacles spread over the workspace."""
+    base = config.load_scenario()
+    rng = np.random.default_rng(n * 100 + obstacles)
+    spheres, rods = [], []
+    for k in range(obstacles):
+        angle = 2 * np.pi * k / obstacles + 0.3
+        centre = [6.0 * np.cos(angle) + 2.0, 6.0 * np.sin(angle) - 2.0]
+        if k % 2 == 0 and obstacles > 1:
+            spheres.append(config.Sphere(center=[*centre, float(rng.uniform(1, 5))], radius=0.8))
+        else:
+            rods.append(config.Rod(start=[*centre, 0.0], end=[*centre, 4.0], radius=0.5))
+    angles = [90.0] + [(-45.0 if i % 2 else 45.0) for i in range(1, n)]
+    return dataclasses.replace(
+        base,
+        robot=dataclasses.replace(base.robot, link_lengths=[12.0 / n] * n),
+        start=dataclasses.replace(base.start, link_angles_deg=angles),
+        spheres=spheres,
+        rods=rods,
+    )
+
+
+def _autodiff_law(x, params):
+    """Law (13) with ∇L from AutoDiffXd through potentials.lyapunov (the naive baseline)."""
+    value = potentials.lyapunov(InitializeAutoDiff(x).ravel(), params, 1)
+    grad = ExtractGradient(np.array([value])).ravel()
+    idx = StateIndex(params.n)
+    # the law needs G and U as well; take them from the same evaluation's values
+    G = 0.5 * float((x[:2] - params.pseudo_target) @ (x[:2] - params.pseudo_target))
+    U = 0.5 * np.concatenate([[params.v_max**2 - x[3] ** 2, params.varpi_max**2 - x[4] ** 2],
+                              params.u_max**2 - x[idx.omega] ** 2])
+    den = 1.0 + G * params.velocity_limits / U**2
+    c, s, half = np.cos(x[2]), np.sin(x[2]), 0.5 * params.robot.axle_distance
+    d = params.convergence
+    return np.concatenate([
+        [-(d * x[3] + grad[0] * c + grad[1] * s) / den[0],
+         -(d * x[4] - grad[0] * half * s + grad[1] * half * c + grad[2]) / den[1]],
+        -(d * x[idx.omega] + grad[idx.theta]) / den[2:],
+    ])
+
+
+def evaluation_table(repeats: int):
+    rows = []
+    for n in (2, 4, 8):
+        for obstacles in (1, 8, 32):
+            scenario = _scenario(n, obstacles)
+            params = potentials.LbcsParameters.from_scenario(scenario)
+            fast = kernel.FastParameters(params)
+            x = params.initial_state(scenario)
+            x[3], x[4] = 1.0, 0.1
+            kernel.evaluate_fast(x, fast)  # compile outside the timing
+            diagram, _ = build_diagram(scenario)
+            context = diagram.CreateDefaultContext()
+            derivatives = diagram.AllocateTimeDerivatives()
+
+            def derivative():
+                x[0] += 1e-12  # a new state each call: the cache must recompute
+                context.SetContinuousState(x)
+                diagram.CalcTimeDerivatives(context, derivatives)
+
+            row = {
+                "n": n,
+                "obstacles": obstacles,
+                "pairs": (n + 4) * obstacles,
+                "kernel_us": _median_us(lambda: kernel.evaluate_fast(x, fast), 20 * repeats),
+                "diagram_derivative_us": _median_us(derivative, 10 * repeats),
+                "numpy_analytic_us": _median_us(lambda: potentials.evaluate(x, params), repeats),
+                "autodiff_us": _median_us(lambda: _autodiff_law(x, params), max(5, repeats // 10)),
+            }
+            np.testing.assert_allclose(_autodiff_law(x, params), potentials.evaluate(x, params).control,
+                                       rtol=1e-8, atol=1e-10)
+            row["autodiff_over_kernel"] = row["autodiff_us"] / row["kernel_us"]
+            row["autodiff_over_derivative"] = row["autodiff_us"] / row["diagram_derivative_us"]
+            rows.append(row)
+            print(
+                f"  n={n} obstacles={obstacles:2d}: kernel {row['kernel_us']:7.1f} µs, "
+                f"diagram derivative {row['diagram_derivative_us']:7.1f} µs, NumPy "
+                f"{row['numpy_analytic_us']:7.0f} µs, AutoDiffXd {row['autodiff_us']:8.0f} µs",
+                flush=True,
+            )
+    return rows
+
+
+def scenario_table():
+    rows = []
+    calls = {"n": 0, "s": 0.0}
+    original = kernel.evaluate_fast
+
+    def timed(*args):
+        t = time.perf_counter()
+        out = original(*args)
+        calls["s"] += time.perf_counter() - t
+        calls["n"] += 1
+        return out
+
+    for name in ("scenario1", "scenario2", "scenario3", "scenario3_tuned"):
+        scenario = config.load_scenario(name=name)
+        simulate(config.load_scenario(name=name, text="{simulation: {duration: 1}}"), name)
+        calls.update(n=0, s=0.0)
+        kernel.evaluate_fast = timed
+        try:
+            s = simulate(scenario, name).summary
+        finally:
+            kernel.evaluate_fast = original
+        row = {key: s[key] for key in ("scenario", "outcome", "final_time", "steps",
+                                       "derivative_evaluations", "wall_time_s", "realtime_factor")}
+        row["kernel_calls"] = calls["n"]
+        row["math_share"] = calls["s"] / s["wall_time_s"]
+        row["us_per_derivative"] = 1e6 * s["wall_time_s"] / s["derivative_evaluations"]
+        rows.append(row)
+        print(f"  {name}: {row['outcome']} at t = {row['final_time']:.1f} s in "
+              f"{row['wall_time_s']:.2f} s wall ({row['realtime_factor']:.0f}× real time), "
+              f"{row['steps']} steps, {row['derivative_evaluations']} derivatives, "
+              f"{100 * row['math_share']:.0f} % in the kernel", flush=True)
+    return rows
+
+
+def integrator_table():
+    """Error against a tight reference (runge_kutta5, accuracy 1e-10) versus cost, scenario1."""
+
+    def run(scheme, accuracy):
+        text = (f"{{simulation: {{duration: 60, simulator_config: "
+                f"{{integration_scheme: {scheme}, accuracy: {accuracy}}}}}}}")
+        return simulate(config.load_scenario(text=text), "scenario1")
+
+    reference = run("runge_kutta5", 1e-10)
+    rows = []
+    for scheme, accuracy in [("runge_kutta2", 1e-3), ("runge_kutta3", 1e-3), ("runge_kutta3", 1e-4),
+                             ("runge_kutta3", 1e-5), ("runge_kutta3", 1e-6), ("runge_kutta3", 1e-8),
+                             ("runge_kutta5", 1e-6), ("radau3", 1e-6)]:
+        result = run(scheme, accuracy)
+        t = reference.time[reference.time <= result.time[-1]]
+        error = max(
+            np.max(np.abs(np.interp(t, result.time, result.state[:, k])
+                          - np.interp(t, reference.time, reference.state[:, k])))
+            for k in (0, 1)
+        )
+        s = result.summary
+        rows.append({
+            "integration_scheme": scheme,
+            "accuracy": accuracy,
+            "outcome": s["outcome"],
+            "time_to_converge": s["time_to_converge"],
+            "max_platform_path_error_ft": float(error),
+            "derivative_evaluations": s["derivative_evaluations"],
+            "wall_time_s": s["wall_time_s"],
+            "identity_error": s["lyapunov_identity_error"],
+        })
+        print(f"  {scheme:13s} {accuracy:7.0e}: {s['outcome']:9s} t_conv "
+              f"{s['time_to_converge'] or float('nan'):5.1f} s, path error {error:8.2e} ft, "
+              f"{s['derivative_evaluations']:6d} derivatives, {s['wall_time_s']:.2f} s", flush=True)
+    return {"reference_time_to_converge": reference.summary["time_to_converge"], "runs": rows}
+
+
+def _markdown(rows, keys):
+    head = "| " + " | ".join(keys) + " |\n|" + "---|" * len(keys) + "\n"
+    fmt = lambda v: f"{v:.3g}" if isinstance(v, float) else str(v)  # noqa: E731
+    return head + "".join("| " + " | ".join(fmt(r[k]) for k in keys) + " |\n" for r in rows)
+
+
+def main():
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--quick", action="store_true", help="fewer repetitions, no integrator study")
+    parser.add_argument("--output", type=Path, default=HERE / "results.json")
+    args = parser.parse_args()
+    repeats = 50 if args.quick else 200
+    results = {"machine": {"python": platform.python_version(), "processor": platform.processor(),
+                           "machine": platform.machine()}}
+    print("1. evaluation cost (median µs per call)", flush=True)
+    results["evaluation"] = evaluation_table(repeats)
+    print("2. paper scenarios end to end (latched)", flush=True)
+    results["scenarios"] = scenario_table()
+    if not args.quick:
+        print("3. integrators on scenario1 (60 s simulated) against runge_kutta5 at 1e-10", flush=True)
+        results["integrators"] = integrator_table()
+    print()
+    print(_markdown(results["evaluation"], ["n", "obstacles", "pairs", "kernel_us",
+                                            "diagram_derivative_us", "numpy_analytic_us",
+                                            "autodiff_us", "autodiff_over_derivative"]))
+    print(_markdown(results["scenarios"], ["scenario", "outcome", "final_time", "steps",
+                                           "derivative_evaluations", "wall_time_s",
+                                           "realtime_factor", "us_per_derivative", "math_share"]))
+    if "integrators" in results:
+        print(_markdown(results["integrators"]["runs"],
+                        ["integration_scheme", "accuracy", "outcome", "time_to_converge",
+                         "max_platform_path_error_ft", "derivative_evaluations", "wall_time_s"]))
+    args.output.write_text(json.dumps(results, indent=1) + "\n")
+    print(f"written {args.output}")
+
+
+if __name__ == "__main__":
+    main()
