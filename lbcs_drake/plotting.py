@@ -15,6 +15,8 @@ backend is selected unless a backend has been chosen already.
 
 from __future__ import annotations
 
+import dataclasses
+import math
 from pathlib import Path
 
 import numpy as np
@@ -377,3 +379,324 @@ def save_figures(result, output_dir, dpi: int = 120) -> list[Path]:
         plt.close(fig)
         paths.append(path)
     return paths
+
+
+def save_figure(fig, path, dpi: int = 120) -> Path:
+    """Writes one figure as a PNG (tight bounding box) and closes it.
+
+    Returns:
+        The path written.
+    """
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=dpi, bbox_inches="tight")
+    _pyplot().close(fig)
+    return path
+
+
+# --- Figure 1: the illustrative Lyapunov function of section 2 -----------------------------
+
+
+@dataclasses.dataclass(frozen=True)
+class IllustrativeLyapunov:
+    """L(x, y) = V (1 + Σ_l α_l / W_l) of section 2, with the V and the three W we chose.
+
+    - V(x, y) = ½ ((x − x_t)² + (y − y_t)²), the attraction to the target (x_t, y_t);
+    - W_l(x, y) = ½ ((x − a_l)² + (y − b_l)² − r_l²), the avoidance of the disc l of centre
+      (a_l, b_l) and radius r_l, positive outside the disc (definition 5.1 in the plane);
+    - α_l > 0, the tuning parameters.
+
+    L is 0 at the target, positive elsewhere and tends to +∞ on the boundary of each disc
+    (L is undefined inside, NaN here). All lengths are in the plot's units.
+    """
+
+    target: tuple[float, float] = (1.0, 1.0)  # (x_t, y_t)
+    centres: tuple[tuple[float, float], ...] = ((-2.0, 2.0), (0.5, -2.5), (3.0, 3.0))
+    radii: tuple[float, ...] = (1.0, 1.2, 0.8)  # r_l
+    alphas: tuple[float, ...] = (0.5, 0.5, 0.5)  # α_l
+    extent: tuple[float, float] = (-5.0, 5.0)  # the square plotted, in x and in y
+
+    def attraction(self, x, y) -> np.ndarray:
+        """V(x, y)."""
+        return 0.5 * ((np.asarray(x) - self.target[0]) ** 2 + (np.asarray(y) - self.target[1]) ** 2)
+
+    def avoidance(self, x, y) -> np.ndarray:
+        """W_l(x, y), stacked on a last axis of length 3."""
+        centres = np.asarray(self.centres, dtype=float)
+        dx = np.asarray(x)[..., None] - centres[:, 0]
+        dy = np.asarray(y)[..., None] - centres[:, 1]
+        return 0.5 * (dx**2 + dy**2 - np.asarray(self.radii) ** 2)
+
+    def __call__(self, x, y) -> np.ndarray:
+        """L(x, y); NaN inside a disc (W_l ≤ 0)."""
+        W = self.avoidance(x, y)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            L = self.attraction(x, y) * (1.0 + np.sum(np.asarray(self.alphas) / W, axis=-1))
+        return np.where(np.all(W > 0.0, axis=-1), L, np.nan)
+
+    def describe(self) -> str:
+        """The functions as text, for a caption."""
+        xt, yt = self.target
+        discs = "; ".join(
+            f"W{k + 1} = ½({_shifted('x', a)}² + {_shifted('y', b)}² − {r:g}²), α{k + 1} = {al:g}"
+            for k, ((a, b), r, al) in enumerate(zip(self.centres, self.radii, self.alphas))
+        )
+        return f"V = ½({_shifted('x', xt)}² + {_shifted('y', yt)}²);\n{discs}"
+
+
+def _shifted(symbol: str, value: float) -> str:
+    """'(x − 2)', '(x + 2)' or 'x'."""
+    if value == 0:
+        return symbol
+    return f"({symbol} {'−' if value > 0 else '+'} {abs(value):g})"
+
+
+def plot_lyapunov_illustration(
+    function: IllustrativeLyapunov | None = None, resolution: int = 241, cap: float = 60.0
+):
+    """Figure 1: (a) L(x, y) of section 2 as a 3D surface, (b) its contour plot.
+
+    Args:
+        function: the L drawn; default :class:`IllustrativeLyapunov` ().
+        resolution: grid points per axis.
+        cap: the surface and the contours go up to this value of L (L is infinite on the
+            discs' boundaries).
+
+    Returns:
+        The matplotlib Figure.
+    """
+    from matplotlib.colors import LogNorm
+    from matplotlib.patches import Circle
+
+    f = IllustrativeLyapunov() if function is None else function
+    axis = np.linspace(*f.extent, resolution)
+    x, y = np.meshgrid(axis, axis)
+    L = f(x, y)
+    fig = _pyplot().figure(figsize=(13, 5.6))
+    ax3 = fig.add_subplot(1, 2, 1, projection="3d")
+    capped = np.minimum(np.nan_to_num(L, nan=cap), cap)
+    ax3.plot_surface(x, y, capped, cmap="viridis", linewidth=0, antialiased=True, rcount=120,
+                     ccount=120)
+    ax3.set(xlabel="x", ylabel="y", zlabel=f"L(x, y) (capped at {cap:g})")
+    ax3.set_title("(a) 3D visualisation of L")
+    ax3.view_init(elev=35, azim=-125)
+
+    ax2 = fig.add_subplot(1, 2, 2)
+    positive = np.where(L > 0, L, np.nan)
+    levels = np.geomspace(max(np.nanmin(positive), 1e-2), cap, 20)
+    contours = ax2.contour(x, y, positive, levels=levels, norm=LogNorm(), cmap="viridis")
+    ticks = 10.0 ** np.arange(np.ceil(np.log10(levels[0])), np.log10(cap) + 1e-9)
+    fig.colorbar(contours, ax=ax2, label="L(x, y), log levels", ticks=ticks, format="%g")
+    for k, (centre, radius) in enumerate(zip(f.centres, f.radii)):
+        ax2.add_patch(Circle(centre, radius, color=_OBSTACLE_COLOUR, alpha=0.6))
+        ax2.annotate(f"W{k + 1}", centre, ha="center", va="center")
+    ax2.plot(*f.target, "*", color="darkred", markersize=14, label="target: L = 0")
+    ax2.set(xlabel="x", ylabel="y", aspect="equal", xlim=f.extent, ylim=f.extent)
+    ax2.set_title("(b) contour plot of L")
+    ax2.legend(loc="lower right", fontsize="small")
+    fig.suptitle("Figure 1 (section 2): L(x, y) = V (1 + Σ αₗ / Wₗ)")
+    fig.text(0.5, 0.0, f.describe(), ha="center", va="top", fontsize="small")
+    return fig
+
+
+# --- ERRATA E11: the ring trap of the exact two-step switch --------------------------------
+
+
+def radial_lyapunov(scenario, offsets, direction=None, two_step: str = "exact", phase: int = 1):
+    """L (12) along the radial line through the pseudo-target e0 (ERRATA E11).
+
+    The platform is at e0 + s·u for each offset s, facing e0 (heading −u), with the arm at
+    its start configuration θ(0) and every speed zero.
+
+    Args:
+        scenario: a ``config.Scenario``.
+        offsets: (K,) signed offsets s along the line [ft]; s > 0 on the side of u.
+        direction: the unit vector u in the plane; default from e0 towards the start.
+        two_step: the mode whose L is evaluated (``exact``: h_c of ERRATA E3 inside the disc).
+        phase: the latched mode's phase (ignored by the other modes).
+
+    Returns:
+        (K,) L at each offset; NaN where the state is outside the domain D.
+    """
+    from lbcs_drake import potentials
+
+    P = potentials.LbcsParameters.from_scenario(dataclasses.replace(scenario, two_step=two_step))
+    e0 = P.pseudo_target
+    u = np.asarray(scenario.start.position, float) - e0 if direction is None else direction
+    u = np.asarray(u, dtype=float) / np.linalg.norm(u)
+    x = P.initial_state(scenario)
+    x[2] = math.atan2(-u[1], -u[0])  # facing e0
+    x[3:5] = 0.0
+    x[5 + P.n + 1 :] = 0.0
+    values = []
+    for s in np.asarray(offsets, dtype=float):
+        x[0:2] = e0 + s * u
+        ev = potentials.evaluate(x, P, phase)
+        values.append(ev.lyapunov if potentials.is_in_domain(ev) else np.nan)
+    return np.array(values)
+
+
+def _ring_minimum(scenario, direction, c: float) -> tuple[float, float]:
+    """(s, L) of the local minimum of the exact L on 0 < s ≤ c, found on a fine grid."""
+    s = np.linspace(0.5 * c, c, 2001)
+    L = radial_lyapunov(scenario, s, direction)
+    k = int(np.nanargmin(L))
+    return float(s[k]), float(L[k])
+
+
+def plot_radial_lyapunov(scenario, result=None, span: float = 3.0, samples: int = 601):
+    """The ring trap of the exact mode (ERRATA E11): L along the radial line through e0.
+
+    (a) L of the exact mode and L with h_c ≡ 0 (the latched mode's phase 1) on
+    −span·c ≤ s ≤ span·c; (b) a zoom on the disc's edge, with the local minimum of L (the
+    ring) and, if an exact-mode run is given, the distance at which it stopped.
+
+    Args:
+        scenario: a ``config.Scenario`` (its ``two_step`` is ignored).
+        result: optionally, a SimulationResult of the exact mode; its final platform position
+            also sets the line's direction.
+        span: the half-length of the line, in units of c.
+        samples: points along the line in (a).
+
+    Returns:
+        The matplotlib Figure.
+    """
+    c = scenario.goal.switch_distance
+    e0 = np.asarray(scenario.goal.pseudo_target, dtype=float)
+    direction = None
+    stop = None
+    if result is not None:
+        stop = float(np.linalg.norm(result.state[-1, :2] - e0))
+        if stop > 1e-9:
+            direction = result.state[-1, :2] - e0
+    s = np.linspace(-span * c, span * c, samples)
+    exact = radial_lyapunov(scenario, s, direction)
+    free = radial_lyapunov(scenario, s, direction, two_step="latched", phase=1)
+    ring_s, ring_L = _ring_minimum(scenario, direction, c)
+
+    fig, (ax_a, ax_b) = _pyplot().subplots(2, 1, figsize=(8, 7.2))
+    ax_a.plot(s, exact, color="black", label="L, exact mode (h_c inside the disc)")
+    ax_a.plot(s, free, color="blue", linestyle="--", label="L with h_c ≡ 0 (latched, phase 1)")
+    ax_a.set_yscale("log")
+    zoom = (ring_s - 0.15 * c, min(ring_s + 0.15 * c, span * c))
+    fine = np.linspace(*zoom, 401)
+    ax_b.plot(fine, radial_lyapunov(scenario, fine, direction), color="black", label="L, exact")
+    ax_b.plot(
+        fine,
+        radial_lyapunov(scenario, fine, direction, two_step="latched", phase=1),
+        color="blue",
+        linestyle="--",
+        label="L with h_c ≡ 0",
+    )
+    for ax in (ax_a, ax_b):
+        for edge in (-c, c):
+            ax.axvline(edge, color="navy", linestyle=":", label="d = c" if edge > 0 else None)
+        ax.plot(ring_s, ring_L, "o", color="red", label=f"ring: local min at d = {ring_s:.3f} ft")
+        if stop is not None:
+            ax.axvline(stop, color="red", linestyle="--", label=f"exact run stopped, d = {stop:.3f} ft")
+        ax.set_xlabel("signed distance s from e₀ along the line [ft] (s > 0: approach side)")
+        ax.set_ylabel("L [-]")
+        ax.grid(True, alpha=0.3)
+        _legend(ax)
+    ax_b.set_xlim(*zoom)
+    ax_a.set_title("(a) along the line")
+    ax_b.set_title("(b) the edge of the disc")
+    name = result.scenario_name if result is not None else "scenario"
+    fig.suptitle(
+        f"ERRATA E11, the ring trap — {name}: L along the radial line through e₀,\n"
+        "arm at its start configuration, speeds zero"
+    )
+    fig.tight_layout()
+    return fig
+
+
+# --- ERRATA E11: the three modes side by side ----------------------------------------------
+
+
+def lyapunov_rise(result) -> tuple[float, float, float]:
+    """The largest rise of L along a run: max over t of L(t) − min_{s ≤ t} L(s).
+
+    In the latched mode the jump at the switch is not a rise: each phase is taken alone.
+
+    Returns:
+        (rise, t of the minimum before it, t of the peak) [-, s, s]; (0, nan, nan) if none.
+    """
+    t, L, phase = result.time, result.lyapunov, result.phase
+    if result.scenario.two_step == "latched":
+        cuts = np.flatnonzero(np.diff(phase) != 0) + 1
+    else:
+        cuts = np.zeros(0, dtype=int)
+    best = (0.0, math.nan, math.nan)
+    for segment in np.split(np.arange(len(t)), cuts):
+        values = L[segment]
+        finite = np.isfinite(values)
+        if not finite.any():
+            continue
+        running_min = np.minimum.accumulate(np.where(finite, values, np.inf))
+        rises = np.where(finite, values - running_min, -np.inf)
+        k = int(np.argmax(rises))
+        if rises[k] > best[0]:
+            j = int(np.argmax(values[: k + 1] == running_min[k]))
+            best = (float(rises[k]), float(t[segment[j]]), float(t[segment[k]]))
+    return best
+
+
+#: The colour of each two-step mode in :func:`plot_mode_comparison`.
+MODE_COLOURS = {"exact": "black", "gain_scheduled": "blue", "latched": "red"}
+
+
+def plot_mode_comparison(results: dict):
+    """The two-step modes of ERRATA E11 side by side on one scenario.
+
+    (a) L(t), with the rise of L under ``gain_scheduled`` and the jump of ``latched`` in the
+    legend; (b) the platform's distance d to e0, with the switch radius c; (c) the
+    end-effector's distance to its target.
+
+    Args:
+        results: SimulationResults keyed by mode (``exact``, ``gain_scheduled``, ``latched``).
+
+    Returns:
+        The matplotlib Figure.
+    """
+    fig, (ax_l, ax_d, ax_e) = _pyplot().subplots(3, 1, sharex=True, figsize=(9, 9.5))
+    for mode, result in results.items():
+        colour = MODE_COLOURS.get(mode, None)
+        summary = result.summary
+        label = f"{mode}: {summary.get('outcome', '?')} at t = {result.time[-1]:.1f} s"
+        rise, _, t_peak = lyapunov_rise(result)
+        if rise > 0 and mode != "latched":
+            label += f"; L rises by {rise:.3g}"
+        ax_l.plot(result.time, result.lyapunov, color=colour, label=label)
+        if rise > 0 and mode == "gain_scheduled":
+            k = int(np.argmin(np.abs(result.time - t_peak)))
+            ax_l.plot(result.time[k], result.lyapunov[k], "^", color=colour,
+                      label=f"peak of the rise, t = {t_peak:.1f} s")
+        jump = summary.get("lyapunov_jump")
+        switch = summary.get("switch_time")
+        if mode == "latched" and switch is not None and jump is not None:
+            k = int(np.argmin(np.abs(result.time - switch)))
+            ax_l.plot(result.time[k], result.lyapunov[k], "o", color=colour,
+                      label=f"latched switch, t = {switch:.1f} s: L jumps by {jump:+.3g}")
+        e0 = np.asarray(result.scenario.goal.pseudo_target, dtype=float)
+        ax_d.plot(result.time, np.linalg.norm(result.state[:, :2] - e0, axis=1), color=colour,
+                  label=mode)
+        ax_e.plot(result.time, np.linalg.norm(result.end_effector - result.scenario.goal
+                                              .end_effector_target, axis=1), color=colour,
+                  label=mode)
+    if _spans_decades(np.concatenate([r.lyapunov for r in results.values()])):
+        ax_l.set_yscale("log")
+    if results:
+        c = next(iter(results.values())).scenario.goal.switch_distance
+        ax_d.axhline(c, color="navy", linestyle=":", label=f"switch radius c = {c:g} ft")
+        ax_d.set_yscale("log")
+    ax_l.set_ylabel("(a) L [-]")
+    ax_d.set_ylabel("(b) d = ‖(x₀, y₀) − e₀‖ [ft]")
+    ax_e.set_ylabel("(c) ‖p_WE − eₐ‖ [ft]")
+    ax_e.set_xlabel("time t [s]")
+    for ax in (ax_l, ax_d, ax_e):
+        ax.grid(True, alpha=0.3)
+        _legend(ax)
+    name = next(iter(results.values())).scenario_name if results else ""
+    fig.suptitle(f"ERRATA E11: the two-step modes side by side — {name}")
+    fig.subplots_adjust(top=0.94)
+    return fig

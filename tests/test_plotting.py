@@ -222,3 +222,93 @@ def test_line_style_follows_the_paper_then_stays_distinct():
     styles = [plotting.line_style(i) for i in range(20)]
     assert styles[:5] == [{"color": c, "linestyle": ls} for c, ls in plotting.PAPER_STYLES]
     assert len({(s["color"], s["linestyle"]) for s in styles}) == 20
+
+
+# --- Figure 1, the ring trap and the mode comparison ---------------------------------------
+
+
+def test_illustrative_lyapunov_matches_its_closed_form():
+    f = plotting.IllustrativeLyapunov()
+    x, y = 4.0, -1.0
+    V = 0.5 * ((x - f.target[0]) ** 2 + (y - f.target[1]) ** 2)
+    W = [0.5 * ((x - a) ** 2 + (y - b) ** 2 - r**2) for (a, b), r in zip(f.centres, f.radii)]
+    expected = V * (1.0 + sum(al / w for al, w in zip(f.alphas, W)))
+    np.testing.assert_allclose(f(x, y), expected, rtol=1e-12)
+    assert f(*f.target) == 0.0
+    assert np.isnan(f(*f.centres[1]))  # undefined inside a disc
+    (a, b), r = f.centres[0], f.radii[0]
+    near = f(a + r * 1.0001, b)
+    assert near > 100 * f(a + 2 * r, b)  # the barrier at the disc's edge
+    grid = f(*np.meshgrid(np.linspace(-5, 5, 41), np.linspace(-5, 5, 41)))
+    assert np.nanmin(grid) >= 0.0
+
+
+def test_lyapunov_illustration_has_a_surface_and_a_contour_plot():
+    fig = plotting.plot_lyapunov_illustration(resolution=41)
+    ax3, ax2 = fig.axes[:2]
+    assert ax3.name == "3d" and ax3.collections  # the surface
+    assert ax2.collections and len(ax2.patches) == 3  # contours and the three discs
+    assert "V = ½((x − 1)² + (y − 1)²)" in plotting.IllustrativeLyapunov().describe()
+
+
+def test_radial_lyapunov_has_the_ring_minimum_just_inside_the_disc():
+    scenario = load_scenario(text="{two_step: exact}")
+    c = scenario.goal.switch_distance
+    s = np.array([-3.0, 0.5, 0.9, 0.99, 1.0, 1.5, 3.0]) * c
+    exact = plotting.radial_lyapunov(scenario, s)
+    free = plotting.radial_lyapunov(scenario, s, two_step="latched", phase=1)
+    outside = np.abs(s) >= c
+    np.testing.assert_allclose(exact[outside], free[outside], rtol=1e-12)
+    assert np.all(exact[~outside] > free[~outside])  # h_c E² > 0 inside the disc
+    ring_s, ring_L = plotting._ring_minimum(scenario, None, c)
+    assert 0.9 * c < ring_s < c
+    assert ring_L < exact[s == 0.9 * c][0] and ring_L < exact[s == 1.5 * c][0]
+    # the closed form at the centre: L = ½ d² (1 + A) + ... with h_c = c⁴ there
+    assert exact[1] > 0.5 * c**2
+
+
+def test_plot_radial_lyapunov_marks_the_ring_and_the_stop():
+    result = make_result(2)
+    result.state[-1, :2] = np.asarray(result.scenario.goal.pseudo_target) + [0.0, 0.7]
+    fig = plotting.plot_radial_lyapunov(result.scenario, result)
+    for ax in fig.axes[:2]:
+        labels = [line.get_label() for line in ax.get_lines()]
+        assert any(label.startswith("ring: local min at d = 0.9") for label in labels)
+        assert "exact run stopped, d = 0.700 ft" in labels
+
+
+def test_lyapunov_rise_finds_the_largest_rise_and_ignores_the_latched_jump():
+    result = make_result(2, lyapunov=np.concatenate([np.linspace(10, 1, 51), np.linspace(1, 4, 50)]))
+    result.phase[:] = 1.0
+    result.scenario = dataclasses.replace(result.scenario, two_step="gain_scheduled")
+    rise, t_from, t_peak = plotting.lyapunov_rise(result)
+    assert rise == pytest.approx(3.0) and t_from == pytest.approx(50.0)
+    assert t_peak == pytest.approx(100.0)
+    latched = make_result(2, lyapunov=np.concatenate([np.linspace(10, 1, 50), np.linspace(5, 0, 51)]))
+    latched.phase = np.where(np.arange(101) < 50, 1.0, 2.0)
+    latched.scenario = dataclasses.replace(latched.scenario, two_step="latched")
+    assert plotting.lyapunov_rise(latched)[0] == 0.0
+
+
+def test_mode_comparison_draws_each_mode_in_its_colour():
+    results = {}
+    for mode in ("exact", "gain_scheduled", "latched"):
+        result = make_result(2)
+        result.scenario = dataclasses.replace(result.scenario, two_step=mode)
+        result.summary = {"outcome": "converged", "switch_time": SWITCH_TIME, "lyapunov_jump": 1.0}
+        results[mode] = result
+    ax_l, ax_d, _ = plotting.plot_mode_comparison(results).axes
+    for mode, colour in plotting.MODE_COLOURS.items():
+        (line,) = [ln for ln in ax_d.get_lines() if ln.get_label() == mode]
+        assert to_rgba(line.get_color()) == to_rgba(colour)
+        e0 = np.asarray(results[mode].scenario.goal.pseudo_target)
+        np.testing.assert_allclose(line.get_ydata(),
+                                   np.linalg.norm(results[mode].state[:, :2] - e0, axis=1))
+    assert any("L jumps by +1" in line.get_label() for line in ax_l.get_lines())
+
+
+def test_save_figure_writes_and_closes(tmp_path):
+    before = plt.get_fignums()
+    path = plotting.save_figure(plotting.plot_angles(make_result(2)), tmp_path / "a" / "x.png", 80)
+    assert path.exists() and png_size(path)[0] > 300
+    assert plt.get_fignums() == before
