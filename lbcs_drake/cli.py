@@ -3,9 +3,14 @@
 from __future__ import annotations
 
 import argparse
+import contextlib
+import os
 import shutil
+import signal
 import sys
 import tempfile
+import threading
+import warnings
 from pathlib import Path
 
 from lbcs_drake import config
@@ -53,46 +58,274 @@ def _parser() -> argparse.ArgumentParser:
     )
     simulate.add_argument("--no_figures", action="store_true", help="skip the PNG figures")
     simulate.add_argument("--quiet", action="store_true", help="no progress line on stderr")
+    simulate.add_argument(
+        "--meshcat", action="store_true",
+        help="show the run live in Meshcat (prints the URL; from a terminal, keeps serving "
+        "after the run until Enter or Ctrl-C)",
+    )
+    simulate.add_argument(
+        "--no_replay", action="store_true", help="skip replay.html, the Meshcat recording"
+    )
+    _add_diagram_and_gallery(commands)
+    _add_sweep(commands)
     return parser
 
 
-def _write_outputs(result, output_dir: Path, figures: bool) -> None:
-    """Writes into a temporary sibling folder, then moves it into place (never half-written)."""
+def _add_sweep(commands) -> None:
+    sweep = commands.add_parser(
+        "sweep", help="run a grid of parameters or random workspaces over one scenario"
+    )
+    _add_scenario_arguments(sweep)
+    sweep.add_argument(
+        "--grid",
+        action="append",
+        default=[],
+        metavar="KEY=V1,V2,...",
+        help="a dotted scenario key and its values, e.g. gains.convergence=10,12.5,15; "
+        "repeat for the cartesian product",
+    )
+    sweep.add_argument(
+        "--random_workspaces", type=int, default=0, metavar="N",
+        help="also draw N random feasible obstacle fields (crossed with the grid)",
+    )
+    sweep.add_argument("--seed", type=int, default=0, help="seed of the random fields")
+    sweep.add_argument(
+        "--output_dir", type=Path, default=None,
+        help="where results.csv and the figures go (default: output/sweep-<scenario_name>)",
+    )
+    sweep.add_argument("--resume", action="store_true", help="skip the rows already written")
+    sweep.add_argument("--overwrite", action="store_true", help="start results.csv again")
+    sweep.add_argument(
+        "--keep_runs", action="store_true", help="keep each run's output folder in runs/<run_id>"
+    )
+    sweep.add_argument(
+        "--workers", type=int, default=None, help="local worker processes (default: the cores)"
+    )
+    sweep.add_argument(
+        "--dask_scheduler", default=None, metavar="ADDRESS",
+        help="run on this Dask distributed scheduler, e.g. tcp://10.0.0.5:8786",
+    )
+    sweep.add_argument("--no_figures", action="store_true", help="skip the PNG figures")
+    sweep.add_argument("--quiet", action="store_true", help="no progress bar on stderr")
+
+
+def _add_diagram_and_gallery(commands) -> None:
+    diagram = commands.add_parser(
+        "diagram", help="write the system diagram as diagrams/<scenario_name>.dot and .svg"
+    )
+    _add_scenario_arguments(diagram)
+    diagram.add_argument(
+        "--all", action="store_true", help="every scenario of the file, not only the named one"
+    )
+    diagram.add_argument(
+        "--output_dir", type=Path, default=None, help="where to write (default: diagrams/)"
+    )
+    diagram.add_argument("--no_svg", action="store_true", help="only the .dot text")
+    gallery = commands.add_parser(
+        "gallery", help="regenerate the figures of every paper scenario and docs/gallery.md"
+    )
+    gallery.add_argument(
+        "--scenario_file", type=Path, default=None, help="YAML file of the paper's scenarios"
+    )
+    gallery.add_argument(
+        "--output_dir", type=Path, default=None, help="the figures' folder (default: docs/figures)"
+    )
+    gallery.add_argument("--short", action="store_true", help="3 s runs, for a smoke test")
+
+
+def _error(message: str) -> None:
+    print(f"lbcs-drake: error: {' '.join(str(message).split())}", file=sys.stderr)
+
+
+class _CtrlC:
+    """Ctrl-C (SIGINT) during a run and its output, so that an interrupt loses nothing.
+
+    The first Ctrl-C while the simulation runs stops it (``simulate`` keeps everything up to
+    then). A Ctrl-C after that, or any while the outputs are written (``writing``), is
+    deferred until the output folder is complete; one more abandons the folder.
+    """
+
+    def __init__(self):
+        self.writing = False
+        self.stopped = False  # the run was stopped by a Ctrl-C
+        self.deferred = False  # a Ctrl-C came while finishing; the exit code says so
+
+    def __call__(self, signum, frame):
+        if not (self.writing or self.stopped):
+            self.stopped = True
+            raise KeyboardInterrupt
+        if not self.deferred:
+            self.deferred = True
+            print("lbcs-drake: finishing the output folder (Ctrl-C again to abandon it)",
+                  file=sys.stderr)
+            return
+        raise KeyboardInterrupt
+
+
+@contextlib.contextmanager
+def _handling_ctrl_c():
+    """Installs a :class:`_CtrlC` as the SIGINT handler for the block (main thread only)."""
+    handler = _CtrlC()
+    if threading.current_thread() is not threading.main_thread():
+        yield handler
+        return
+    previous = signal.signal(signal.SIGINT, handler)
+    try:
+        yield handler
+    finally:
+        signal.signal(signal.SIGINT, previous)
+
+
+def _write_outputs(
+    result, output_dir: Path, figures: bool, overwrite: bool = True, replay: bool = False
+) -> Path:
+    """Writes into a hidden temporary sibling folder, then moves it into place.
+
+    A half-written folder therefore never bears the output's name: a failure, or a second
+    Ctrl-C (the first is deferred until the folder is complete), removes the temporary folder.
+
+    Args:
+        result: the SimulationResult.
+        output_dir: where the folder goes.
+        figures: also write the PNG figures.
+        overwrite: replace an existing ``output_dir``. Otherwise, when one has appeared since
+            the run began, the results go to a new sibling folder instead of being lost.
+        replay: also write ``replay.html``, the self-contained Meshcat recording.
+
+    Returns:
+        The folder written: ``output_dir``, or the new sibling.
+    """
     output_dir.parent.mkdir(parents=True, exist_ok=True)
     staging = Path(tempfile.mkdtemp(prefix=f".{output_dir.name}.", dir=output_dir.parent))
     try:
+        umask = os.umask(0)
+        os.umask(umask)
+        staging.chmod(0o777 & ~umask)  # mkdtemp's folder is private (0700); a folder is not
         result.save(staging)
         if figures:
             from lbcs_drake import plotting
 
             plotting.save_figures(result, staging)
-        if output_dir.exists():
-            shutil.rmtree(output_dir)
-        staging.rename(output_dir)
+        if replay:
+            from lbcs_drake import visualization
+
+            visualization.save_replay(result, staging / "replay.html")
+        if output_dir.exists() and not overwrite:
+            output_dir = Path(tempfile.mkdtemp(prefix=f"{output_dir.name}-", dir=output_dir.parent))
+            output_dir.rmdir()
+        if output_dir.exists():  # move the old folder aside first: one rename replaces it
+            old = Path(tempfile.mkdtemp(prefix=f".{output_dir.name}.old.", dir=output_dir.parent))
+            old.rmdir()
+            output_dir.rename(old)
+            staging.rename(output_dir)
+            shutil.rmtree(old, ignore_errors=True)
+        else:
+            staging.rename(output_dir)
+        return output_dir
     finally:
         if staging.exists():
-            shutil.rmtree(staging)
+            shutil.rmtree(staging, ignore_errors=True)
 
 
 def _simulate(args) -> int:
     scenario = config.load_scenario(args.scenario_file, args.scenario_name, args.scenario_text)
     output_dir = args.output_dir or Path("output") / args.scenario_name
+    if output_dir.exists() and not output_dir.is_dir():
+        _error(f"{output_dir} exists and is not a folder")
+        return 2
     if output_dir.exists() and not args.overwrite:
-        print(
-            f"lbcs-drake: error: {output_dir} exists; pass --overwrite to replace it",
-            file=sys.stderr,
-        )
+        _error(f"{output_dir} exists; pass --overwrite to replace it")
         return 2
     from lbcs_drake.simulate import simulate
 
-    result = simulate(scenario, args.scenario_name, progress=not args.quiet)
-    _write_outputs(result, output_dir, figures=not args.no_figures)
+    meshcat = None
+    if args.meshcat:
+        from lbcs_drake import visualization
+
+        meshcat = visualization.start_meshcat()
+        print(f"Meshcat: {meshcat.web_url()}", flush=True)
+    try:
+        with _handling_ctrl_c() as ctrl_c:
+            result = simulate(scenario, args.scenario_name, progress=not args.quiet, meshcat=meshcat)
+            ctrl_c.writing = True
+            written = _write_outputs(
+                result, output_dir, not args.no_figures, args.overwrite, not args.no_replay
+            )
+    except OSError as error:
+        _error(f"cannot write the results to {output_dir}: {error}")
+        return 1
     summary = result.summary
     print(
         f"{args.scenario_name} ({summary['two_step']}): {summary['outcome']} — "
-        f"{summary['message']}; results in {output_dir}"
+        f"{summary['message']}; results in {written}"
     )
+    if meshcat is not None:
+        _keep_serving(result, meshcat)
+    if written != output_dir:
+        _error(f"{output_dir} appeared during the run; the results are in {written} instead")
+        return 1
+    return 130 if ctrl_c.deferred or summary["outcome"] == "interrupted" else 0
+
+
+def _keep_serving(result, meshcat) -> None:
+    """Loads the replay into the live Meshcat and, from a terminal, waits for Enter or Ctrl-C.
+
+    Never blocks when standard input is not a terminal.
+    """
+    from lbcs_drake import visualization
+
+    visualization.record_replay(result, meshcat)
+    if not sys.stdin.isatty():
+        return
+    print(f"Meshcat is serving the replay at {meshcat.web_url()}; press Enter (or Ctrl-C) to quit.")
+    try:
+        sys.stdin.readline()
+    except KeyboardInterrupt:
+        pass
+
+
+def _diagram(args) -> int:
+    from lbcs_drake import diagrams
+
+    if args.all:
+        scenarios = config.load_scenarios(args.scenario_file or config.DEFAULT_SCENARIO_FILE)
+    else:
+        scenario = config.load_scenario(args.scenario_file, args.scenario_name, args.scenario_text)
+        scenarios = {args.scenario_name: scenario}
+    for name, scenario in scenarios.items():
+        paths = diagrams.write_diagram(scenario, name, args.output_dir, svg=not args.no_svg)
+        print(f"{name}: " + ", ".join(map(str, paths)))
     return 0
+
+
+def _gallery(args) -> int:
+    from lbcs_drake.gallery import run_gallery
+
+    run_gallery(args.output_dir, args.scenario_file, short=args.short, progress=True)
+    return 0
+
+
+def _sweep(args) -> int:
+    from lbcs_drake import sweep
+
+    try:
+        plan = sweep.plan_sweep(args.scenario_file, args.scenario_name, args.scenario_text,
+                                args.grid, args.random_workspaces, args.seed)
+        report = sweep.run_sweep(
+            plan, args.output_dir or Path("output") / f"sweep-{args.scenario_name}",
+            workers=args.workers, dask_scheduler=args.dask_scheduler, resume=args.resume,
+            overwrite=args.overwrite, keep_runs=args.keep_runs, figures=not args.no_figures,
+            progress=not args.quiet,
+        )
+    except sweep.SweepError as error:
+        _error(error)
+        return 2
+    for failure in report.failures:
+        _error(failure)
+    outcomes = ", ".join(f"{k} {v}" for k, v in report.counts.most_common())
+    print(f"sweep {args.scenario_name}: {sum(report.counts.values())}/{report.total} runs "
+          f"({report.new} new): {outcomes or 'none'}; results in {report.results}")
+    return report.exit_code
 
 
 def main(argv=None) -> int:
@@ -101,14 +334,37 @@ def main(argv=None) -> int:
     args = parser.parse_args(argv)
     if args.command is None:
         args = parser.parse_args(["simulate", *(argv or [])])
-    try:
-        if args.command == "simulate":
-            return _simulate(args)
-    except config.ScenarioError as error:
-        print(f"lbcs-drake: error: {error}", file=sys.stderr)
-        return 2
+    with warnings.catch_warnings():
+        warnings.showwarning = _one_line_warnings(warnings.showwarning)
+        try:
+            if args.command == "simulate":
+                return _simulate(args)
+            if args.command == "diagram":
+                return _diagram(args)
+            if args.command == "gallery":
+                return _gallery(args)
+            if args.command == "sweep":
+                return _sweep(args)
+        except config.ScenarioError as error:
+            _error(error)
+            return 2
+        except KeyboardInterrupt:
+            print("lbcs-drake: interrupted; nothing written", file=sys.stderr)
+            return 130
     parser.print_help()
     return 2
+
+
+def _one_line_warnings(show):
+    """A ``warnings.showwarning`` printing a ScenarioWarning as one line, others with ``show``."""
+
+    def showwarning(message, category, filename, lineno, file=None, line=None):
+        if issubclass(category, config.ScenarioWarning):
+            print(f"lbcs-drake: warning: {message}", file=sys.stderr)
+        else:
+            show(message, category, filename, lineno, file, line)
+
+    return showwarning
 
 
 if __name__ == "__main__":

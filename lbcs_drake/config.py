@@ -10,6 +10,7 @@ import dataclasses
 import math
 import re
 import typing
+import warnings
 from collections.abc import Callable, Iterator
 from dataclasses import field
 from pathlib import Path
@@ -25,6 +26,10 @@ DEFAULT_SCENARIO_NAME = "scenario1"
 
 class ScenarioError(ValueError):
     """A scenario file or scenario that cannot be used; the message is one line."""
+
+
+class ScenarioWarning(UserWarning):
+    """A scenario that can run but probably not succeed; the message is one line."""
 
 
 @dataclasses.dataclass
@@ -169,7 +174,7 @@ def _yaml_problems(node, schema, path: str, complete: bool = False) -> Iterator[
             yield from _yaml_problems(item, typing.get_args(schema)[0], f"{path}[{i}]", True)
     elif schema is float:
         if not _is_number(node):
-            yield path, f"expected a number, got {node!r}"
+            yield path, f"expected a number, got {_short(node)}"
     elif schema in (bool, str):
         if not isinstance(node, schema):
             yield path, f"expected a {schema.__name__}, got {node!r}"
@@ -189,6 +194,11 @@ def _yaml_problems(node, schema, path: str, complete: bool = False) -> Iterator[
                 yield from _yaml_problems(node[key], sub_schema, f"{path}.{key}" if path else key)
 
 
+def _short(node, width: int = 40) -> str:
+    text = repr(node)
+    return text if len(text) <= width else text[: width - 1] + "…"
+
+
 def _is_number(node) -> bool:
     """Whether Drake reads ``node`` as a float (YAML 1.1 reads `1e-6` as a string)."""
     if isinstance(node, str):
@@ -196,7 +206,12 @@ def _is_number(node) -> bool:
             return float(node) is not None
         except ValueError:
             return False
-    return isinstance(node, (int, float)) and not isinstance(node, bool)
+    if isinstance(node, int) and not isinstance(node, bool):
+        try:
+            return math.isfinite(node)
+        except OverflowError:  # an integer too large for a float
+            return False
+    return isinstance(node, float)
 
 
 def _duplicated_key(node) -> str | None:
@@ -211,6 +226,15 @@ def _duplicated_key(node) -> str | None:
     return next((dup for child in children if (dup := _duplicated_key(child))), None)
 
 
+def _depth(node, limit: int = 64) -> None:
+    """Raises RecursionError for data nested deeper than ``limit`` (e.g. a recursive alias)."""
+    if limit == 0:
+        raise RecursionError
+    children = node.values() if isinstance(node, dict) else node if isinstance(node, list) else ()
+    for child in children:
+        _depth(child, limit - 1)
+
+
 def _parse(text: str, where: str) -> dict:
     """Parses YAML text to a mapping; raises ScenarioError on syntax, duplicates, non-mapping."""
     try:
@@ -218,6 +242,9 @@ def _parse(text: str, where: str) -> dict:
         if dup := _duplicated_key(yaml.compose(text, Loader=yaml.SafeLoader)):
             raise ScenarioError(f"{where}: duplicated key {dup!r}")
         data = yaml_load_data(text, private=True)
+        _depth(data)
+    except RecursionError:
+        raise ScenarioError(f"{where}: YAML nested too deeply (or a recursive alias)") from None
     except yaml.YAMLError as e:
         mark = getattr(e, "problem_mark", None)
         at = f" (line {mark.line + 1}, column {mark.column + 1})" if mark else ""
@@ -241,7 +268,7 @@ def _typed(where: str, raw: dict, **kwargs) -> Scenario:
             retain_map_defaults=True,  # (no mapping fields yet) merge, do not replace
             **kwargs,
         )
-    except (RuntimeError, ValueError, TypeError, KeyError, AssertionError) as e:
+    except (RuntimeError, ValueError, TypeError, KeyError, AssertionError, OverflowError) as e:
         raise ScenarioError(f"{where}: {' '.join(str(e).split())}") from None
 
 
@@ -384,12 +411,39 @@ def _check_choices(s: Scenario) -> Iterator[tuple[str, str]]:
             yield f"rods[{i}]", f"start and end coincide at {rod.start}"
 
 
-# The checks `validate` runs, in order; append a function to add one.
-CHECKS: list[_Check] = [_check_sizes, _check_numbers, _check_choices]
+def _check_start(s: Scenario) -> Iterator[tuple[str, str]]:
+    """x(0) in the domain D of section 6.1 (lbcs_drake.validation)."""
+    from lbcs_drake import validation  # lazily: it needs the potentials, which need NumPy
+
+    yield from validation.start_problems(s)
+
+
+def _check_goal(s: Scenario) -> Iterator[tuple[str, str]]:
+    """A reachable goal: workspace, a + Σℓ, 𝒩 (definition 4.1), obstacles (validation)."""
+    from lbcs_drake import validation
+
+    yield from validation.goal_problems(s)
+
+
+def _warn_reach(s: Scenario) -> Iterator[tuple[str, str]]:
+    """A pose at the goal inside D (lbcs_drake.validation): a warning when none is found."""
+    from lbcs_drake import validation
+
+    yield from validation.reach_problems(s)
+
+
+# The checks `validate` runs, in order; append a function to add one. Each check may assume
+# that the checks before it passed (the domain checks need the right sizes and finite numbers).
+CHECKS: list[_Check] = [_check_sizes, _check_numbers, _check_choices, _check_start, _check_goal]
+# The checks whose problems are warnings (ScenarioWarning), run when every check passed.
+WARNINGS: list[_Check] = [_warn_reach]
 
 
 def validate(scenario: Scenario, where: str = "") -> None:
     """Raises ScenarioError for the first problem found by the functions in ``CHECKS``.
+
+    Then warns (:class:`ScenarioWarning`, one line each) for the problems found by the
+    functions in ``WARNINGS``; those do not stop a run.
 
     Args:
         scenario: the scenario to check.
@@ -398,6 +452,15 @@ def validate(scenario: Scenario, where: str = "") -> None:
     Raises:
         ScenarioError: ``<where>: <dotted.field>: <problem>``.
     """
+
+    def line(path, problem):
+        return f"{where}: {path}: {problem}" if where else f"{path}: {problem}"
+
     for check in CHECKS:
+        problems = list(check(scenario))
+        if problems:
+            more = f" (and {len(problems) - 1} more)" if len(problems) > 1 else ""
+            raise ScenarioError(line(*problems[0]) + more)
+    for check in WARNINGS:
         for path, problem in check(scenario):
-            raise ScenarioError(f"{where}: {path}: {problem}" if where else f"{path}: {problem}")
+            warnings.warn(line(path, problem), ScenarioWarning, stacklevel=2)

@@ -255,7 +255,8 @@ def test_text_merge_keeps_sibling_fields_of_nested_configs():
 
 def test_text_merge_replaces_lists():
     merged = load_scenario(
-        text="{robot: {link_lengths: [4.0]}, start: {link_angles_deg: [30]}, rods: []}"
+        text="{robot: {link_lengths: [4.0]}, start: {link_angles_deg: [30]}, rods: [],"
+        " goal: {end_effector_target: [13.4641016, -10.0, 3.0]}}"  # one 4 ft link at 30°
     )
     assert merged.robot.link_lengths == [4.0]
     assert merged.start.link_angles_deg == [30.0]

@@ -1,0 +1,322 @@
+"""Checks of a scenario that need the potentials: the start in D, a reachable goal.
+
+``config.validate`` calls these after its own checks of sizes, numbers and choices, so every
+list here has the right length and every number is finite. Each check yields
+``(dotted.field, problem)`` pairs; the problem is one human sentence.
+
+- :func:`start_problems`: the start x(0) must lie in the domain D of section 6.1: every
+  avoidance function (6)–(11) positive, with the platform's four corners inside the walls
+  (ERRATA E5).
+- :func:`goal_problems`: the end-effector target inside the workspace and below a + Σℓ
+  (section 4), the pseudo-target in the neighbourhood 𝒩 of definition 4.1 (with (p3 − a)²,
+  ERRATA E14) and inside the walls, the pseudo-target disc (radius c, from the ground to the
+  platform's height a) and the target clear of every obstacle.
+- :func:`reach_problems`: warnings, not errors: no pose of the robot with its platform at the
+  pseudo-target puts the end-effector on the target inside D (a search, not a proof).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Iterator
+
+import numpy as np
+
+from lbcs_drake import potentials
+from lbcs_drake.kinematics import CORNER_NAMES, SIDE_NAMES, StateIndex
+
+_WALLS = (  # (name, axis, side): side −1 is the lower wall −η, +1 the upper wall +η
+    ("x = −η1", 0, -1),
+    ("x = η1", 0, 1),
+    ("y = −η2", 1, -1),
+    ("y = η2", 1, 1),
+)
+
+
+def _ft(value: float) -> str:
+    return f"{value:.3g} ft"
+
+
+def _deg(value: float) -> str:
+    return f"{math.degrees(value):.4g}°"
+
+
+def _point(p) -> str:
+    return "(" + ", ".join(f"{v:.4g}" for v in p) + ")"
+
+
+def _obstacle_names(P: potentials.LbcsParameters) -> list[str]:
+    q, m = len(P.sphere_radii), len(P.rod_radii)
+    return [f"sphere {k + 1}" for k in range(q)] + [f"rod {k + 1}" for k in range(m)]
+
+
+def _body_name(j: int) -> str:
+    return f"platform side '{SIDE_NAMES[j]}'" if j < len(SIDE_NAMES) else f"link {j - 3}"
+
+
+# ---- the start in D ---------------------------------------------------------------------
+
+
+def _angle_problems(theta: np.ndarray) -> Iterator[tuple[str, str]]:
+    """S (7a–d): 0 < θ1 < π and 0 < |θi − θi−1| < π, i = 2..n."""
+    if not 0.0 < theta[1] < math.pi:
+        yield "start.link_angles_deg[0]", f"θ1(0) = {_deg(theta[1])} is outside (0°, 180°)"
+    for i in range(2, len(theta)):
+        rel = abs(theta[i] - theta[i - 1])
+        if rel <= 0.0:
+            yield (
+                f"start.link_angles_deg[{i - 1}]",
+                (
+                    f"links {i - 1} and {i} are fully stretched: θ{i}(0) = θ{i - 1}(0) = "
+                    f"{_deg(theta[i])} (|θ{i} − θ{i - 1}| must be in (0°, 180°))"
+                ),
+            )
+        elif rel >= math.pi:
+            yield (
+                f"start.link_angles_deg[{i - 1}]",
+                (
+                    f"links {i - 1} and {i} fold back: |θ{i}(0) − θ{i - 1}(0)| = {_deg(rel)} "
+                    "is not below 180°"
+                ),
+            )
+
+
+def _obstacle_problems(ev: potentials.Evaluation, P) -> Iterator[tuple[str, str]]:
+    """W (8), R (9): every body clear of every obstacle; how far inside from distance − radius."""
+    depth = np.concatenate(
+        [P.sphere_radii - ev.spheres.distance, P.rod_radii - ev.rods.distance], axis=1
+    )  # (n+4, q+m): > 0 inside
+    names = _obstacle_names(P)
+    for j, k in zip(*np.nonzero(depth >= 0.0)):
+        inside = f"is {_ft(depth[j, k])} inside" if depth[j, k] > 0 else "touches"
+        yield "start", f"{_body_name(j)} {inside} {names[k]}"
+
+
+def _workspace_problems(ev: potentials.Evaluation, P) -> Iterator[tuple[str, str]]:
+    """B (10), H (11): link ends between the walls, floor and ceiling; all four corners inside."""
+    for i, end in enumerate(ev.joints[1:], start=1):
+        for name, axis, side in _WALLS:
+            beyond = side * end[axis] - P.eta[axis]
+            if beyond >= 0.0:
+                yield "start", f"the end of link {i} is {_ft(beyond)} beyond the wall {name}"
+        if end[2] <= 0.0:
+            yield "start", f"the end of link {i} is {_ft(-end[2])} below the floor z = 0"
+        if end[2] >= P.eta[2]:
+            yield "start", f"the end of link {i} is {_ft(end[2] - P.eta[2])} above z = η3"
+    corners = ev.avoidance.H  # (4, 4): x + η1, η1 − x, y + η2, η2 − y
+    for c, name in enumerate(CORNER_NAMES):
+        for w, (wall, _, _) in enumerate(_WALLS):
+            if corners[c, w] <= 0.0:
+                yield (
+                    "start.position",
+                    f"the platform's {name} corner is {_ft(-corners[c, w])} beyond the wall {wall}",
+                )
+
+
+def _speed_problems(ev: potentials.Evaluation) -> Iterator[tuple[str, str]]:
+    """U (6): the start is at rest, so only a non-positive limit could fail (config checks it)."""
+    if np.any(ev.avoidance.U <= 0.0):
+        yield "limits", "a speed limit is not positive, so the start at rest is outside D"
+
+
+def start_problems(scenario) -> Iterator[tuple[str, str]]:
+    """Every avoidance function that is not positive at x(0), as one sentence each.
+
+    Args:
+        scenario: a ``config.Scenario`` whose sizes and numbers are already checked.
+
+    Yields:
+        ``(dotted.field, problem)``.
+    """
+    P = potentials.LbcsParameters.from_scenario(scenario)
+    x0 = P.initial_state(scenario)
+    with np.errstate(all="ignore"):  # outside D, L divides by zero
+        ev = potentials.evaluate(x0, P)
+    yield from _angle_problems(x0[StateIndex(P.n).theta])
+    yield from _workspace_problems(ev, P)
+    yield from _obstacle_problems(ev, P)
+    yield from _speed_problems(ev)
+
+
+# ---- a reachable goal -------------------------------------------------------------------
+
+
+def _segment_cylinder_distance(a, b, centre, radius, height) -> float:
+    """Distance from the segment a–b to the vertical cylinder {‖xy − centre‖ ≤ radius,
+    0 ≤ z ≤ height}.
+
+    The distance from a point to a convex set is convex along a segment, so a golden-section
+    search on the segment's parameter finds its minimum.
+    """
+    a, b = np.asarray(a, float), np.asarray(b, float)
+
+    def distance(t):
+        p = a + t * (b - a)
+        horizontal = max(0.0, math.hypot(p[0] - centre[0], p[1] - centre[1]) - radius)
+        vertical = max(0.0, p[2] - height, -p[2])
+        return math.hypot(horizontal, vertical)
+
+    lo, hi = 0.0, 1.0
+    ratio = (math.sqrt(5.0) - 1.0) / 2.0
+    for _ in range(80):
+        t1, t2 = hi - ratio * (hi - lo), lo + ratio * (hi - lo)
+        if distance(t1) <= distance(t2):
+            hi = t2
+        else:
+            lo = t1
+    return min(distance(0.0), distance(1.0), distance(0.5 * (lo + hi)))
+
+
+def _point_segment_distance(p, a, b) -> float:
+    d = b - a
+    t = float(np.clip(np.dot(p - a, d) / np.dot(d, d), 0.0, 1.0))
+    return float(np.linalg.norm(p - (a + t * d)))
+
+
+def goal_problems(scenario) -> Iterator[tuple[str, str]]:
+    """The goal's problems: a target out of the workspace or of reach, a pseudo-target
+    outside 𝒩 (definition 4.1, ERRATA E14), a pseudo-target disc or target in an obstacle.
+
+    Args:
+        scenario: a ``config.Scenario`` whose sizes and numbers are already checked.
+
+    Yields:
+        ``(dotted.field, problem)``.
+    """
+    P = potentials.LbcsParameters.from_scenario(scenario)
+    ea, e0, eta, c = P.target, P.pseudo_target, P.eta, P.switch_distance
+    a, total = P.robot.base_height, float(sum(P.robot.link_lengths))
+    target, pseudo = "goal.end_effector_target", "goal.pseudo_target"
+    for name, axis, side in _WALLS:
+        if side * ea[axis] >= eta[axis]:
+            yield target, f"{_point(ea)} is outside the workspace (beyond the wall {name})"
+    if not 0.0 < ea[2] < eta[2]:
+        yield target, f"height p3 = {_ft(ea[2])} is outside the workspace (0, η3 = {_ft(eta[2])})"
+    if ea[2] >= a + total:
+        yield target, (
+            f"height p3 = {_ft(ea[2])} is not below a + Σℓ = {_ft(a + total)} "
+            "(section 4: the arm cannot reach it without fully stretching)"
+        )
+    for name, axis, side in _WALLS:
+        if side * e0[axis] >= eta[axis]:
+            yield pseudo, f"{_point(e0)} is outside the workspace (beyond the wall {name})"
+    reach2 = total**2 - (ea[2] - a) ** 2  # ERRATA E14: (p3 − a)², the arm's anchor is at a
+    offset = float(np.linalg.norm(e0 - ea[:2]))
+    if reach2 < 0.0 or offset**2 > reach2:
+        reach = _ft(math.sqrt(reach2)) if reach2 >= 0.0 else "nothing (𝒩 is empty)"
+        yield pseudo, (
+            f"{_point(e0)} is outside the neighbourhood 𝒩 of the end-effector target "
+            f"(definition 4.1, ERRATA E14): it is {_ft(offset)} from (p1, p2) = {_point(ea[:2])}, "
+            f"but at the height p3 the arm reaches at most √((Σℓ)² − (p3 − a)²) = {reach}"
+        )
+    names = _obstacle_names(P)
+    q = len(P.sphere_radii)
+    disc = f"the pseudo-target disc (radius c = {_ft(c)} about {_point(e0)}, 0 ≤ z ≤ a = {_ft(a)})"
+    for k, (centre, radius) in enumerate(zip(P.sphere_centers, P.sphere_radii)):
+        gap = _segment_cylinder_distance(centre, centre, e0, c, a) - radius
+        if gap < 0.0:
+            yield pseudo, f"{disc} overlaps {names[k]} by {_ft(-gap)}"
+        inside = radius - float(np.linalg.norm(ea - centre))
+        if inside >= 0.0:
+            yield target, f"{_point(ea)} is {_ft(inside)} inside {names[k]}"
+    for k, (start, end, radius) in enumerate(zip(P.rod_starts, P.rod_ends, P.rod_radii)):
+        gap = _segment_cylinder_distance(start, end, e0, c, a) - radius
+        if gap < 0.0:
+            yield pseudo, f"{disc} overlaps {names[q + k]} by {_ft(-gap)}"
+        inside = radius - _point_segment_distance(ea, start, end)
+        if inside >= 0.0:
+            yield target, f"{_point(ea)} is {_ft(inside)} inside {names[q + k]}"
+
+
+# ---- reaching the target from the pseudo-target (a warning) ------------------------------
+
+
+def _planar_inverse_kinematics(lengths, goal, starts, iterations: int = 60):
+    """Damped least squares for the planar chain Σ ℓi (cos θi, sin θi) = goal, batched.
+
+    Args:
+        lengths: (n,) link lengths [ft].
+        goal: (2,) horizontal reach and height above the anchor [ft].
+        starts: (K, n) initial absolute link angles [rad].
+
+    Returns:
+        (theta (K, n), residual (K,)) [rad], [ft].
+    """
+    theta = np.array(starts, dtype=float)
+    damping = 1e-2 * float(np.sum(lengths))
+    for _ in range(iterations):
+        reach = np.stack([np.cos(theta) @ lengths, np.sin(theta) @ lengths], axis=-1)
+        error = goal - reach  # (K, 2)
+        J = np.stack([-np.sin(theta) * lengths, np.cos(theta) * lengths], axis=1)  # (K, 2, n)
+        JJt = J @ J.transpose(0, 2, 1) + damping**2 * np.eye(2)
+        theta += np.einsum("kin,ki->kn", J, np.linalg.solve(JJt, error[..., None])[..., 0])
+    reach = np.stack([np.cos(theta) @ lengths, np.sin(theta) @ lengths], axis=-1)
+    return theta, np.linalg.norm(goal - reach, axis=-1)
+
+
+def _random_arm_angles(rng, n: int, count: int) -> np.ndarray:
+    """Absolute link angles with 0 < θ1 < π and 0 < |θi − θi−1| < π."""
+    steps = rng.choice([-1.0, 1.0], size=(count, n - 1)) * rng.uniform(0.1, math.pi - 0.1,
+                                                                      size=(count, n - 1))
+    first = rng.uniform(0.1, math.pi - 0.1, size=(count, 1))
+    return np.cumsum(np.concatenate([first, steps], axis=1), axis=1)
+
+
+def _arm_in_domain(ev: potentials.Evaluation) -> bool:
+    """Whether the arm's own avoidance functions (S, B and the links' W, R) are positive."""
+    a = ev.avoidance
+    arm = [a.S, a.B, a.W[len(SIDE_NAMES):], a.R[len(SIDE_NAMES):]]
+    return all(values.size == 0 or values.min() > 0.0 for values in arm)
+
+
+def reach_problems(scenario, attempts: int = 48, headings: int = 12) -> Iterator[tuple[str, str]]:
+    """A warning when no pose found with the platform at e0 and the end-effector at ea is in D.
+
+    The search tries ``attempts`` inverse-kinematics solutions of the arm in the vertical
+    plane through e0 and ea, each with ``headings`` platform headings (θ0 makes up the arm's
+    azimuth), and stops at the first pose inside D. Deterministic.
+
+    Args:
+        scenario: a ``config.Scenario`` that passed every other check.
+
+    Yields:
+        At most one ``("goal", problem)``.
+    """
+    P = potentials.LbcsParameters.from_scenario(scenario)
+    index = StateIndex(P.n)
+    lengths = np.asarray(P.robot.link_lengths)
+    delta = P.target - np.array([*P.pseudo_target, P.robot.base_height])
+    horizontal = math.hypot(delta[0], delta[1])
+    azimuth = math.atan2(delta[1], delta[0]) if horizontal > 0.0 else 0.0
+    tolerance = min(0.5 * scenario.simulation.convergence_tolerance, 0.05)
+    rng = np.random.default_rng(0)
+    theta, residual = _planar_inverse_kinematics(
+        lengths, np.array([horizontal, delta[2]]), _random_arm_angles(rng, P.n, attempts)
+    )
+    solutions = theta[residual < tolerance]
+    if len(solutions) == 0:
+        yield "goal", (
+            f"the arm cannot reach the end-effector target {_point(P.target)} from the "
+            f"pseudo-target {_point(P.pseudo_target)} (best miss {_ft(residual.min())}); "
+            "the run cannot converge"
+        )
+        return
+    worst = ("", -math.inf)
+    for arm in solutions:
+        for k, heading in enumerate(np.linspace(-math.pi, math.pi, headings, endpoint=False)):
+            x = np.zeros(index.size)
+            x[0:2], x[2] = P.pseudo_target, heading
+            x[index.theta] = [azimuth - heading, *arm]
+            with np.errstate(all="ignore"):
+                ev = potentials.evaluate(x, P)
+            if potentials.is_in_domain(ev):
+                return
+            name, value = potentials.worst_constraint(ev, P)
+            worst = max(worst, (name, value), key=lambda pair: pair[1])
+            if k == 0 and not _arm_in_domain(ev):
+                break  # the heading moves only the platform: try the next arm pose
+    yield "goal", (
+        f"no pose found with the platform at the pseudo-target {_point(P.pseudo_target)} and "
+        f"the end-effector at its target {_point(P.target)} inside D (best: {worst[0]} = "
+        f"{worst[1]:.3g}); the run may stop short of the target"
+    )
