@@ -1,9 +1,17 @@
-"""build_diagram: the plant and the controller in a closed loop, with loggers."""
+"""build_diagram: the plant and the controller in a closed loop, with loggers.
+
+Geometry is optional. The default diagram has no SceneGraph, so the simulation's derivative
+evaluations never pay for it; ``scene_graph=True`` adds one (the plant's ``geometry_pose``
+into it, the scenario's world as anchored geometry), and a ``meshcat`` adds a
+MeshcatVisualizer and the closest-point overlay for the live view. :func:`build_scene_diagram`
+is the plant and the SceneGraph alone, for replaying logged states (cross-check, replay).
+"""
 
 from __future__ import annotations
 
 import typing
 
+from pydrake.geometry import SceneGraph
 from pydrake.systems.framework import Diagram, DiagramBuilder
 from pydrake.systems.primitives import LogVectorOutput, VectorLogSink
 
@@ -11,6 +19,7 @@ from lbcs_drake.controller import LbcsController
 from lbcs_drake.kinematics import RobotGeometry
 from lbcs_drake.plant import MobileManipulatorPlant
 from lbcs_drake.potentials import LbcsParameters
+from lbcs_drake.scene import EnvironmentIds, register_environment
 
 #: The logged signals: the controller's outputs and the plant's state.
 LOGGED_SIGNALS = ("state", "control", "lyapunov", "clearance", "phase")
@@ -23,15 +32,82 @@ class DiagramHandles(typing.NamedTuple):
     controller: LbcsController
     loggers: dict[str, VectorLogSink]  # keyed by LOGGED_SIGNALS
     params: LbcsParameters
+    scene_graph: SceneGraph | None = None  # with scene_graph=True or a meshcat
+    environment: EnvironmentIds | None = None
+    visualizer: object = None  # the MeshcatVisualizer, with a meshcat
+    overlay: object = None  # the visualization.ClosestPointOverlay, with a meshcat
 
 
-def build_diagram(scenario, log_period: float | None = None) -> tuple[Diagram, DiagramHandles]:
+class SceneHandles(typing.NamedTuple):
+    """The blocks of :func:`build_scene_diagram`."""
+
+    plant: MobileManipulatorPlant
+    scene_graph: SceneGraph
+    environment: EnvironmentIds
+    params: LbcsParameters
+    visualizer: object = None
+    overlay: object = None
+
+
+def _add_geometry(builder, scenario, params, meshcat, publish_period):
+    """The plant with its geometry, a SceneGraph with the world, and an optional visualizer."""
+    scene_graph = builder.AddNamedSystem("scene_graph", SceneGraph())
+    # the robot, system (3), starting at the scenario's pose at rest, posing its geometry
+    plant = builder.AddNamedSystem(
+        "plant",
+        MobileManipulatorPlant(
+            RobotGeometry.from_config(scenario.robot), params.initial_state(scenario),
+            scene_graph=scene_graph,
+        ),
+    )
+    environment = register_environment(scene_graph, params)
+    builder.Connect(
+        plant.GetOutputPort("geometry_pose"), scene_graph.get_source_pose_port(plant.geometry.source)
+    )
+    visualizer = overlay = None
+    if meshcat is not None:
+        from lbcs_drake import visualization
+
+        # illustration geometry to Meshcat, and the minimum-distance technique's pairs
+        visualizer, overlay = visualization.add_live_view(
+            builder, scene_graph, plant, environment, params, meshcat, publish_period
+        )
+    return plant, scene_graph, environment, visualizer, overlay
+
+
+def build_scene_diagram(scenario, meshcat=None, publish_period: float = 0.1):
+    """The plant posing its geometry in a SceneGraph, with no controller (its ``control``
+    input is left unconnected: the diagram is for setting states and querying geometry).
+
+    Args:
+        scenario: a ``config.Scenario``.
+        meshcat: an optional ``pydrake.geometry.Meshcat`` for a MeshcatVisualizer.
+        publish_period: the visualizer's period [s].
+
+    Returns:
+        (diagram, SceneHandles).
+    """
+    params = LbcsParameters.from_scenario(scenario)
+    builder = DiagramBuilder()
+    plant, scene_graph, environment, visualizer, overlay = _add_geometry(
+        builder, scenario, params, meshcat, publish_period
+    )
+    diagram = builder.Build()
+    diagram.set_name("lbcs_scene")
+    return diagram, SceneHandles(plant, scene_graph, environment, params, visualizer, overlay)
+
+
+def build_diagram(
+    scenario, log_period: float | None = None, scene_graph: bool = False, meshcat=None
+) -> tuple[Diagram, DiagramHandles]:
     """Wires system (3) and law (13) in a DiagramBuilder, with a logger on every signal.
 
     Args:
         scenario: a ``config.Scenario``.
         log_period: the loggers' publish period [s]; defaults to the scenario's
             ``simulation.log_period``.
+        scene_graph: add a SceneGraph with the robot's and the world's geometry.
+        meshcat: a ``pydrake.geometry.Meshcat`` for a live view (implies ``scene_graph``).
 
     Returns:
         (diagram, handles).
@@ -40,18 +116,25 @@ def build_diagram(scenario, log_period: float | None = None) -> tuple[Diagram, D
     period = scenario.simulation.log_period if log_period is None else log_period
     builder = DiagramBuilder()
 
-    # the robot, system (3), starting at the scenario's pose at rest
-    plant = builder.AddNamedSystem(
-        "plant",
-        MobileManipulatorPlant(
-            RobotGeometry.from_config(scenario.robot), params.initial_state(scenario)
-        ),
-    )
+    geometry = None, None, None, None
+    if scene_graph or meshcat is not None:
+        plant, *geometry = _add_geometry(builder, scenario, params, meshcat, period)
+    else:
+        # the robot, system (3), starting at the scenario's pose at rest
+        plant = builder.AddNamedSystem(
+            "plant",
+            MobileManipulatorPlant(
+                RobotGeometry.from_config(scenario.robot), params.initial_state(scenario)
+            ),
+        )
     # the Lyapunov-based controller, law (13)
     controller = builder.AddNamedSystem("controller", LbcsController(params))
     # close the loop: state -> controller -> control -> plant
     builder.Connect(plant.GetOutputPort("state"), controller.GetInputPort("state"))
     builder.Connect(controller.GetOutputPort("control"), plant.GetInputPort("control"))
+    if geometry[3] is not None:
+        # the live view colours the target by the two-step phase
+        builder.Connect(controller.GetOutputPort("phase"), geometry[3].GetInputPort("phase"))
 
     # loggers, at the log period only
     loggers = {"state": LogVectorOutput(plant.GetOutputPort("state"), builder, period)}
@@ -67,4 +150,4 @@ def build_diagram(scenario, log_period: float | None = None) -> tuple[Diagram, D
 
     diagram = builder.Build()
     diagram.set_name("lbcs_mobile_manipulator")
-    return diagram, DiagramHandles(plant, controller, loggers, params)
+    return diagram, DiagramHandles(plant, controller, loggers, params, *geometry)

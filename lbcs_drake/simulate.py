@@ -220,18 +220,25 @@ class _RunMonitor:
             sys.stderr.flush()
 
 
-def simulate(scenario, scenario_name: str = "scenario", progress: bool = False) -> SimulationResult:
+def simulate(
+    scenario, scenario_name: str = "scenario", progress: bool = False, meshcat=None,
+    crosscheck: bool = True,
+) -> SimulationResult:
     """Runs a scenario to its outcome.
 
     Args:
         scenario: a ``config.Scenario``.
         scenario_name: the name recorded in the summary.
         progress: print a progress line with the simulated time on stderr.
+        meshcat: a ``pydrake.geometry.Meshcat`` to show the run live (SceneGraph and the
+            visualizer then run in the loop); None for the fast diagram without geometry.
+        crosscheck: compare the minimum distances with Drake's along the logged states, after
+            the run (:mod:`lbcs_drake.crosscheck`); a mismatch is added to the message.
 
     Returns:
         The :class:`SimulationResult`, with the summary of the run.
     """
-    diagram, handles = build_diagram(scenario)
+    diagram, handles = build_diagram(scenario, meshcat=meshcat)
     simulator = Simulator(diagram)
     config = scenario.simulation.simulator_config
     ApplySimulatorConfig(config, simulator)
@@ -262,7 +269,19 @@ def simulate(scenario, scenario_name: str = "scenario", progress: bool = False) 
 
     result = _collect(diagram, handles, simulator, scenario, scenario_name)
     result.summary = _summarise(result, handles, simulator, monitor, wall)
+    if crosscheck:
+        _add_crosscheck(result)
     return result
+
+
+def _add_crosscheck(result: SimulationResult) -> None:
+    """Drake's distance queries against ours along the logs, into the summary (item 4)."""
+    from lbcs_drake.crosscheck import crosscheck_result
+
+    report = crosscheck_result(result)
+    result.summary.update(report.summary_fields())
+    if not report.ok:
+        result.summary["message"] += "; " + report.message()
 
 
 def _collect(diagram, handles, simulator, scenario, scenario_name) -> SimulationResult:
