@@ -16,6 +16,7 @@ platform-centre and end-effector paths are drawn as lines.
 
 from __future__ import annotations
 
+import logging
 import math
 from pathlib import Path
 
@@ -286,7 +287,13 @@ def save_replay(result, path, frame_rate: float = REPLAY_FRAME_RATE) -> Path:
     Returns:
         The path written.
     """
-    meshcat = start_meshcat()
+    drake_log = logging.getLogger("drake")
+    level = drake_log.level
+    drake_log.setLevel(logging.WARNING)  # a private server for the recording: no URL to show
+    try:
+        meshcat = start_meshcat()
+    finally:
+        drake_log.setLevel(level)
     record_replay(result, meshcat, frame_rate)
     path = Path(path)
     path.write_text(meshcat.StaticHtml())

@@ -71,3 +71,18 @@ def test_arm_distortion_before_and_at_the_switch():
     assert distortion == pytest.approx(15.0)
     assert at_switch == pytest.approx(1.0)
     assert gallery.arm_distortion(_Result(theta, switch_time=None)) == (pytest.approx(60.0), None)
+
+
+def test_readme_shows_the_current_gallery_table():
+    """The README's comparison table is the one `lbcs-drake gallery` last wrote."""
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parent.parent
+    readme = (root / "README.md").read_text()
+    table = (root / "docs" / "figures" / "summary.md").read_text().strip()
+    start = readme.index("<!-- gallery-table")
+    end = readme.index("<!-- /gallery-table -->")
+    assert readme[start:end].split("\n", 1)[1].strip() == table
+    for line in table.splitlines()[2:]:
+        run = line.split("|")[1].strip()
+        assert (root / "docs" / "figures" / f"{run}_trajectory.png").exists()
