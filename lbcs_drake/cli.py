@@ -107,6 +107,10 @@ def _add_sweep(commands) -> None:
     )
     sweep.add_argument("--no_figures", action="store_true", help="skip the PNG figures")
     sweep.add_argument("--quiet", action="store_true", help="no progress bar on stderr")
+    sweep.add_argument(
+        "--max_wall_time", type=float, default=None, metavar="SECONDS",
+        help="stop a run after this wall time, as outcome wall_time_limit (local pool only)",
+    )
 
 
 def _add_diagram_and_gallery(commands) -> None:
@@ -315,7 +319,7 @@ def _sweep(args) -> int:
             plan, args.output_dir or Path("output") / f"sweep-{args.scenario_name}",
             workers=args.workers, dask_scheduler=args.dask_scheduler, resume=args.resume,
             overwrite=args.overwrite, keep_runs=args.keep_runs, figures=not args.no_figures,
-            progress=not args.quiet,
+            progress=not args.quiet, max_wall_time=args.max_wall_time,
         )
     except sweep.SweepError as error:
         _error(error)
