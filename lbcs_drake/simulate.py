@@ -270,7 +270,11 @@ def simulate(
     result = _collect(diagram, handles, simulator, scenario, scenario_name)
     result.summary = _summarise(result, handles, simulator, monitor, wall)
     if crosscheck:
-        _add_crosscheck(result)
+        try:
+            _add_crosscheck(result)
+        except KeyboardInterrupt:  # the run itself is complete: keep it, say what is missing
+            result.summary["distance_crosscheck_ok"] = None
+            result.summary["message"] += "; distance cross-check skipped (interrupted)"
     return result
 
 

@@ -112,3 +112,16 @@ def test_summary_fields():
     assert required <= set(s)
     assert s["outcome"] in OUTCOMES and s["time_to_converge"] is None
     assert s["steps"] > 0 and s["derivative_evaluations"] >= s["steps"]
+
+
+def test_ctrl_c_during_the_crosscheck_keeps_the_run(monkeypatch):
+    import lbcs_drake.crosscheck as crosscheck
+
+    def interrupted(result):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(crosscheck, "crosscheck_result", interrupted)
+    result = _run("scenario1", "{simulation: {duration: 1.0}}")
+    assert result.outcome == "time_limit"
+    assert result.summary["distance_crosscheck_ok"] is None
+    assert "cross-check skipped" in result.summary["message"]
