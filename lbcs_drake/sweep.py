@@ -41,7 +41,8 @@ from pathlib import Path
 
 import yaml
 
-from lbcs_drake import config
+from lbcs_drake import config, plotting
+from lbcs_drake.plotting import save_figure
 
 RESULTS = "results.csv"
 #: The outcome of a run stopped by ``max_wall_time`` (a sweep's outcome, not simulate's).
@@ -284,8 +285,6 @@ def run_one(run: Run) -> dict:
             f"{result.summary['final_time']:.1f} s"
         )
     if run.keep_dir:
-        from lbcs_drake import plotting
-
         result.save(run.keep_dir)
         plotting.save_figures(result, run.keep_dir)
     return {
@@ -646,15 +645,7 @@ def _number(cell: str) -> float:
         return math.nan
 
 
-def _pyplot():
-    """matplotlib.pyplot, with the Agg backend unless a backend was chosen already."""
-    import matplotlib
-
-    if matplotlib.rcParams._get_backend_or_none() is None:
-        matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    return plt
+_pyplot = plotting._pyplot  # matplotlib.pyplot, Agg unless a backend was chosen already
 
 
 def _grid_figures(out: Path, plan: Plan, rows: list[dict]) -> list[Path]:
@@ -683,9 +674,7 @@ def _grid_figures(out: Path, plan: Plan, rows: list[dict]) -> list[Path]:
         )
     fig.suptitle(f"{plan.scenario_name}: share of runs converged")
     fig.tight_layout()
-    written.append(out / "success_rate.png")
-    fig.savefig(written[-1], dpi=120)
-    plt.close(fig)
+    written.append(save_figure(fig, out / "success_rate.png"))
 
     fig, axes = plt.subplots(1, len(plan.grid), figsize=(4.5 * len(plan.grid), 3.6), squeeze=False)
     for ax, (key, _), names in zip(axes[0], plan.grid, labels):
@@ -704,9 +693,7 @@ def _grid_figures(out: Path, plan: Plan, rows: list[dict]) -> list[Path]:
         )
     fig.suptitle(f"{plan.scenario_name}: time to converge (converged runs; bar: median)")
     fig.tight_layout()
-    written.append(out / "time_to_converge.png")
-    fig.savefig(written[-1], dpi=120)
-    plt.close(fig)
+    written.append(save_figure(fig, out / "time_to_converge.png"))
 
     if len(plan.grid) == 2:
         written.append(_heatmap(out, plan, rows, labels))
@@ -768,8 +755,7 @@ def _heatmap(out: Path, plan: Plan, rows: list[dict], labels: list[list[str]]) -
     )
     fig.tight_layout()
     path = out / "heatmap.png"
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
+    save_figure(fig, path)
     return path
 
 
@@ -787,9 +773,7 @@ def _workspace_figures(out: Path, plan: Plan, rows: list[dict]) -> list[Path]:
     ax.set(ylabel="runs", title=f"{plan.scenario_name}: {len(rows)} random workspaces")
     ax.tick_params(axis="x", labelsize=8)
     fig.tight_layout()
-    written = [out / "outcomes.png"]
-    fig.savefig(written[-1], dpi=120)
-    plt.close(fig)
+    written = [save_figure(fig, out / "outcomes.png")]
 
     fig, ax = plt.subplots(figsize=(6, 3.6))
     values = [
@@ -805,9 +789,7 @@ def _workspace_figures(out: Path, plan: Plan, rows: list[dict]) -> list[Path]:
     )
     ax.legend(fontsize=8)
     fig.tight_layout()
-    written.append(out / "clearance.png")
-    fig.savefig(written[-1], dpi=120)
-    plt.close(fig)
+    written.append(save_figure(fig, out / "clearance.png"))
     return written
 
 
