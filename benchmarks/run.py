@@ -98,7 +98,7 @@ def evaluation_table(repeats: int):
             context = diagram.CreateDefaultContext()
             derivatives = diagram.AllocateTimeDerivatives()
 
-            def derivative():
+            def derivative(x=x, context=context, diagram=diagram, derivatives=derivatives):
                 x[0] += 1e-12  # a new state each call: the cache must recompute
                 context.SetContinuousState(x)
                 diagram.CalcTimeDerivatives(context, derivatives)
@@ -107,10 +107,11 @@ def evaluation_table(repeats: int):
                 "n": n,
                 "obstacles": obstacles,
                 "pairs": (n + 4) * obstacles,
-                "kernel_us": _median_us(lambda: kernel.evaluate_fast(x, fast), 20 * repeats),
+                "kernel_us": _median_us(lambda x=x, f=fast: kernel.evaluate_fast(x, f), 20 * repeats),
                 "diagram_derivative_us": _median_us(derivative, 10 * repeats),
-                "numpy_analytic_us": _median_us(lambda: potentials.evaluate(x, params), repeats),
-                "autodiff_us": _median_us(lambda: _autodiff_law(x, params), max(5, repeats // 10)),
+                "numpy_analytic_us": _median_us(lambda x=x, p=params: potentials.evaluate(x, p), repeats),
+                "autodiff_us": _median_us(lambda x=x, p=params: _autodiff_law(x, p),
+                                          max(5, repeats // 10)),
             }
             np.testing.assert_allclose(_autodiff_law(x, params), potentials.evaluate(x, params).control,
                                        rtol=1e-8, atol=1e-10)
@@ -199,7 +200,7 @@ def integrator_table():
 
 def _markdown(rows, keys):
     head = "| " + " | ".join(keys) + " |\n|" + "---|" * len(keys) + "\n"
-    fmt = lambda v: f"{v:.3g}" if isinstance(v, float) else str(v)  # noqa: E731
+    fmt = lambda v: f"{v:.3g}" if isinstance(v, float) else str(v)
     return head + "".join("| " + " | ".join(fmt(r[k]) for k in keys) + " |\n" for r in rows)
 
 

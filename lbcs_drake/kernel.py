@@ -50,7 +50,7 @@ _EPS = 1e-30
 
 @njit(cache=True, inline="always")
 def _clip(v, lo, hi):
-    return lo if v < lo else (hi if v > hi else v)
+    return lo if v < lo else min(v, hi)
 
 
 @njit(cache=True)
@@ -512,9 +512,9 @@ class FastEvaluation:
     """The kernel's results under the names of :class:`potentials.Evaluation` that the
     controller's outputs and the run's monitor read."""
 
-    __slots__ = ("control", "lyapunov", "lyapunov_rate", "dissipation", "clearance",
-                 "pseudo_target_distance", "end_effector_error", "in_domain",
-                 "min_joint_margin", "min_workspace_margin")
+    __slots__ = ("clearance", "control", "dissipation", "end_effector_error", "in_domain",
+                 "lyapunov", "lyapunov_rate", "min_joint_margin", "min_workspace_margin",
+                 "pseudo_target_distance")
 
     def __init__(self, x, fast: FastParameters, phase: int = 1):
         control, lyap, clearance, info = evaluate_fast(x, fast, phase)

@@ -53,7 +53,7 @@ class RobotGeometry:
         return 0.5 * self.axle_length
 
     @classmethod
-    def from_config(cls, robot) -> "RobotGeometry":
+    def from_config(cls, robot) -> RobotGeometry:
         """Builds from a ``config.Robot`` (or anything with the same attribute names)."""
         return cls(
             axle_distance=float(robot.axle_distance),

@@ -90,7 +90,7 @@ class LbcsParameters:
         return len(self.sphere_radii) + len(self.rod_radii)
 
     @classmethod
-    def from_scenario(cls, scenario) -> "LbcsParameters":
+    def from_scenario(cls, scenario) -> LbcsParameters:
         """Builds the parameters of a ``config.Scenario``."""
         robot = RobotGeometry.from_config(scenario.robot)
         lim, goal, ws, g = scenario.limits, scenario.goal, scenario.workspace, scenario.gains

@@ -82,7 +82,7 @@ def test_nonholonomic_constraints_hold():
     """Section 3: no lateral slip of the rear axle (centre − ℓ0/2 · heading)."""
     rng = np.random.default_rng(4)
     robot, x = _robot(2), _state(rng, 2)
-    rear = lambda y: y[:2] - 2.5 * np.array([np.cos(y[2]), np.sin(y[2])])  # noqa: E731
+    rear = lambda y: y[:2] - 2.5 * np.array([np.cos(y[2]), np.sin(y[2])])
     xa = InitializeAutoDiff(x).ravel()
     rear_velocity = ExtractGradient(rear(xa)) @ dynamics(x, np.zeros(5), robot)
     assert rear_velocity[0] * math.sin(x[2]) - rear_velocity[1] * math.cos(x[2]) == pytest.approx(

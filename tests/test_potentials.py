@@ -146,7 +146,7 @@ def test_bound_all_corners_adds_the_left_corners():
 
 
 def test_clearance_against_sampled_bodies(rng):
-    scenario, params, x = _setup(rng, 3, "latched", False, spheres=2, rods=2)
+    _, params, x = _setup(rng, 3, "latched", False, spheres=2, rods=2)
     ev = evaluate(x, params)
     # sample every body densely
     from lbcs_drake.kinematics import platform_sides

@@ -115,7 +115,7 @@ def test_summary_fields():
 
 
 def test_ctrl_c_during_the_crosscheck_keeps_the_run(monkeypatch):
-    import lbcs_drake.crosscheck as crosscheck
+    from lbcs_drake import crosscheck
 
     def interrupted(result):
         raise KeyboardInterrupt
