@@ -66,6 +66,10 @@ def _parser() -> argparse.ArgumentParser:
     simulate.add_argument(
         "--no_replay", action="store_true", help="skip replay.html, the Meshcat recording"
     )
+    simulate.add_argument(
+        "--max_wall_time", type=float, default=None, metavar="SECONDS",
+        help="end the run after this wall time, as outcome wall_time_limit (default: no limit)",
+    )
     _add_diagram_and_gallery(commands)
     _add_sweep(commands)
     return parser
@@ -109,7 +113,7 @@ def _add_sweep(commands) -> None:
     sweep.add_argument("--quiet", action="store_true", help="no progress bar on stderr")
     sweep.add_argument(
         "--max_wall_time", type=float, default=None, metavar="SECONDS",
-        help="stop a run after this wall time, as outcome wall_time_limit (local pool only)",
+        help="stop a run after this wall time, as outcome wall_time_limit",
     )
 
 
@@ -250,7 +254,10 @@ def _simulate(args) -> int:
         print(f"Meshcat: {meshcat.web_url()}", flush=True)
     try:
         with _handling_ctrl_c() as ctrl_c:
-            result = simulate(scenario, args.scenario_name, progress=not args.quiet, meshcat=meshcat)
+            result = simulate(
+                scenario, args.scenario_name, progress=not args.quiet, meshcat=meshcat,
+                max_wall_time=args.max_wall_time,
+            )
             ctrl_c.writing = True
             written = _write_outputs(
                 result, output_dir, not args.no_figures, args.overwrite, not args.no_replay

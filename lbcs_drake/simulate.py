@@ -10,7 +10,9 @@ A monitor, called by the Simulator after every step, ends the run with one outco
   non-finite state;
 - ``time_limit``: ``duration`` reached;
 - ``integrator_failure``: the integrator gave up (the message says why);
-- ``interrupted``: the user pressed Ctrl-C; everything up to then is kept.
+- ``interrupted``: the user pressed Ctrl-C; everything up to then is kept;
+- ``wall_time_limit``: the run took longer than its ``max_wall_time`` (a few obstacle fields
+  make the integrator crawl against a barrier); everything up to then is kept.
 """
 
 from __future__ import annotations
@@ -38,6 +40,7 @@ OUTCOMES = (
     "time_limit",
     "integrator_failure",
     "interrupted",
+    "wall_time_limit",
 )
 
 #: Relative fall of L below which a window of ``stall_time`` counts as a stall (ERRATA E12).
@@ -91,7 +94,7 @@ class SimulationResult:
 class _RunMonitor:
     """Watches every step: outcome detection, running extrema and the progress line."""
 
-    def __init__(self, diagram, handles, scenario, progress: bool):
+    def __init__(self, diagram, handles, scenario, progress: bool, max_wall_time=None):
         self._diagram = diagram
         self._plant = handles.plant
         self._controller = handles.controller
@@ -118,6 +121,13 @@ class _RunMonitor:
         self.max_speed_ratio = 0.0
         self.converged_time = None
         self._index = StateIndex(self._params.n)
+        self._max_wall_time = max_wall_time
+        self._deadline = math.inf
+
+    def start_clock(self):
+        """Starts the wall-time limit (just before the run)."""
+        if self._max_wall_time:
+            self._deadline = time.perf_counter() + self._max_wall_time
 
     def _finish(self, outcome: str, message: str):
         self.outcome, self.message = outcome, message
@@ -151,6 +161,11 @@ class _RunMonitor:
         stall = self._stalled(t, ev, self._controller.phase(controller_context))
         if stall:
             return self._finish("stalled", stall)
+        if time.perf_counter() > self._deadline:
+            return self._finish(
+                "wall_time_limit",
+                f"wall-time limit {self._max_wall_time:g} s reached at t = {t:.1f} s",
+            )
         return EventStatus.DidNothing()
 
     def _track_extrema(self, x, ev):
@@ -222,7 +237,7 @@ class _RunMonitor:
 
 def simulate(
     scenario, scenario_name: str = "scenario", progress: bool = False, meshcat=None,
-    crosscheck: bool = True,
+    crosscheck: bool = True, max_wall_time: float | None = None,
 ) -> SimulationResult:
     """Runs a scenario to its outcome.
 
@@ -234,6 +249,8 @@ def simulate(
             visualizer then run in the loop); None for the fast diagram without geometry.
         crosscheck: compare the minimum distances with Drake's along the logged states, after
             the run (:mod:`lbcs_drake.crosscheck`); a mismatch is added to the message.
+        max_wall_time: end the run with outcome ``wall_time_limit`` after this many seconds
+            of wall time [s]; None or 0: no limit.
 
     Returns:
         The :class:`SimulationResult`, with the summary of the run.
@@ -244,10 +261,11 @@ def simulate(
     ApplySimulatorConfig(config, simulator)
     root = simulator.get_mutable_context()
     root.SetAccuracy(config.accuracy)  # the witness function's localisation needs it
-    monitor = _RunMonitor(diagram, handles, scenario, progress)
+    monitor = _RunMonitor(diagram, handles, scenario, progress, max_wall_time)
     simulator.set_monitor(monitor)
 
     start = time.perf_counter()
+    monitor.start_clock()
     try:
         simulator.Initialize()
         if monitor.outcome is None:

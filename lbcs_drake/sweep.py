@@ -23,7 +23,6 @@ from __future__ import annotations
 
 import collections
 import concurrent.futures
-import contextlib
 import csv
 import dataclasses
 import hashlib
@@ -34,7 +33,6 @@ import multiprocessing
 import os
 import signal
 import sys
-import threading
 import time
 import warnings
 from pathlib import Path
@@ -45,7 +43,7 @@ from lbcs_drake import config, plotting
 from lbcs_drake.plotting import save_figure
 
 RESULTS = "results.csv"
-#: The outcome of a run stopped by ``max_wall_time`` (a sweep's outcome, not simulate's).
+#: The outcome of a run stopped by ``max_wall_time``.
 WALL_TIME_LIMIT = "wall_time_limit"
 #: The columns that differ between two runs of the same scenario (wall-clock timings).
 TIMING_FIELDS = ("wall_time_s", "realtime_factor")
@@ -228,45 +226,6 @@ def plan_sweep(
 # ---- one run, in a worker ---------------------------------------------------------------
 
 
-_SIMULATE = str(Path(__file__).with_name("simulate.py"))
-
-
-class _OutOfTime(KeyboardInterrupt):
-    """Raised by the wall-time alarm; ``simulate`` ends the run as on Ctrl-C, keeping it."""
-
-
-@contextlib.contextmanager
-def _wall_time_limit(seconds: float | None):
-    """Interrupts the block after ``seconds`` of wall time (SIGALRM: Unix, main thread only).
-
-    Yields:
-        A list that holds True once the limit was reached.
-    """
-    fired = []
-    usable = hasattr(signal, "SIGALRM") and threading.current_thread() is threading.main_thread()
-    if not seconds or not usable:
-        yield fired
-        return
-
-    def alarm(signum, frame):
-        # Stop only inside the run's monitor (simulate ends the run there as on Ctrl-C, keeping
-        # it), not while the diagram is built or the summary computed: retry shortly.
-        while frame is not None:
-            if frame.f_code.co_name == "__call__" and frame.f_code.co_filename == _SIMULATE:
-                fired.append(True)
-                raise _OutOfTime
-            frame = frame.f_back
-        signal.setitimer(signal.ITIMER_REAL, 0.02)
-
-    previous = signal.signal(signal.SIGALRM, alarm)
-    signal.setitimer(signal.ITIMER_REAL, seconds)
-    try:
-        yield fired
-    finally:
-        signal.setitimer(signal.ITIMER_REAL, 0)
-        signal.signal(signal.SIGALRM, previous)
-
-
 def run_one(run: Run) -> dict:
     """Loads and simulates one run; returns its row (``run_id``, parameters, summary)."""
     with warnings.catch_warnings():
@@ -276,14 +235,9 @@ def run_one(run: Run) -> dict:
         raise SweepError(f"run {run.run_id}: {run.scenario_file} changed since the sweep began")
     from lbcs_drake.simulate import simulate
 
-    with _wall_time_limit(run.max_wall_time) as timed_out:
-        result = simulate(scenario, run.scenario_name, progress=False)
-    if timed_out and result.summary["outcome"] == "interrupted":
-        result.summary["outcome"] = WALL_TIME_LIMIT
-        result.summary["message"] = (
-            f"wall-time limit {run.max_wall_time:g} s reached at t = "
-            f"{result.summary['final_time']:.1f} s"
-        )
+    result = simulate(
+        scenario, run.scenario_name, progress=False, max_wall_time=run.max_wall_time
+    )
     if run.keep_dir:
         result.save(run.keep_dir)
         plotting.save_figures(result, run.keep_dir)
@@ -562,7 +516,7 @@ def run_sweep(
         figures: write the PNG figures.
         progress: show the progress bar on stderr.
         max_wall_time: stop a run after this many seconds of wall time, as outcome
-            ``wall_time_limit`` (local pool only: Dask runs tasks off the main thread).
+            ``wall_time_limit`` (checked by the run's monitor after every step).
 
     Raises:
         SweepError: ``results.csv`` exists and neither ``resume`` nor ``overwrite`` is given.
@@ -724,7 +678,7 @@ def _heatmap(out: Path, plan: Plan, rows: list[dict], labels: list[list[str]]) -
         from lbcs_drake.simulate import OUTCOMES
 
         found = {here[0]["outcome"] for here in cells.values() if here}
-        present = [o for o in (*OUTCOMES, WALL_TIME_LIMIT) if o in found]
+        present = [o for o in OUTCOMES if o in found]
         handles = [
             Patch(color=0.45 + 0.55 * np.array(to_rgb(_OUTCOME_COLOURS[o])), label=o)
             for o in present
@@ -765,7 +719,7 @@ def _workspace_figures(out: Path, plan: Plan, rows: list[dict]) -> list[Path]:
 
     plt = _pyplot()
     counts = collections.Counter(r["outcome"] for r in rows)
-    names = [o for o in (*OUTCOMES, WALL_TIME_LIMIT) if counts[o]]
+    names = [o for o in OUTCOMES if counts[o]]
     fig, ax = plt.subplots(figsize=(6, 3.6))
     bars = ax.bar(names, [counts[o] for o in names], color=[_OUTCOME_COLOURS[o] for o in names])
     ax.bar_label(bars)

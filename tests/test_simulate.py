@@ -125,3 +125,14 @@ def test_ctrl_c_during_the_crosscheck_keeps_the_run(monkeypatch):
     assert result.outcome == "time_limit"
     assert result.summary["distance_crosscheck_ok"] is None
     assert "cross-check skipped" in result.summary["message"]
+
+
+def test_max_wall_time_ends_the_run_and_keeps_it():
+    # no stall detection: Table 2's gains would run the whole 500 s
+    scenario = config.load_scenario(PAPER, "scenario3", "{simulation: {stall_time: 1000.0}}")
+    result = simulate(scenario, "scenario3", max_wall_time=0.3, crosscheck=False)
+    s = result.summary
+    assert s["outcome"] == "wall_time_limit", s["message"]
+    assert s["message"].startswith("wall-time limit 0.3 s reached at t = ")
+    assert 0.0 < s["final_time"] < 500.0 and s["wall_time_s"] < 5.0
+    assert result.time[-1] == pytest.approx(s["final_time"])
