@@ -38,8 +38,7 @@ import dataclasses
 
 import numpy as np
 
-from lbcs_drake import geometry
-from lbcs_drake.kinematics import joint_positions, platform_sides
+from lbcs_drake import potentials
 from lbcs_drake.potentials import body_names
 
 #: Largest accepted |ours − Drake's| for a sphere pair [ft].
@@ -158,11 +157,7 @@ class DistanceCrosscheck:
     def ours(self, x) -> np.ndarray:
         """The minimum-distance technique's clearance per pair, (1 + n, q + m) [ft]."""
         P = self._params
-        joints = joint_positions(x, P.robot)
-        sides = platform_sides(x, P.robot)
-        sph = geometry.closest_points_to_spheres(*sides, joints[:-1], joints[1:], P.sphere_centers)
-        rod = geometry.closest_points_to_rods(*sides, joints[:-1], joints[1:], P.rod_starts,
-                                              P.rod_ends)
+        sph, rod = potentials.minimum_distances(x, P)
         distance = np.concatenate([sph.distance - P.sphere_radii, rod.distance - P.rod_radii], axis=1)
         return np.vstack([distance[:4].min(axis=0), distance[4:]])
 

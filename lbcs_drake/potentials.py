@@ -220,12 +220,35 @@ def _weights(h_c_mode: str, phase: int, d2: float, P: LbcsParameters):
     return h, 1.0 - h / c4, dh_dd2, -dh_dd2 / c4  # ERRATA E2: V3's factor 1 − h_c/c⁴
 
 
-def _point_gradient(x, P, u_prime, plat_p, plat_g, link_p, link_g, link_lam, end_g):
+def minimum_distances(x, P: LbcsParameters, joints=None, sides=None):
+    """The minimum-distance technique at x: closest points of every body to every obstacle.
+
+    Args:
+        x: the state (floats or AutoDiffXd).
+        joints, sides: ``joint_positions(x)`` and ``platform_sides(x)`` if already at hand.
+
+    Returns:
+        (spheres, rods), each a :class:`geometry.ClosestPoints` with rows front, rear, right,
+        left, link 1..n (ERRATA E6).
+    """
+    joints = joint_positions(x, P.robot) if joints is None else joints
+    sides = platform_sides(x, P.robot) if sides is None else sides
+    spheres = geometry.closest_points_to_spheres(
+        *sides, joints[:-1], joints[1:], P.sphere_centers
+    )
+    rods = geometry.closest_points_to_rods(
+        *sides, joints[:-1], joints[1:], P.rod_starts, P.rod_ends
+    )
+    return spheres, rods
+
+
+def _point_gradient(x, P, joints, u_prime, plat_p, plat_g, link_p, link_g, link_lam, end_g):
     """Maps point forces to the gradient wrt (x0, y0, ϑ, θ0..θn).
 
     Each force g at a point p contributes gᵀ ∂p/∂q (ERRATA E6, envelope theorem).
 
     Args:
+        joints: (n+1, 3) the anchor and the link ends (``joint_positions``).
         plat_p, plat_g: (K, 3) points on the platform and forces there.
         link_p, link_g: (n, N, 3) points on link i and forces there; link_lam: (n, N), their
             fraction along the link.
@@ -241,8 +264,8 @@ def _point_gradient(x, P, u_prime, plat_p, plat_g, link_p, link_g, link_lam, end
     link_f = link_g.sum(axis=1)  # (n, 3)
     link_r = link_p[..., :2] - x[:2]
     torque_arm = (link_r[..., 1] * link_g[..., 0] - link_r[..., 0] * link_g[..., 1]).sum()
-    joints = joint_positions(x, P.robot)[1:]
-    torque_arm += ((joints[:, 1] - x[1]) * end_g[:, 0] - (joints[:, 0] - x[0]) * end_g[:, 1]).sum()
+    ends = joints[1:]
+    torque_arm += ((ends[:, 1] - x[1]) * end_g[:, 0] - (ends[:, 0] - x[0]) * end_g[:, 1]).sum()
     force = plat_g.sum(axis=0) + link_f.sum(axis=0) + end_g.sum(axis=0)
     out[0], out[1] = force[0], force[1]
     out[2] = -torque_p.sum() - torque_arm
@@ -321,10 +344,7 @@ def _terms(x, P: LbcsParameters, phase: int) -> _Terms:
     S = np.concatenate([[theta[1], math.pi - theta[1]], abs_rel, math.pi - abs_rel])
 
     # fixed obstacles (8), (9) by the minimum-distance technique (ERRATA E6)
-    sph = geometry.closest_points_to_spheres(*sides, joints[:-1], joints[1:], P.sphere_centers)
-    rod = geometry.closest_points_to_rods(
-        *sides, joints[:-1], joints[1:], P.rod_starts, P.rod_ends
-    )
+    sph, rod = minimum_distances(x, P, joints, sides)
     W = 0.5 * (sph.distance**2 - P.sphere_radii**2)
     R = 0.5 * (rod.distance**2 - P.rod_radii**2)
 
@@ -421,7 +441,8 @@ def evaluate(x, P: LbcsParameters, phase: int = 1) -> Evaluation:
     u = link_directions(yaw, theta[1:])
     lengths = np.asarray(robot.link_lengths)
     link_lam = np.einsum("jnk,jk->jn", link_p - joints[:-1, None, :], u) / lengths[:, None]
-    q_grad = _point_gradient(x, P, u_prime, plat_p, plat_g, link_p, link_g, link_lam, end_g)
+    q_grad = _point_gradient(x, P, joints, u_prime, plat_p, plat_g, link_p, link_g, link_lam,
+                             end_g)
 
     # (1 + A) ∇(½ d²): V1 and A ∇G
     q_grad[0:2] += (1.0 + A) * dxy

@@ -34,8 +34,7 @@ from pydrake.geometry import (
 from pydrake.math import RigidTransform, RotationMatrix
 from pydrake.systems.framework import LeafSystem
 
-from lbcs_drake import geometry, scene
-from lbcs_drake.kinematics import joint_positions, platform_sides
+from lbcs_drake import potentials, scene
 from lbcs_drake.potentials import body_names
 
 #: The replay's frame rate [frames per simulated second]: modest, to keep the file small.
@@ -80,11 +79,7 @@ def closest_pairs(x, params):
         rods). The obstacle point is moved from the axis to the obstacle's surface, and the
         clearance is the distance minus the radius [ft].
     """
-    joints = joint_positions(x, params.robot)
-    sides = platform_sides(x, params.robot)
-    sph = geometry.closest_points_to_spheres(*sides, joints[:-1], joints[1:], params.sphere_centers)
-    rod = geometry.closest_points_to_rods(*sides, joints[:-1], joints[1:], params.rod_starts,
-                                          params.rod_ends)
+    sph, rod = potentials.minimum_distances(x, params)
     body = np.concatenate([sph.body_points, rod.body_points], axis=1)
     axis = np.concatenate([sph.obstacle_points, rod.obstacle_points], axis=1)
     radii = np.concatenate([params.sphere_radii, params.rod_radii])
