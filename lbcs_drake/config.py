@@ -426,7 +426,8 @@ def _check_goal(s: Scenario) -> Iterator[tuple[str, str]]:
 
 
 def _warn_reach(s: Scenario) -> Iterator[tuple[str, str]]:
-    """A pose at the goal inside D (lbcs_drake.validation): a warning when none is found."""
+    """A pose at the goal inside D (lbcs_drake.validation): a warning when none is found,
+    or when the arm misses the target by more than the convergence tolerance (ERRATA E15)."""
     from lbcs_drake import validation
 
     yield from validation.reach_problems(s)

@@ -12,7 +12,8 @@ list here has the right length and every number is finite. Each check yields
   ERRATA E14) and inside the walls, the pseudo-target disc (radius c, from the ground to the
   platform's height a) and the target clear of every obstacle.
 - :func:`reach_problems`: warnings, not errors: no pose of the robot with its platform at the
-  pseudo-target puts the end-effector on the target inside D (a search, not a proof).
+  pseudo-target puts the end-effector on the target (to within the convergence tolerance,
+  ERRATA E15) inside D (a search, not a proof).
 """
 
 from __future__ import annotations
@@ -272,6 +273,10 @@ def _arm_in_domain(ev: potentials.Evaluation) -> bool:
 def reach_problems(scenario, attempts: int = 48, headings: int = 12) -> Iterator[tuple[str, str]]:
     """A warning when no pose found with the platform at e0 and the end-effector at ea is in D.
 
+    The arm may miss ea by up to ``simulation.convergence_tolerance``: the outcome
+    ``converged`` allows that error, so only a larger best miss is a warning (ERRATA E15; for
+    n = 1 only the sphere of radius ℓ1 about the anchor is reachable).
+
     The search tries ``attempts`` inverse-kinematics solutions of the arm in the vertical
     plane through e0 and ea, each with ``headings`` platform headings (θ0 makes up the arm's
     azimuth), and stops at the first pose inside D. Deterministic.
@@ -288,19 +293,26 @@ def reach_problems(scenario, attempts: int = 48, headings: int = 12) -> Iterator
     delta = P.target - np.array([*P.pseudo_target, P.robot.base_height])
     horizontal = math.hypot(delta[0], delta[1])
     azimuth = math.atan2(delta[1], delta[0]) if horizontal > 0.0 else 0.0
-    tolerance = min(0.5 * scenario.simulation.convergence_tolerance, 0.05)
+    convergence = scenario.simulation.convergence_tolerance
+    tolerance = min(0.5 * convergence, 0.05)
     rng = np.random.default_rng(0)
     theta, residual = _planar_inverse_kinematics(
         lengths, np.array([horizontal, delta[2]]), _random_arm_angles(rng, P.n, attempts)
     )
-    solutions = theta[residual < tolerance]
-    if len(solutions) == 0:
+    best = float(residual.min())
+    if best > convergence:
         yield "goal", (
             f"the arm cannot reach the end-effector target {_point(P.target)} from the "
-            f"pseudo-target {_point(P.pseudo_target)} (best miss {_ft(residual.min())}); "
+            f"pseudo-target {_point(P.pseudo_target)}: the best miss found, {best:.3g} ft, "
+            f"exceeds simulation.convergence_tolerance = {convergence:.3g} ft (ERRATA E15); "
             "the run cannot converge"
         )
         return
+    # ERRATA E15: a miss within the convergence tolerance is made up by the platform's
+    # tolerance, so the closest poses stand for the goal when none is closer than `tolerance`
+    solutions = theta[residual < tolerance]
+    if len(solutions) == 0:
+        solutions = theta[residual <= convergence]
     worst = ("", -math.inf)
     for arm in solutions:
         for k, heading in enumerate(np.linspace(-math.pi, math.pi, headings, endpoint=False)):

@@ -149,6 +149,34 @@ def test_a_one_link_arm_off_its_reach_circle_warns():
         load_scenario(PAPER, "scenario1", text)
 
 
+def _one_link_inside_its_reach(miss: float, tolerance: float) -> str:
+    """A one-link arm (ℓ1 = 5, anchor (10, −10, 1)) and a target `miss` ft inside its sphere.
+
+    For n = 1 the end-effector lies on the sphere of radius ℓ1 about the anchor, so the best
+    miss is exactly ℓ1 − |ea − anchor| (ERRATA E15), whatever the search does.
+    """
+    direction = np.array([0.6, 0.0, 0.8])
+    target = np.array([10.0, -10.0, 1.0]) + (5.0 - miss) * direction
+    return ("{robot: {link_lengths: [5.0]}, start: {link_angles_deg: [90.0]}, "
+            f"goal: {{end_effector_target: [{target[0]:.17g}, {target[1]:.17g}, {target[2]:.17g}]}}, "
+            f"simulation: {{convergence_tolerance: {tolerance!r}}}}}")
+
+
+def test_a_one_link_miss_within_the_convergence_tolerance_does_not_warn_errata_e15():
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", ScenarioWarning)
+        load_scenario(PAPER, "scenario1", _one_link_inside_its_reach(0.07, 0.1))
+
+
+def test_a_one_link_miss_beyond_the_convergence_tolerance_warns_with_the_numbers_errata_e15():
+    with pytest.warns(ScenarioWarning) as record:
+        load_scenario(PAPER, "scenario1", _one_link_inside_its_reach(0.07, 0.05))
+    (warning,) = record
+    message = str(warning.message)
+    assert "the arm cannot reach the end-effector target" in message and "\n" not in message
+    assert "best miss found, 0.07 ft, exceeds simulation.convergence_tolerance = 0.05 ft" in message
+
+
 def test_a_one_link_arm_on_its_reach_circle_does_not_warn():
     # anchor (10, −10, 1), ℓ1 = 5: the target (13, −10, 5) is exactly 5 ft away
     text = ("{robot: {link_lengths: [5.0]}, start: {link_angles_deg: [90.0]}, "
