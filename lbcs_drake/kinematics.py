@@ -197,17 +197,27 @@ def platform_velocity(x, robot: RobotGeometry):
 def dynamics(x, u, robot: RobotGeometry):
     """ẋ = f(x, u), system (3).
 
+    Runs on float arrays and on object arrays of AutoDiffXd or symbolic Expression (NumPy's
+    ``cos``/``sin`` call the scalars' own), as the plant's scalar conversion needs.
+
     Args:
         x: the state (2n+7,).
         u: the control (ρ1, ρ2, σ0..σn), shape (n+3,).
 
     Returns:
-        ẋ, shape (2n+7,).
+        ẋ, shape (2n+7,), of the common type of x and u.
     """
-    x = np.asarray(x)
+    x, u = np.asarray(x), np.asarray(u)
     n = robot.n
     xdot = np.empty(2 * n + 7, dtype=np.result_type(x, u))
-    xdot[0:2] = platform_velocity(x, robot)
+    if xdot.dtype == object:
+        # Drake's Expression keeps its cells in NaN-boxed doubles, which can leave the
+        # floating-point "invalid" flag set; NumPy's object loops would report it as a
+        # warning about a value that is not there.
+        with np.errstate(invalid="ignore"):
+            xdot[0:2] = platform_velocity(x, robot)
+    else:
+        xdot[0:2] = platform_velocity(x, robot)
     xdot[2] = x[4]
     xdot[3] = u[0]
     xdot[4] = u[1]

@@ -8,14 +8,22 @@ import math
 import numpy as np
 import pytest
 from conftest import random_scenario, random_state
-from pydrake.autodiffutils import ExtractGradient, InitializeAutoDiff
+from pydrake.autodiffutils import (
+    AutoDiffXd,
+    ExtractGradient,
+    ExtractValue,
+    InitializeAutoDiff,
+    InitializeAutoDiffTuple,
+)
+from pydrake.geometry import SceneGraph
+from pydrake.symbolic import Expression, MakeVectorVariable
 from pydrake.systems.analysis import Simulator
 
 from lbcs_drake import config, kernel, potentials
 from lbcs_drake.controller import LbcsController
 from lbcs_drake.diagram import build_diagram
 from lbcs_drake.kinematics import RobotGeometry
-from lbcs_drake.plant import MobileManipulatorPlant
+from lbcs_drake.plant import MobileManipulatorPlant, MobileManipulatorPlant_
 from lbcs_drake.potentials import LbcsParameters
 
 
@@ -35,6 +43,95 @@ def test_plant_derivatives_are_system_3():
     assert not plant.HasDirectFeedthrough(
         plant.GetInputPort("control").get_index(), plant.GetOutputPort("state").get_index()
     )
+
+
+def _double_derivatives(plant, x, u):
+    context = plant.CreateDefaultContext()
+    context.SetContinuousState(x)
+    plant.GetInputPort("control").FixValue(context, u)
+    return plant.EvalTimeDerivatives(context).CopyToVector()
+
+
+def _random_plant_point(rng, n):
+    robot = RobotGeometry(5.0, 4.3, 1.0, 1.0, tuple(rng.uniform(2.0, 6.0, n)))
+    x = rng.uniform(-1.5, 1.5, 2 * n + 7)
+    u = rng.uniform(-1.0, 1.0, n + 3)
+    return robot, x, u
+
+
+@pytest.mark.parametrize("n", [1, 2, 4])
+def test_autodiff_plant_jacobian_matches_central_differences(rng, n):
+    """∂f/∂(x, u) of ToAutoDiffXd() against central differences of the double plant."""
+    robot, x, u = _random_plant_point(rng, n)
+    plant = MobileManipulatorPlant(robot, x)
+    plant_ad = plant.ToAutoDiffXd()
+    assert plant_ad.num_input_ports() == 1 and plant_ad.num_output_ports() == 1
+    context = plant_ad.CreateDefaultContext()
+    x_ad, u_ad = InitializeAutoDiffTuple(x, u)
+    context.SetContinuousState(x_ad.ravel())
+    plant_ad.GetInputPort("control").FixValue(context, u_ad.ravel())
+    xdot_ad = plant_ad.EvalTimeDerivatives(context).CopyToVector()
+    jacobian = ExtractGradient(xdot_ad)
+
+    z, step = np.concatenate([x, u]), 1e-6
+    columns = []
+    for k in range(z.size):
+        e = np.zeros(z.size)
+        e[k] = step
+        plus, minus = z + e, z - e
+        columns.append((_double_derivatives(plant, plus[: x.size], plus[x.size :])
+                        - _double_derivatives(plant, minus[: x.size], minus[x.size :]))
+                       / (2 * step))
+    np.testing.assert_allclose(ExtractValue(xdot_ad).ravel(), _double_derivatives(plant, x, u),
+                               atol=1e-14)
+    np.testing.assert_allclose(jacobian, np.stack(columns, axis=1), atol=1e-8)
+
+
+def test_symbolic_plant_derivatives_evaluate_to_the_double_ones(rng):
+    robot, x, u = _random_plant_point(rng, 3)
+    plant = MobileManipulatorPlant(robot, x)
+    plant_sym = plant.ToSymbolic()
+    context = plant_sym.CreateDefaultContext()
+    x_var, u_var = MakeVectorVariable(x.size, "x"), MakeVectorVariable(u.size, "u")
+    context.SetContinuousState([Expression(v) for v in x_var])
+    plant_sym.GetInputPort("control").FixValue(context, [Expression(v) for v in u_var])
+    xdot = plant_sym.EvalTimeDerivatives(context).CopyToVector()
+    assert any(len(e.GetVariables()) > 0 for e in xdot)  # expressions of x and u, not numbers
+    env = dict(zip([*x_var, *u_var], [*x, *u]))
+    values = np.array([e.Evaluate(env) for e in xdot])
+    np.testing.assert_allclose(values, _double_derivatives(plant, x, u), rtol=1e-15, atol=1e-15)
+
+
+def test_clone_is_the_same_plant(rng):
+    robot, x, u = _random_plant_point(rng, 2)
+    plant = MobileManipulatorPlant(robot, x)
+    plant.set_name("plant")
+    clone = plant.Clone()
+    assert isinstance(clone, MobileManipulatorPlant) and clone is not plant
+    assert clone.get_name() == "plant" and clone.robot == robot
+    np.testing.assert_array_equal(
+        clone.CreateDefaultContext().get_continuous_state_vector().CopyToVector(), x
+    )
+    np.testing.assert_array_equal(_double_derivatives(clone, x, u), _double_derivatives(plant, x, u))
+    # back from AutoDiffXd to double gives the same plant again
+    back = plant.ToAutoDiffXd().ToScalarType[float]()
+    np.testing.assert_array_equal(_double_derivatives(back, x, u), _double_derivatives(plant, x, u))
+
+
+def test_a_plant_with_geometry_clones_with_its_port_and_converts_only_to_double(rng):
+    robot, x, _ = _random_plant_point(rng, 2)
+    plant = MobileManipulatorPlant(robot, x, scene_graph=SceneGraph())
+    clone = plant.Clone()
+    assert clone.geometry == plant.geometry
+    poses = [system.GetOutputPort("geometry_pose").Eval(system.CreateDefaultContext())
+             for system in (plant, clone)]
+    for frame in plant.geometry.frames:
+        np.testing.assert_array_equal(poses[1].value(frame).GetAsMatrix4(),
+                                      poses[0].value(frame).GetAsMatrix4())
+    with pytest.raises(RuntimeError, match="converts only to double"):
+        plant.ToAutoDiffXd()
+    with pytest.raises(RuntimeError, match="converts only to double"):
+        MobileManipulatorPlant_[AutoDiffXd](robot, x, scene_graph=SceneGraph())
 
 
 @pytest.mark.parametrize("compiled", [False, True])
