@@ -1,4 +1,11 @@
-"""build_diagram: the plant and the controller in a closed loop, with loggers.
+"""Building the closed loop in the Drake idiom, and build_diagram: the loop with loggers.
+
+The builder functions add one block each to a user's ``DiagramBuilder`` from a scenario:
+:func:`add_mobile_manipulator` (system (3) at the start pose, with its geometry when given a
+SceneGraph), :func:`add_lbcs_controller` (law (13)) and, once the diagram is built,
+:func:`make_simulator` (the scenario's ``SimulatorConfig`` and the accuracy the latched switch's
+witness function needs). :func:`build_diagram` and :func:`lbcs_drake.simulate.simulate` use
+them too, so a hand-built loop runs exactly as ``simulate`` does.
 
 Geometry is optional. The default diagram has no SceneGraph, so the simulation's derivative
 evaluations never pay for it; ``scene_graph=True`` adds one (the plant's ``geometry_pose``
@@ -12,11 +19,11 @@ from __future__ import annotations
 import typing
 
 from pydrake.geometry import SceneGraph
+from pydrake.systems.analysis import ApplySimulatorConfig, Simulator
 from pydrake.systems.framework import Diagram, DiagramBuilder
 from pydrake.systems.primitives import LogVectorOutput, VectorLogSink
 
 from lbcs_drake.controller import LbcsController
-from lbcs_drake.kinematics import RobotGeometry
 from lbcs_drake.plant import MobileManipulatorPlant
 from lbcs_drake.potentials import LbcsParameters
 from lbcs_drake.scene import EnvironmentIds, register_environment
@@ -49,21 +56,87 @@ class SceneHandles(typing.NamedTuple):
     overlay: object = None
 
 
+def add_mobile_manipulator(
+    builder: DiagramBuilder, scenario, scene_graph: SceneGraph | None = None, name: str = "plant",
+    *, params: LbcsParameters | None = None,
+) -> MobileManipulatorPlant:
+    """Adds system (3), at rest at the scenario's start pose, to a DiagramBuilder.
+
+    Args:
+        builder: the DiagramBuilder.
+        scenario: a ``config.Scenario``.
+        scene_graph: a SceneGraph already in ``builder``; if given, the robot's geometry is
+            registered with it and the plant's ``geometry_pose`` is connected to it.
+        name: the plant's name in the diagram.
+        params: the scenario's :class:`LbcsParameters`, if the caller has them already;
+            default ``LbcsParameters.from_scenario(scenario)``.
+
+    Returns:
+        The :class:`MobileManipulatorPlant` (input ``control``, output ``state``).
+    """
+    params = LbcsParameters.from_scenario(scenario) if params is None else params
+    plant = builder.AddNamedSystem(
+        name,
+        MobileManipulatorPlant(params.robot, params.initial_state(scenario), scene_graph=scene_graph),
+    )
+    if scene_graph is not None:
+        # the robot's frames posed in the scene graph
+        builder.Connect(
+            plant.GetOutputPort("geometry_pose"),
+            scene_graph.get_source_pose_port(plant.geometry.source),
+        )
+    return plant
+
+
+def add_lbcs_controller(
+    builder: DiagramBuilder, scenario, name: str = "controller",
+    *, params: LbcsParameters | None = None,
+) -> LbcsController:
+    """Adds law (13) for the scenario to a DiagramBuilder.
+
+    Args:
+        builder: the DiagramBuilder.
+        scenario: a ``config.Scenario``.
+        name: the controller's name in the diagram.
+        params: the scenario's :class:`LbcsParameters`, if the caller has them already;
+            default ``LbcsParameters.from_scenario(scenario)``.
+
+    Returns:
+        The :class:`LbcsController` (input ``state``; outputs ``control``, ``lyapunov``,
+        ``clearance``, ``phase``).
+    """
+    params = LbcsParameters.from_scenario(scenario) if params is None else params
+    return builder.AddNamedSystem(name, LbcsController(params))
+
+
+def make_simulator(diagram: Diagram, scenario) -> Simulator:
+    """A Simulator of the diagram, configured as the scenario says.
+
+    Applies ``scenario.simulation.simulator_config`` (integrator, accuracy, step limits) and
+    sets the accuracy in the root context as well: the latched switch's witness function
+    (ERRATA E11) localises the switch to it, and the run fails at the switch without it.
+
+    Args:
+        diagram: the built diagram.
+        scenario: a ``config.Scenario``.
+
+    Returns:
+        The Simulator, not yet initialized.
+    """
+    simulator = Simulator(diagram)
+    config = scenario.simulation.simulator_config
+    ApplySimulatorConfig(config, simulator)
+    simulator.get_mutable_context().SetAccuracy(config.accuracy)
+    return simulator
+
+
 def _add_geometry(builder, scenario, params, meshcat, publish_period):
     """The plant with its geometry, a SceneGraph with the world, and an optional visualizer."""
     scene_graph = builder.AddNamedSystem("scene_graph", SceneGraph())
     # the robot, system (3), starting at the scenario's pose at rest, posing its geometry
-    plant = builder.AddNamedSystem(
-        "plant",
-        MobileManipulatorPlant(
-            RobotGeometry.from_config(scenario.robot), params.initial_state(scenario),
-            scene_graph=scene_graph,
-        ),
-    )
+    plant = add_mobile_manipulator(builder, scenario, scene_graph, params=params)
+    # the world: walls, spheres and rods as anchored geometry
     environment = register_environment(scene_graph, params)
-    builder.Connect(
-        plant.GetOutputPort("geometry_pose"), scene_graph.get_source_pose_port(plant.geometry.source)
-    )
     visualizer = overlay = None
     if meshcat is not None:
         from lbcs_drake import visualization
@@ -121,14 +194,9 @@ def build_diagram(
         plant, *geometry = _add_geometry(builder, scenario, params, meshcat, period)
     else:
         # the robot, system (3), starting at the scenario's pose at rest
-        plant = builder.AddNamedSystem(
-            "plant",
-            MobileManipulatorPlant(
-                RobotGeometry.from_config(scenario.robot), params.initial_state(scenario)
-            ),
-        )
+        plant = add_mobile_manipulator(builder, scenario, params=params)
     # the Lyapunov-based controller, law (13)
-    controller = builder.AddNamedSystem("controller", LbcsController(params))
+    controller = add_lbcs_controller(builder, scenario, params=params)
     # close the loop: state -> controller -> control -> plant
     builder.Connect(plant.GetOutputPort("state"), controller.GetInputPort("state"))
     builder.Connect(controller.GetOutputPort("control"), plant.GetInputPort("control"))

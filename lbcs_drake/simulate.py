@@ -9,7 +9,8 @@ A monitor, called by the Simulator after every step, ends the run with one outco
 - ``constraint_violated`` (ERRATA E13): an avoidance function ≤ 0 (named in the message), or a
   non-finite state;
 - ``time_limit``: ``duration`` reached;
-- ``integrator_failure``: the integrator gave up (the message says why);
+- ``integrator_failure``: the integrator gave up (Drake's own message says why; any other
+  exception, in a step or in ``Simulator.Initialize``, propagates with its own message);
 - ``interrupted``: the user pressed Ctrl-C; everything up to then is kept;
 - ``wall_time_limit``: the run took longer than its ``max_wall_time`` (a few obstacle fields
   make the integrator crawl against a barrier); everything up to then is kept.
@@ -21,16 +22,16 @@ import collections
 import dataclasses
 import json
 import math
+import re
 import sys
 import time
 from pathlib import Path
 
 import numpy as np
-from pydrake.systems.analysis import ApplySimulatorConfig, Simulator
 from pydrake.systems.framework import EventStatus
 
 from lbcs_drake import potentials
-from lbcs_drake.diagram import build_diagram
+from lbcs_drake.diagram import build_diagram, make_simulator
 from lbcs_drake.kinematics import StateIndex, end_effector_trajectory
 
 OUTCOMES = (
@@ -45,6 +46,20 @@ OUTCOMES = (
 
 #: Relative fall of L below which a window of ``stall_time`` counts as a stall (ERRATA E12).
 STALL_RELATIVE_FALL = 1e-3
+
+#: How Drake's integrators say they gave up (systems/analysis: IntegratorBase's error control,
+#: the implicit integrators' Newton iterations, RK3's embedded RK2, whose text reads "asingle").
+#: Only these end a run ``integrator_failure``; any other exception propagates.
+INTEGRATOR_FAILURE = re.compile(
+    r"Error control wants to select step smaller than minimum allowed"
+    r"|Integrator has been directed to a near zero-length step"
+    r"|integrator failed to take a ?single fixed step"
+)
+
+
+def is_integrator_failure(error: BaseException) -> bool:
+    """Whether an exception is Drake's integrator giving up (:data:`INTEGRATOR_FAILURE`)."""
+    return isinstance(error, RuntimeError) and INTEGRATOR_FAILURE.search(str(error)) is not None
 
 
 @dataclasses.dataclass
@@ -256,11 +271,8 @@ def simulate(
         The :class:`SimulationResult`, with the summary of the run.
     """
     diagram, handles = build_diagram(scenario, meshcat=meshcat)
-    simulator = Simulator(diagram)
-    config = scenario.simulation.simulator_config
-    ApplySimulatorConfig(config, simulator)
+    simulator = make_simulator(diagram, scenario)  # with the accuracy the witness needs
     root = simulator.get_mutable_context()
-    root.SetAccuracy(config.accuracy)  # the witness function's localisation needs it
     monitor = _RunMonitor(diagram, handles, scenario, progress, max_wall_time)
     simulator.set_monitor(monitor)
 
@@ -275,6 +287,9 @@ def simulate(
             f"interrupted by the user at t = {root.get_time():.1f} s"
         )
     except RuntimeError as error:
+        if not is_integrator_failure(error):
+            monitor.end_progress()
+            raise  # not the integrator: the caller sees the original error
         monitor.outcome = "integrator_failure"
         monitor.message = f"integrator failure at t = {root.get_time():.3f} s: " + " ".join(
             str(error).split()

@@ -7,7 +7,8 @@ import dataclasses
 import numpy as np
 import pytest
 
-from lbcs_drake import config, plant
+from lbcs_drake import config, kernel, plant, potentials
+from lbcs_drake import simulate as simulate_module
 from lbcs_drake.simulate import OUTCOMES, simulate
 
 PAPER = config.DEFAULT_SCENARIO_FILE
@@ -86,18 +87,77 @@ def test_start_outside_the_domain_is_a_violation():
 
 
 def test_integrator_failure_is_an_outcome(monkeypatch):
+    """Drake's own failure: error control wants a step below a minimum it may not go under."""
+    original = simulate_module.make_simulator
+
+    def with_a_minimum_step(diagram, scenario):
+        simulator = original(diagram, scenario)
+        integrator = simulator.get_mutable_integrator()
+        integrator.set_requested_minimum_step_size(0.002)
+        integrator.set_throw_on_minimum_step_size_violation(True)
+        return simulator
+
+    monkeypatch.setattr(simulate_module, "make_simulator", with_a_minimum_step)
+    result = _run("scenario1", "{simulation: {duration: 30.0}}")
+    assert result.outcome == "integrator_failure"
+    assert "Error control wants to select step smaller than minimum allowed (0.002)" in (
+        result.summary["message"]
+    )
+    assert result.time[-1] > 0 and result.summary["final_time"] == result.time[-1]
+
+
+def test_an_error_that_is_not_the_integrators_propagates_with_its_message(monkeypatch):
     original = plant.dynamics
 
     def failing(x, u, robot):
         if x[0] > -14.0:
-            raise RuntimeError("step size  too small")
+            raise RuntimeError("the dynamics failed on purpose")
         return original(x, u, robot)
 
     monkeypatch.setattr(plant, "dynamics", failing)
-    result = _run("scenario1", "{simulation: {duration: 30.0}}")
-    assert result.outcome == "integrator_failure"
-    assert "step size too small" in result.summary["message"]
-    assert result.time[-1] > 0
+    with pytest.raises(RuntimeError, match="the dynamics failed on purpose"):
+        _run("scenario1", "{simulation: {duration: 30.0}}")
+
+
+@pytest.mark.parametrize("error", [RuntimeError, ValueError])
+def test_an_error_during_initialize_surfaces_with_its_message(monkeypatch, error):
+    """Simulator.Initialize evaluates the controller first; here that one evaluation fails.
+
+    Only the first: an error that the summary's own evaluations would raise again could
+    surface by accident, however the run's except clause treats it.
+    """
+    scenario = config.load_scenario(PAPER, "scenario1", "{simulation: {duration: 1.0}}")
+    calls = []
+
+    def refuse_once(original):
+        def evaluate(*args):
+            calls.append(1)
+            if len(calls) == 1:
+                raise error("the kernel refused the start")
+            return original(*args)
+
+        return evaluate
+
+    monkeypatch.setattr(kernel, "FastEvaluation", refuse_once(kernel.FastEvaluation))
+    monkeypatch.setattr(potentials, "evaluate", refuse_once(potentials.evaluate))
+    with pytest.raises(error, match="the kernel refused the start"):
+        simulate(scenario, "scenario1")
+    assert len(calls) == 1  # raised in Initialize, and nothing ran after it
+
+
+@pytest.mark.parametrize(
+    "message, expected",
+    [
+        ("Error control wants to select step smaller than minimum allowed (1e-14). This is", True),
+        ("Integrator has been directed to a near zero-length step in order to obtain", True),
+        ("Embedded RK2 integrator failed to take asingle fixed step to the requested time.", True),
+        ("Integrator is not operating in fixed step mode and accuracy is not set", False),
+        ("step size too small", False),
+    ],
+)
+def test_only_drakes_integrator_failures_are_integrator_failures(message, expected):
+    assert simulate_module.is_integrator_failure(RuntimeError(message)) is expected
+    assert not simulate_module.is_integrator_failure(ValueError(message))
 
 
 def test_summary_fields():
