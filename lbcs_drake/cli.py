@@ -296,7 +296,7 @@ def _keep_serving(result, meshcat) -> None:
 
 
 def _diagram(args) -> int:
-    from lbcs_drake import diagrams
+    from lbcs_drake import rendering
 
     if args.all:
         scenarios = config.load_scenarios(args.scenario_file or config.DEFAULT_SCENARIO_FILE)
@@ -304,7 +304,7 @@ def _diagram(args) -> int:
         scenario = config.load_scenario(args.scenario_file, args.scenario_name, args.scenario_text)
         scenarios = {args.scenario_name: scenario}
     for name, scenario in scenarios.items():
-        paths = diagrams.write_diagram(scenario, name, args.output_dir, svg=not args.no_svg)
+        paths = rendering.write_diagram(scenario, name, args.output_dir, svg=not args.no_svg)
         print(f"{name}: " + ", ".join(map(str, paths)))
     return 0
 

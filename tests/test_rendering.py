@@ -1,11 +1,11 @@
-"""Tests of lbcs_drake.diagrams: diagrams/ holds the diagrams the code builds."""
+"""Tests of lbcs_drake.rendering: diagrams/ holds the diagrams the code builds."""
 
 import shutil
 from pathlib import Path
 
 import pytest
 
-from lbcs_drake import cli, config, diagrams
+from lbcs_drake import cli, config, rendering
 from lbcs_drake.diagram import build_diagram
 
 DIAGRAM_DIR = Path(__file__).resolve().parent.parent / "diagrams"
@@ -17,7 +17,7 @@ REGENERATE = "regenerate with: lbcs-drake diagram --all"
 def test_committed_dot_is_what_the_code_builds(name):
     committed = DIAGRAM_DIR / f"{name}.dot"
     assert committed.exists(), f"{committed} is missing; {REGENERATE}"
-    built = diagrams.scenario_graphviz(config.load_scenario(name=name))
+    built = rendering.scenario_graphviz(config.load_scenario(name=name))
     assert committed.read_text(encoding="utf-8") == built, f"{committed} is stale; {REGENERATE}"
 
 
@@ -29,15 +29,15 @@ def test_committed_svg_exists(name):
 
 def test_text_does_not_depend_on_the_systems_built_before():
     scenario = config.load_scenario()
-    first = diagrams.scenario_graphviz(scenario)
+    first = rendering.scenario_graphviz(scenario)
     for _ in range(3):  # every build takes new system ids and new addresses
         build_diagram(scenario)
-        assert diagrams.scenario_graphviz(scenario) == first
+        assert rendering.scenario_graphviz(scenario) == first
 
 
 def test_text_names_the_blocks_and_the_loop():
     diagram, _ = build_diagram(config.load_scenario())
-    text = diagrams.graphviz_text(diagram)
+    text = rendering.graphviz_text(diagram)
     assert text.startswith("digraph _")
     for name in ("name=plant", "name=controller", "name=state_logger", "lbcs_mobile_manipulator"):
         assert name in text
@@ -55,7 +55,7 @@ def test_cli_writes_dot_and_svg(tmp_path, capsys):
         args.append("--no_svg")
     assert cli.main(["diagram", *args]) == 0
     dot = tmp_path / "scenario2.dot"
-    assert dot.read_text() == diagrams.scenario_graphviz(config.load_scenario(name="scenario2"))
+    assert dot.read_text() == rendering.scenario_graphviz(config.load_scenario(name="scenario2"))
     if shutil.which("dot"):
         assert "<svg" in (tmp_path / "scenario2.svg").read_text()
     assert "scenario2" in capsys.readouterr().out
@@ -72,6 +72,6 @@ def test_cli_unknown_scenario_is_an_error(tmp_path, capsys):
 
 
 def test_missing_dot_program_is_reported(tmp_path, monkeypatch):
-    monkeypatch.setattr(diagrams.shutil, "which", lambda _: None)
+    monkeypatch.setattr(rendering.shutil, "which", lambda _: None)
     with pytest.raises(RuntimeError, match="graphviz"):
-        diagrams.write_diagram(config.load_scenario(), "scenario1", tmp_path)
+        rendering.write_diagram(config.load_scenario(), "scenario1", tmp_path)
