@@ -122,6 +122,36 @@ class Simulation:
         return list(_leaves(self)) == list(_leaves(other))
 
 
+CONTROLLERS = ("lbcs", "cbf_qp")  # the `controller` key
+CBF_QP_SOLVERS = ("clarabel", "osqp")  # bundled with pydrake
+
+
+@dataclasses.dataclass
+class CbfQpGains:
+    """The CBF-QP baseline (``controller: cbf_qp``, lbcs_drake.cbf_qp): nominal law and filter."""
+
+    platform_gain: float = 0.5  # k_p, centre velocity asked per ft from e0 [1/s]
+    speed_gain: float = 2.0  # k_v, ρ1, ρ2 per unit of speed and turn-rate error [1/s]
+    arm_gain: float = 1.0  # k_a, joint rate per rad from θ(0); end-effector speed per ft [1/s]
+    joint_speed_gain: float = 4.0  # k_ω, σi per rad/s of joint-rate error [1/s]
+    damping: float = 0.5  # λ of the damped least squares on the arm's Jacobian [ft]
+    cruise_fraction: float = 0.8  # the nominal law's speed caps, a fraction of the limits [-]
+    end_effector_speed: float = 2.0  # cap of the end-effector speed asked in phase 2 [ft/s]
+    alpha1: float = 1.0  # first class-K gain of the HOCBFs [1/s]
+    alpha2: float = 2.0  # second class-K gain of the HOCBFs [1/s]
+    alpha_speed: float = 2.0  # gain of the first-order speed barriers [1/s]
+    safety_margin: float = 0.1  # added to every obstacle radius, taken off every wall [ft]
+    joint_margin_deg: float = 1.0  # taken off every joint-angle limit [deg]
+    limit_fraction: float = 0.98  # speed barriers at this fraction of v_max, ϖ_max, u_max [-]
+    weight_speed: float = 1.0  # QP weight of (ρ1 − ρ1_nom)² [-]
+    weight_turn: float = 1.0  # QP weight of (ρ2 − ρ2_nom)² [-]
+    weight_joint: float = 1.0  # QP weight of each (σi − σi_nom)² [-]
+    max_platform_acceleration: float = 0.0  # |ρ1| bound in the QP; 0: none [ft/s²]
+    max_angular_acceleration: float = 0.0  # |ρ2|, |σi| bound in the QP; 0: none [rad/s²]
+    brake_gain: float = 2.0  # the fallback u = −k ν (brake), when the QP fails [1/s]
+    solver: str = "clarabel"  # one of CBF_QP_SOLVERS
+
+
 @dataclasses.dataclass
 class Scenario:
     robot: Robot = field(default_factory=Robot)
@@ -134,6 +164,8 @@ class Scenario:
     rods: list[Rod] = field(default_factory=list)
     gains: Gains = field(default_factory=Gains)
     simulation: Simulation = field(default_factory=Simulation)
+    controller: str = "lbcs"  # one of CONTROLLERS
+    cbf_qp: CbfQpGains = field(default_factory=CbfQpGains)  # used with controller: cbf_qp
 
 
 def scenario_n(scenario: Scenario) -> int:
@@ -464,3 +496,31 @@ def validate(scenario: Scenario, where: str = "") -> None:
     for check in WARNINGS:
         for path, problem in check(scenario):
             warnings.warn(line(path, problem), ScenarioWarning, stacklevel=2)
+
+
+def _check_cbf_qp(s: Scenario) -> Iterator[tuple[str, str]]:
+    """The controller's name and the CBF-QP section (lbcs_drake.cbf_qp)."""
+    if s.controller not in CONTROLLERS:
+        yield "controller", f"must be one of {', '.join(CONTROLLERS)}, got {s.controller!r}"
+    g = s.cbf_qp
+    if g.solver not in CBF_QP_SOLVERS:
+        yield "cbf_qp.solver", f"must be one of {', '.join(CBF_QP_SOLVERS)}, got {g.solver!r}"
+    non_negative = ("safety_margin", "joint_margin_deg", "max_platform_acceleration",
+                    "max_angular_acceleration")
+    for f in dataclasses.fields(CbfQpGains):
+        value = getattr(g, f.name)
+        if f.name == "solver" or not math.isfinite(value):
+            continue  # the finite check is _check_numbers'
+        if f.name in non_negative:
+            if value < 0:
+                yield f"cbf_qp.{f.name}", f"must be non-negative, got {value}"
+        elif value <= 0:
+            yield f"cbf_qp.{f.name}", f"must be positive, got {value}"
+    for name in ("cruise_fraction", "limit_fraction"):
+        if getattr(g, name) > 1:
+            yield f"cbf_qp.{name}", f"must be in (0, 1], got {getattr(g, name)}"
+    if g.joint_margin_deg >= 45:
+        yield "cbf_qp.joint_margin_deg", f"must be below 45, got {g.joint_margin_deg}"
+
+
+CHECKS.append(_check_cbf_qp)
