@@ -170,7 +170,7 @@ class SafetyFilter:
         self._options = SolverOptions()
         if settings.solver == "osqp":
             self._solver = OsqpSolver()
-            for name, value in (("eps_abs", 1e-7), ("eps_rel", 1e-7), ("polish", 1),
+            for name, value in (("eps_abs", 1e-7), ("eps_rel", 1e-7), ("polishing", 1),
                                 ("max_iter", 20000)):
                 self._options.SetOption(self._solver.solver_id(), name, value)
         else:

@@ -64,6 +64,28 @@ scenario1:
       start_time: 0.0           # [s]
       target_realtime_rate: 0.0  # 0: as fast as possible
       publish_every_time_step: false
+  controller: lbcs              # lbcs | cbf_qp, the CBF-QP baseline (lbcs_drake.cbf_qp)
+  cbf_qp:                       # the CBF-QP baseline's gains (with controller: cbf_qp)
+    platform_gain: 0.5
+    speed_gain: 2.0
+    arm_gain: 1.0
+    joint_speed_gain: 4.0
+    damping: 0.5
+    cruise_fraction: 0.8
+    end_effector_speed: 2.0
+    alpha1: 1.0
+    alpha2: 2.0
+    alpha_speed: 2.0
+    safety_margin: 0.1
+    joint_margin_deg: 1.0
+    limit_fraction: 0.98
+    weight_speed: 1.0
+    weight_turn: 1.0
+    weight_joint: 1.0
+    max_platform_acceleration: 0.0
+    max_angular_acceleration: 0.0
+    brake_gain: 2.0
+    solver: clarabel
 
 # Scenario 2 (section 7.2, Table 1, Figures 7-10): two links, a low bar of three rods.
 scenario2:
@@ -120,6 +142,28 @@ scenario2:
       start_time: 0.0
       target_realtime_rate: 0.0
       publish_every_time_step: false
+  controller: lbcs              # lbcs | cbf_qp, the CBF-QP baseline (lbcs_drake.cbf_qp)
+  cbf_qp:                       # the CBF-QP baseline's gains (with controller: cbf_qp)
+    platform_gain: 0.5
+    speed_gain: 2.0
+    arm_gain: 1.0
+    joint_speed_gain: 4.0
+    damping: 0.5
+    cruise_fraction: 0.8
+    end_effector_speed: 2.0
+    alpha1: 1.0
+    alpha2: 2.0
+    alpha_speed: 2.0
+    safety_margin: 0.1
+    joint_margin_deg: 1.0
+    limit_fraction: 0.98
+    weight_speed: 1.0
+    weight_turn: 1.0
+    weight_joint: 1.0
+    max_platform_acceleration: 0.0
+    max_angular_acceleration: 0.0
+    brake_gain: 2.0
+    solver: clarabel
 
 # Scenario 3 (section 7.3, Table 2, Figures 11-13): four links, a sphere, a shelf.
 scenario3:
@@ -180,6 +224,28 @@ scenario3:
       start_time: 0.0
       target_realtime_rate: 0.0
       publish_every_time_step: false
+  controller: lbcs              # lbcs | cbf_qp, the CBF-QP baseline (lbcs_drake.cbf_qp)
+  cbf_qp:                       # the CBF-QP baseline's gains (with controller: cbf_qp)
+    platform_gain: 0.5
+    speed_gain: 2.0
+    arm_gain: 1.0
+    joint_speed_gain: 4.0
+    damping: 0.5
+    cruise_fraction: 0.8
+    end_effector_speed: 2.0
+    alpha1: 1.0
+    alpha2: 2.0
+    alpha_speed: 2.0
+    safety_margin: 0.1
+    joint_margin_deg: 1.0
+    limit_fraction: 0.98
+    weight_speed: 1.0
+    weight_turn: 1.0
+    weight_joint: 1.0
+    max_platform_acceleration: 0.0
+    max_angular_acceleration: 0.0
+    brake_gain: 2.0
+    solver: clarabel
 
 # Scenario 3 with two gains changed: with Table 2's gains the platform stalls in front of
 # the sphere, a real local minimum of L (ERRATA E12). Identical to scenario3 otherwise.
@@ -239,3 +305,25 @@ scenario3_tuned:
       start_time: 0.0
       target_realtime_rate: 0.0
       publish_every_time_step: false
+  controller: lbcs              # lbcs | cbf_qp, the CBF-QP baseline (lbcs_drake.cbf_qp)
+  cbf_qp:                       # the CBF-QP baseline's gains (with controller: cbf_qp)
+    platform_gain: 0.5
+    speed_gain: 2.0
+    arm_gain: 1.0
+    joint_speed_gain: 4.0
+    damping: 0.5
+    cruise_fraction: 0.8
+    end_effector_speed: 2.0
+    alpha1: 1.0
+    alpha2: 2.0
+    alpha_speed: 2.0
+    safety_margin: 0.1
+    joint_margin_deg: 1.0
+    limit_fraction: 0.98
+    weight_speed: 1.0
+    weight_turn: 1.0
+    weight_joint: 1.0
+    max_platform_acceleration: 0.0
+    max_angular_acceleration: 0.0
+    brake_gain: 2.0
+    solver: clarabel

@@ -1,0 +1,327 @@
+"""The CBF-QP baseline: its barriers, the QP's solution, the fallback, the phase, a short run."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import numpy as np
+import pytest
+from conftest import random_scenario, random_state
+from pydrake.systems.analysis import Simulator
+
+from lbcs_drake import barriers, config, nominal
+from lbcs_drake.cbf_qp import (
+    INFEASIBLE,
+    SOLVED,
+    CbfQpController,
+    CbfQpSettings,
+    brake,
+    build_cbf_qp_diagram,
+)
+from lbcs_drake.config import ScenarioError, load_scenario
+from lbcs_drake.controller import LbcsController
+from lbcs_drake.kinematics import dynamics, joint_positions
+from lbcs_drake.potentials import LbcsParameters, minimum_distances
+
+
+def _settings(scenario, **gains):
+    scenario = dataclasses.replace(scenario, cbf_qp=dataclasses.replace(scenario.cbf_qp, **gains))
+    return scenario, CbfQpSettings.from_scenario(scenario)
+
+
+def _evaluate(settings, x, phase=1):
+    controller = CbfQpController(settings)
+    context = controller.CreateDefaultContext()
+    controller.GetInputPort("state").FixValue(context, x)
+    if phase == 2:
+        context.SetDiscreteState(0, np.array([2.0, 0.0]))
+    return controller, context
+
+
+def _rk4(x, u, robot, dt):
+    def f(y):
+        return dynamics(y, u, robot)
+
+    k1 = f(x)
+    k2 = f(x + 0.5 * dt * k1)
+    k3 = f(x + 0.5 * dt * k2)
+    k4 = f(x + dt * k3)
+    return x + dt / 6.0 * (k1 + 2 * k2 + 2 * k3 + k4)
+
+
+def _near_obstacle_states(rng, scenario, count):
+    """States of the platform close to an obstacle and moving, inside every barrier."""
+    params = LbcsParameters.from_scenario(scenario)
+    _, settings = _settings(scenario)
+    centres = np.concatenate([params.sphere_centers[:, :2], params.rod_starts[:, :2]])
+    states = []
+    while len(states) < count:
+        x = params.initial_state(scenario)
+        n = params.n
+        centre = centres[rng.integers(len(centres))]
+        angle = rng.uniform(0, 2 * math.pi)
+        x[0:2] = centre + rng.uniform(4.5, 7.0) * np.array([math.cos(angle), math.sin(angle)])
+        x[2] = angle + math.pi + rng.normal(0, 0.5)  # roughly towards the obstacle
+        x[3] = rng.uniform(0.5, 0.9) * params.v_max
+        x[4] = rng.uniform(-0.5, 0.5) * params.varpi_max
+        x[5 : 6 + n] += rng.normal(0, 0.1, size=n + 1)
+        x[6 + n :] = rng.uniform(-0.6, 0.6, size=n + 1) * params.u_max
+        if barriers.position_barriers(x, settings.barriers).h.min() > 0.02:
+            states.append(x)
+    return states
+
+
+# ---- the barriers alone ------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("n", [1, 2, 4])
+def test_compiled_barriers_are_the_numpy_reference(rng, n):
+    scenario = random_scenario(rng, n, spheres=2, rods=2)
+    params = LbcsParameters.from_scenario(scenario)
+    B = barriers.BarrierParameters.from_scheme(params, 0.1, 0.02, 0.9)
+    for _ in range(5):
+        x = random_state(rng, params, scenario)
+        fast = barriers.position_barriers(x, B, compiled=True)
+        ref = barriers.position_barriers(x, B, compiled=False)
+        np.testing.assert_allclose(fast.h, ref.h, atol=1e-12)
+        np.testing.assert_allclose(fast.gradient, ref.gradient, atol=1e-12)
+        np.testing.assert_allclose(fast.clearance, ref.clearance, atol=1e-12)
+    assert len(ref.h) == B.num_position_barriers == len(barriers.position_barrier_names(B))
+
+
+@pytest.mark.parametrize("n", [1, 3])
+def test_barrier_gradient_is_the_finite_difference_of_h(rng, n):
+    """∇_q h (envelope theorem, ERRATA E6) against central differences of h; generic states
+    (ERRATA E7)."""
+    scenario = random_scenario(rng, n, spheres=1, rods=2)
+    params = LbcsParameters.from_scenario(scenario)
+    B = barriers.BarrierParameters.from_scheme(params, 0.0, 0.0, 1.0)
+    q_index = [0, 1, 2, *range(5, 6 + n)]
+    for _ in range(3):
+        x = random_state(rng, params, scenario)
+        grad = barriers.position_barriers(x, B).gradient
+        eps = 1e-6
+        for j, k in enumerate(q_index):
+            xp, xm = x.copy(), x.copy()
+            xp[k] += eps
+            xm[k] -= eps
+            slope = (barriers.position_barriers(xp, B).h - barriers.position_barriers(xm, B).h) / (
+                2 * eps
+            )
+            np.testing.assert_allclose(grad[:, j], slope, atol=1e-6)
+
+
+def test_clearance_is_the_lbcs_controllers(rng):
+    scenario = random_scenario(rng, 2, spheres=2, rods=2, two_step="latched")
+    params = LbcsParameters.from_scenario(scenario)
+    _, settings = _settings(scenario)
+    lbcs = LbcsController(params)
+    lbcs_context = lbcs.CreateDefaultContext()
+    for _ in range(3):
+        x = random_state(rng, params, scenario)
+        controller, context = _evaluate(settings, x)
+        lbcs.GetInputPort("state").FixValue(lbcs_context, x)
+        np.testing.assert_allclose(
+            controller.GetOutputPort("clearance").Eval(context),
+            lbcs.GetOutputPort("clearance").Eval(lbcs_context),
+            atol=1e-12,
+        )
+
+
+# ---- the QP's solution satisfies every barrier condition -----------------------------------
+
+
+@pytest.mark.parametrize("name", ["scenario1", "scenario3"])
+def test_qp_solution_satisfies_every_barrier_condition_along_the_trajectory(rng, name):
+    """At states moving towards an obstacle: ḣ and ḧ of every barrier from h along the plant's
+    trajectory under the QP's u (finite differences of h(x(t)), system (3) integrated by RK4),
+    match the module's, and ψ2 = ḧ + (α1 + α2) ḣ + α1 α2 h ≥ 0; the speed barriers satisfy
+    ḣ + α h ≥ 0."""
+    scenario = load_scenario(name=name)
+    _, settings = _settings(scenario)
+    robot = settings.scheme.robot
+    a1, a2, a_speed = settings.alpha1, settings.alpha2, settings.alpha_speed
+    active = 0
+    for x in _near_obstacle_states(rng, scenario, 6):
+        controller, context = _evaluate(settings, x)
+        ev = controller.cached_evaluation(context)
+        assert ev.status == SOLVED
+        u = controller.GetOutputPort("control").Eval(context)
+        eps = 2e-4
+        x_plus, x_minus = _rk4(x, u, robot, eps), _rk4(x, u, robot, -eps)
+
+        def h(y):
+            return barriers.position_barriers(y, settings.barriers, compiled=False).h
+
+        h0, hp, hm = h(x), h(x_plus), h(x_minus)
+        rate = (hp - hm) / (2 * eps)
+        accel = (hp - 2 * h0 + hm) / eps**2
+        c = ev.constraints
+        np.testing.assert_allclose(c.rate, rate, atol=1e-5)
+        np.testing.assert_allclose(c.drift + c.A @ u, accel, atol=1e-3)
+        psi2 = accel + (a1 + a2) * rate + a1 * a2 * h0
+        assert psi2.min() >= -1e-3
+        active += int(np.any(np.abs(c.A @ u - c.b) < 1e-5 * np.maximum(1, np.abs(c.b))))
+        # the speed barriers, along the same trajectory
+        s0, sp, sm = (barriers.speed_barriers(y, settings.barriers) for y in (x, x_plus, x_minus))
+        assert ((sp - sm) / (2 * eps) + a_speed * s0).min() >= -1e-6
+    assert active >= 1  # the filter did something at some of the states
+
+
+def test_unconstrained_states_get_the_nominal_law(rng):
+    scenario = load_scenario(name="scenario1")
+    _, settings = _settings(scenario)
+    P = settings.scheme
+    x = P.initial_state(scenario)  # at rest, far from everything
+    controller, context = _evaluate(settings, x)
+    u_nom = nominal.control(x, P.robot, P.pseudo_target, P.theta_initial, P.target, 1,
+                            settings.nominal)
+    np.testing.assert_allclose(controller.GetOutputPort("control").Eval(context), u_nom, atol=1e-6)
+
+
+def test_osqp_and_clarabel_agree(rng):
+    scenario = load_scenario(name="scenario1")
+    _, clarabel = _settings(scenario)
+    _, osqp = _settings(scenario, solver="osqp")
+    for x in _near_obstacle_states(rng, scenario, 3):
+        u = []
+        for settings in (clarabel, osqp):
+            controller, context = _evaluate(settings, x)
+            u.append(controller.GetOutputPort("control").Eval(context))
+        np.testing.assert_allclose(u[0], u[1], atol=1e-4)
+
+
+# ---- the fallback ----------------------------------------------------------------------
+
+
+def _infeasible_case():
+    """Link 1 falling fast onto its lower limit with a joint acceleration bound too small to
+    stop it: ψ2 ≥ 0 needs σ1 ≥ (α1 + α2)|ω1| − α1 α2 h, far above the bound."""
+    scenario = load_scenario(name="scenario1")
+    scenario, settings = _settings(scenario, max_angular_acceleration=0.05)
+    x = settings.scheme.initial_state(scenario)
+    n = settings.scheme.n
+    x[6], x[7] = math.radians(6.0), math.radians(-10.0)  # θ1 5° above its margin
+    x[6 + n + 1] = -0.9  # ω1
+    return scenario, settings, x
+
+
+def test_fallback_brakes_on_an_infeasible_qp():
+    _, settings, x = _infeasible_case()
+    controller, context = _evaluate(settings, x)
+    assert controller.GetOutputPort("qp_status").Eval(context)[0] == INFEASIBLE
+    u = controller.GetOutputPort("control").Eval(context)
+    np.testing.assert_allclose(u, brake(x, settings))
+    nu = barriers.speeds(x, settings.scheme.n)
+    assert np.all(u * nu <= 0)  # every speed decelerates
+    assert np.all(np.abs(u) <= settings.input_bound)
+    assert controller.statistics["fallbacks"] == 1
+
+
+def test_fallbacks_are_counted_on_their_output():
+    scenario, _, x = _infeasible_case()
+    diagram, plant, controller = build_cbf_qp_diagram(scenario)
+    simulator = Simulator(diagram)
+    root = simulator.get_mutable_context()
+    plant.set_state(plant.GetMyMutableContextFromRoot(root), x)
+    simulator.AdvanceTo(0.2)
+    ctx = controller.GetMyContextFromRoot(root)
+    steps, fallbacks = controller.step_counts(ctx)
+    assert steps > 0 and fallbacks >= 1
+    assert diagram.GetOutputPort("qp_fallbacks").Eval(root)[0] == fallbacks
+
+
+# ---- ports, phase ----------------------------------------------------------------------
+
+
+def test_no_direct_feedthrough_to_the_phase_and_fallback_count():
+    _, settings = _settings(load_scenario(name="scenario1"))
+    controller = CbfQpController(settings)
+    state = controller.GetInputPort("state").get_index()
+    for name, feedthrough in (("control", True), ("clearance", True), ("qp_status", True),
+                              ("qp_fallbacks", False), ("phase", False)):
+        port = controller.GetOutputPort(name).get_index()
+        assert controller.HasDirectFeedthrough(state, port) is feedthrough
+
+
+def test_phase_latches_when_the_run_starts_inside_the_disc():
+    scenario = load_scenario(name="scenario1", text="{start: {position: [10.3, -10.2]}}")
+    diagram, _plant, controller = build_cbf_qp_diagram(scenario)
+    simulator = Simulator(diagram)
+    simulator.Initialize()
+    ctx = controller.GetMyContextFromRoot(simulator.get_context())
+    assert controller.phase(ctx) == 2 and controller.switch_time(ctx) == 0.0
+
+
+def test_phase_two_moves_the_end_effector_towards_its_target():
+    scenario = load_scenario(name="scenario1")
+    _, settings = _settings(scenario)
+    P = settings.scheme
+    x = P.initial_state(scenario)
+    x[0:2] = P.pseudo_target
+    controller, context = _evaluate(settings, x, phase=2)
+    assert controller.GetOutputPort("phase").Eval(context)[0] == 2.0
+    u = controller.GetOutputPort("control").Eval(context)
+    # from rest the joint accelerations set the first joint rates: the end-effector's velocity
+    # after a short time is J_θ σ dt, which must point towards ea
+    J = nominal.arm_jacobian(x, P.robot)
+    p_E = joint_positions(x, P.robot)[-1]
+    assert (J @ u[2:]) @ (P.target - p_E) > 0
+
+
+# ---- a short closed-loop run -----------------------------------------------------------
+
+
+def test_short_run_of_scenario1_is_safe_and_makes_progress():
+    scenario = load_scenario(name="scenario1")
+    diagram, _plant, controller = build_cbf_qp_diagram(scenario)
+    simulator = Simulator(diagram)
+    root = simulator.get_mutable_context()
+    P = controller.settings.scheme
+    d0 = float(np.hypot(*(P.initial_state(scenario)[:2] - P.pseudo_target)))
+    min_clearance = np.inf
+    for t in np.arange(0.25, 8.01, 0.25):
+        simulator.AdvanceTo(t)
+        clearance = diagram.GetOutputPort("clearance").Eval(root)
+        # the clearance from the geometry, independently of the controller
+        x = diagram.GetOutputPort("state").Eval(root)
+        _spheres, rods = minimum_distances(x, P)
+        np.testing.assert_allclose(clearance, (rods.distance - P.rod_radii).min(axis=0))
+        min_clearance = min(min_clearance, clearance.min())
+    x = diagram.GetOutputPort("state").Eval(root)
+    d = float(np.hypot(*(x[:2] - P.pseudo_target)))
+    assert min_clearance > 0
+    assert d < 0.5 * d0
+    assert controller.step_counts(controller.GetMyContextFromRoot(root))[1] == 0
+
+
+# ---- config ----------------------------------------------------------------------------
+
+
+def test_default_controller_is_lbcs_and_the_section_loads():
+    scenario = load_scenario()
+    assert scenario.controller == "lbcs"
+    assert scenario.cbf_qp == config.CbfQpGains()
+    s = load_scenario(text="{controller: cbf_qp, cbf_qp: {alpha1: 3.0, solver: osqp}}")
+    assert (s.controller, s.cbf_qp.alpha1, s.cbf_qp.solver) == ("cbf_qp", 3.0, "osqp")
+    assert s.cbf_qp.alpha2 == config.CbfQpGains().alpha2
+
+
+@pytest.mark.parametrize(
+    "text, match",
+    [
+        ("{controller: mpc}", r"controller: must be one of lbcs, cbf_qp, got 'mpc'"),
+        ("{cbf_qp: {alpha1: 0}}", r"cbf_qp.alpha1: must be positive, got 0"),
+        ("{cbf_qp: {safety_margin: -0.1}}", r"cbf_qp.safety_margin: must be non-negative"),
+        ("{cbf_qp: {limit_fraction: 1.5}}", r"cbf_qp.limit_fraction: must be in \(0, 1\]"),
+        ("{cbf_qp: {solver: gurobi}}", r"cbf_qp.solver: must be one of clarabel, osqp"),
+        ("{cbf_qp: {alpha3: 1.0}}", r"cbf_qp.alpha3: unknown key"),
+        ("{cbf_qp: {alpha2: .nan}}", r"cbf_qp.alpha2: must be finite"),
+        ("{cbf_qp: {brake_gain: fast}}", r"cbf_qp.brake_gain: expected a number"),
+    ],
+)
+def test_a_bad_cbf_qp_value_is_one_clear_line(text, match):
+    with pytest.raises(ScenarioError, match=match) as info:
+        load_scenario(text=text)
+    assert "\n" not in str(info.value)
