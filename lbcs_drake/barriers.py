@@ -1,4 +1,4 @@
-"""Control barrier functions of the domain D for the CBF-QP baseline (pure NumPy).
+"""Control barrier functions of the domain D for the CBF-QP baseline (no Drake systems).
 
 Every constraint of the domain D (section 6.1) that the LbCS avoidance functions (6)–(11)
 encode becomes a barrier h(x) ≥ 0 here, in its natural units:
@@ -33,6 +33,10 @@ point to the body's point p. L_f ḣ is a central finite difference of ḣ along
 ε = 10⁻⁵ / max|f(x, 0)| s (:func:`drift_of_rate`): exact to O(ε²) where the distance is C²,
 and large where the closest point jumps (a link or edge parallel to a rod, ERRATA E7), which
 only makes the constraint there stricter or, rarely, infeasible (the controller's fallback).
+
+The NumPy functions are the reference; with numba, :func:`position_barriers` runs a compiled
+twin built on the closest-point routines of :mod:`kernel` (the LbCS controller's fast path),
+held to the reference by the tests (about 25 µs against 3 ms per call).
 
 A higher-order CBF (Xiao & Belta) for relative degree 2 asks
 

@@ -66,21 +66,21 @@ scenario1:
       publish_every_time_step: false
   controller: lbcs              # lbcs | cbf_qp, the CBF-QP baseline (lbcs_drake.cbf_qp)
   cbf_qp:                       # the CBF-QP baseline's gains (with controller: cbf_qp)
-    platform_gain: 0.5
+    platform_gain: 1.0
     speed_gain: 2.0
     arm_gain: 1.0
     joint_speed_gain: 4.0
     damping: 0.5
     cruise_fraction: 0.8
     end_effector_speed: 2.0
-    alpha1: 1.0
-    alpha2: 2.0
+    alpha1: 0.5
+    alpha2: 1.0
     alpha_speed: 2.0
     safety_margin: 0.1
     joint_margin_deg: 1.0
     limit_fraction: 0.98
-    weight_speed: 1.0
-    weight_turn: 1.0
+    weight_speed: 10.0            # braking costs more than turning or bending (tuned)
+    weight_turn: 0.1
     weight_joint: 1.0
     max_platform_acceleration: 0.0
     max_angular_acceleration: 0.0
@@ -144,21 +144,21 @@ scenario2:
       publish_every_time_step: false
   controller: lbcs              # lbcs | cbf_qp, the CBF-QP baseline (lbcs_drake.cbf_qp)
   cbf_qp:                       # the CBF-QP baseline's gains (with controller: cbf_qp)
-    platform_gain: 0.5
+    platform_gain: 1.0
     speed_gain: 2.0
     arm_gain: 1.0
     joint_speed_gain: 4.0
     damping: 0.5
     cruise_fraction: 0.8
     end_effector_speed: 2.0
-    alpha1: 1.0
-    alpha2: 2.0
+    alpha1: 0.5
+    alpha2: 1.0
     alpha_speed: 2.0
     safety_margin: 0.1
     joint_margin_deg: 1.0
     limit_fraction: 0.98
-    weight_speed: 1.0
-    weight_turn: 1.0
+    weight_speed: 10.0            # braking costs more than turning or bending (tuned)
+    weight_turn: 0.1
     weight_joint: 1.0
     max_platform_acceleration: 0.0
     max_angular_acceleration: 0.0
@@ -226,21 +226,21 @@ scenario3:
       publish_every_time_step: false
   controller: lbcs              # lbcs | cbf_qp, the CBF-QP baseline (lbcs_drake.cbf_qp)
   cbf_qp:                       # the CBF-QP baseline's gains (with controller: cbf_qp)
-    platform_gain: 0.5
+    platform_gain: 1.0
     speed_gain: 2.0
     arm_gain: 1.0
     joint_speed_gain: 4.0
     damping: 0.5
     cruise_fraction: 0.8
     end_effector_speed: 2.0
-    alpha1: 1.0
-    alpha2: 2.0
+    alpha1: 0.5
+    alpha2: 1.0
     alpha_speed: 2.0
     safety_margin: 0.1
     joint_margin_deg: 1.0
     limit_fraction: 0.98
-    weight_speed: 1.0
-    weight_turn: 1.0
+    weight_speed: 10.0            # braking costs more than turning or bending (tuned)
+    weight_turn: 0.1
     weight_joint: 1.0
     max_platform_acceleration: 0.0
     max_angular_acceleration: 0.0
@@ -307,21 +307,21 @@ scenario3_tuned:
       publish_every_time_step: false
   controller: lbcs              # lbcs | cbf_qp, the CBF-QP baseline (lbcs_drake.cbf_qp)
   cbf_qp:                       # the CBF-QP baseline's gains (with controller: cbf_qp)
-    platform_gain: 0.5
+    platform_gain: 1.0
     speed_gain: 2.0
     arm_gain: 1.0
     joint_speed_gain: 4.0
     damping: 0.5
     cruise_fraction: 0.8
     end_effector_speed: 2.0
-    alpha1: 1.0
-    alpha2: 2.0
+    alpha1: 0.5
+    alpha2: 1.0
     alpha_speed: 2.0
     safety_margin: 0.1
     joint_margin_deg: 1.0
     limit_fraction: 0.98
-    weight_speed: 1.0
-    weight_turn: 1.0
+    weight_speed: 10.0            # braking costs more than turning or bending (tuned)
+    weight_turn: 0.1
     weight_joint: 1.0
     max_platform_acceleration: 0.0
     max_angular_acceleration: 0.0
