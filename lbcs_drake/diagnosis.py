@@ -12,7 +12,13 @@ That is a critical point of L only if ∇_(x0,y0) L itself vanishes. Otherwise t
 gradient points along n, sideways, where the car cannot move: a *nonholonomic* stall, which a
 sideways step would leave downhill, but no smooth static feedback can (Brockett's condition).
 
-Pure NumPy, no Drake systems.
+Which term holds the robot: :func:`family_gradients` splits ∇L into the shares of the families
+of L (12) = V1 + V2 + V3 + G·A, A = Σ_f A_f, with family f's share ∇(G·A_f) = A_f ∇G + G ∇A_f,
+in one AutoDiffXd pass through :func:`potentials._terms`; the shares add up to ∇L exactly.
+:func:`diagnose` turns the final state of a stalled run into the summary's ``stall_kind``,
+``stall_forces`` and ``stall_dominant``.
+
+Pure NumPy and AutoDiffXd, no Drake systems.
 """
 
 from __future__ import annotations
@@ -21,7 +27,9 @@ import dataclasses
 import math
 
 import numpy as np
+from pydrake.autodiffutils import AutoDiffXd, InitializeAutoDiff
 
+from lbcs_drake import potentials
 from lbcs_drake.kinematics import StateIndex
 
 STALL_KINDS = ("nonholonomic", "critical_point", "unresolved")
@@ -111,3 +119,273 @@ def stall_kind(forces: RestForces) -> str:
         <= BALANCE_FRACTION * max(position, CRITICAL_GRADIENT / BALANCE_FRACTION)
     )
     return "nonholonomic" if balanced else "unresolved"
+
+
+# ---- which term of L holds the robot: ∇L split by family ----
+
+#: The families of L (12) that are not obstacles, in the order of :func:`family_gradients`
+#: (spheres "sphere k" and rods "rod k" come between the joint limits and the workspace).
+ATTRACTION = "attraction"  # V1 + V2 (4): pseudo-target, end-effector and kinetic terms
+ANGLE_RESTORING = "angle restoring"  # V3 (5)
+VELOCITY_LIMITS = "velocity limits"  # G·α Σ 1/U (6)
+JOINT_LIMITS = "joint limits"  # G·β Σ 1/S (7)
+ARM_WORKSPACE = "arm workspace"  # G·ς Σ 1/B (10)
+PLATFORM_WORKSPACE = "platform workspace"  # G·μ Σ 1/H (11), the bounded corners (ERRATA E5)
+
+
+def family_names(num_spheres: int, num_rods: int) -> list[str]:
+    """The names of the families of L, in the order of :func:`family_gradients`."""
+    return (
+        [ATTRACTION, ANGLE_RESTORING, VELOCITY_LIMITS, JOINT_LIMITS]
+        + [f"sphere {k + 1}" for k in range(num_spheres)]
+        + [f"rod {k + 1}" for k in range(num_rods)]
+        + [ARM_WORKSPACE, PLATFORM_WORKSPACE]
+    )
+
+
+def is_obstacle(name: str) -> bool:
+    """True for the families of the fixed obstacles, "sphere k" and "rod k"."""
+    return name.startswith(("sphere ", "rod "))
+
+
+@dataclasses.dataclass(frozen=True)
+class FamilyGradients:
+    """Each family's share of L (12) and of its gradient at one state.
+
+    Attributes:
+        names: the families (:func:`family_names`).
+        values: (F,) each family's share of L; they add up to L.
+        gradients: (F, 2n+7) the gradient of each share; they add up to ∇L (or, with
+            ``law=True``, to the gradient law (13) uses).
+    """
+
+    names: list[str]
+    values: np.ndarray
+    gradients: np.ndarray
+
+    @property
+    def total(self) -> np.ndarray:
+        """Σ_f of the shares' gradients: ∇L."""
+        return self.gradients.sum(axis=0)
+
+    def __getitem__(self, name: str) -> np.ndarray:
+        return self.gradients[self.names.index(name)]
+
+
+def _shares(t, x, P: potentials.LbcsParameters):
+    """Each family's share of L from the terms of :func:`potentials._terms`, in name order."""
+    idx = StateIndex(P.n)
+    v, varpi, omega = x[3], x[4], x[idx.omega]
+    G = t.G
+    attraction = 0.5 * t.d2 + 0.5 * (v * v + varpi * varpi) + 0.5 * t.h * t.E2 + 0.5 * (omega @ omega)
+    restoring = 0.5 * P.angle_restoring * t.k3 * t.sum_dtheta2
+    shares = [
+        attraction,
+        restoring,
+        G * (P.velocity_limits * np.sum(1.0 / t.U)),
+        G * (P.joint_limits * np.sum(1.0 / t.S)),
+    ]
+    # W and R are (bodies, obstacles): family k is the sum over every body of column k
+    shares += [G * (P.sphere_avoidance * np.sum(1.0 / t.W[:, k])) for k in range(t.W.shape[1])]
+    shares += [G * (P.rod_avoidance * np.sum(1.0 / t.R[:, k])) for k in range(t.R.shape[1])]
+    shares += [
+        G * (P.arm_workspace * np.sum(1.0 / t.B)),
+        G * (P.platform_workspace * np.sum(1.0 / t.H[: t.n_corners])),
+    ]
+    # the share's derivative with respect to the end-effector weight h: G = ½ d² + ½ h E²
+    half_E2 = 0.5 * t.E2
+    c4 = P.switch_distance**4
+    d_dh = [half_E2, -0.5 * P.angle_restoring * t.sum_dtheta2 / c4]  # k3 = 1 − h/c⁴ (E2)
+    d_dh += [half_E2 * (share / G) for share in shares[2:]]  # G·A_f: ∂/∂h = A_f · ½ E²
+    return shares, d_dh
+
+
+def _gradient_of(value, size: int) -> np.ndarray:
+    """The derivatives of an AutoDiffXd (zeros for a constant or a plain float)."""
+    if isinstance(value, AutoDiffXd):
+        derivatives = value.derivatives()
+        return derivatives if derivatives.size else np.zeros(size)
+    return np.zeros(size)
+
+
+def family_gradients(x, P: potentials.LbcsParameters, phase: int = 1,
+                     law: bool = False) -> FamilyGradients:
+    """Splits L (12) and ∇L at x into the shares of its families, by AutoDiffXd.
+
+    L = V1 + V2 + V3 + G·A with A = Σ_f A_f: "attraction" is V1 + V2 (pseudo-target,
+    end-effector and kinetic terms, ERRATA E1), "angle restoring" V3 (ERRATA E2), and every
+    avoidance family f (velocity limits U, joint limits S, each sphere k over all bodies, each
+    rod k over all bodies, arm workspace B, platform workspace H for the bounded corners,
+    ERRATA E5) has the share G·A_f, whose gradient is A_f ∇G + G ∇A_f.
+
+    Args:
+        x: the state (2n+7,).
+        P: the parameters.
+        phase: the latched mode's phase (ignored by the other modes).
+        law: in ``gain_scheduled``, split the gradient law (13) uses instead, in which h_c is
+            a gain (ERRATA E11): each share's ∂/∂h_c · ∇h_c is dropped. Identical to ∇L in the
+            other modes and outside the switch disc.
+
+    Returns:
+        The :class:`FamilyGradients`; its gradients add up to
+        ``potentials.evaluate(x, P, phase).gradient`` (``.law_gradient`` with ``law=True``).
+    """
+    x = np.asarray(x, dtype=float)
+    size = len(x)
+    xa = InitializeAutoDiff(x).ravel()
+    t = potentials._terms(xa, P, phase)
+    shares, d_dh = _shares(t, xa, P)
+    values = np.array([_float(s) for s in shares])
+    gradients = np.array([_gradient_of(s, size) for s in shares])
+    if law and P.two_step == "gain_scheduled":
+        grad_h = _gradient_of(t.h, size)
+        if np.any(grad_h):
+            gradients -= np.outer([_float(w) for w in d_dh], grad_h)
+    return FamilyGradients(family_names(len(P.sphere_radii), len(P.rod_radii)), values, gradients)
+
+
+def _float(value) -> float:
+    return float(value.value()) if isinstance(value, AutoDiffXd) else float(value)
+
+
+# ---- the diagnosis of a stalled run, for its summary ----
+
+#: The summary fields :func:`summarise_stall` adds (null unless the run stalled).
+STALL_FIELDS = ("stall_kind", "stall_forces", "stall_dominant")
+
+
+def forces_dict(forces: RestForces) -> dict:
+    """A :class:`RestForces` as plain JSON: floats and a list per joint."""
+    return {
+        "position": [float(v) for v in forces.position],
+        "heading": float(forces.heading),
+        "normal": float(forces.normal),
+        "heading_derivative": float(forces.heading_derivative),
+        "steering": float(forces.steering),
+        "joints": [float(v) for v in forces.joints],
+    }
+
+
+def _acted_on(forces: RestForces) -> np.ndarray:
+    """The components law (13) acts on: g_h (ρ1), the steering balance (ρ2), ∂L/∂θi (σi)."""
+    return np.concatenate([[forces.heading, forces.steering], forces.joints])
+
+
+@dataclasses.dataclass(frozen=True)
+class StallDiagnosis:
+    """Why law (13) is at rest at a state: the kind, the forces by family, the dominant one.
+
+    Attributes:
+        kind: one of :data:`STALL_KINDS` (:func:`stall_kind` of ``forces``).
+        forces: the rest forces of the gradient law (13) uses.
+        family_forces: the rest forces of each family's share, by name; they add up to
+            ``forces`` (:func:`family_gradients`).
+        dominant: the family that holds the robot (:func:`dominant_family`).
+    """
+
+    kind: str
+    forces: RestForces
+    family_forces: dict
+    dominant: str
+
+    def summary_fields(self) -> dict:
+        """``stall_kind``, ``stall_forces`` (total and by family) and ``stall_dominant``."""
+        return {
+            "stall_kind": self.kind,
+            "stall_forces": {
+                "total": forces_dict(self.forces),
+                "by_family": {name: forces_dict(f) for name, f in self.family_forces.items()},
+            },
+            "stall_dominant": self.dominant,
+        }
+
+    def message(self) -> str:
+        """One clause for the run's message, naming the kind and the dominant term."""
+        f = self.forces
+        position = float(np.linalg.norm(f.position))
+        if self.kind == "nonholonomic":
+            return (
+                f"nonholonomic stall (E16): the position gradient {position:.3g} is normal to "
+                f"the heading; {self.dominant} holds the platform"
+            )
+        if self.kind == "critical_point":
+            largest = float(np.abs(np.concatenate([f.position, [f.heading_derivative],
+                                                   f.joints])).max())
+            return (
+                f"critical point of L (E11): every component of ∇L is below {largest:.2g}; "
+                f"largest share: {self.dominant}"
+            )
+        return (f"unresolved stall: not at rest under law (13), {_unbalanced(f)}; "
+                f"largest share: {self.dominant}")
+
+
+def _unbalanced(forces: RestForces) -> str:
+    """Names the largest component law (13) still acts on, for an unresolved stall."""
+    acted = _acted_on(forces)
+    names = ["g_h", "the steering balance"] + [f"∂L/∂θ{i}" for i in range(len(forces.joints))]
+    k = int(np.argmax(np.abs(acted)))
+    platform_at_rest = max(abs(forces.heading), abs(forces.steering)) <= BALANCE_FRACTION * max(
+        float(np.linalg.norm(forces.position)), CRITICAL_GRADIENT)
+    text = f"{names[k]} = {acted[k]:.3g}"
+    if platform_at_rest and k >= 2:
+        text += (f" (the platform is balanced, its position gradient "
+                 f"{float(np.linalg.norm(forces.position)):.3g} normal to the heading)")
+    return text
+
+
+def dominant_family(kind: str, family_forces: dict) -> str:
+    """The family that holds the robot at a stall.
+
+    The attraction (V1 + V2) is the pull the others balance, so it is never the answer.
+    At a nonholonomic stall the robot is held where the sideways part of the pull,
+    (ℓ0/2) g_n, is balanced by ∂L/∂ϑ: the steering balance is what makes such a state a rest
+    of law (13) (ERRATA E16), so the dominant family is the one with the largest share
+    |(ℓ0/2) g_n,f + ∂L/∂ϑ_f| of it. At any other stall it is the family with the largest
+    rest forces overall, |(g_h, steering, ∂L/∂θ0..θn)_f|.
+    """
+    candidates = {name: f for name, f in family_forces.items() if name != ATTRACTION}
+    if not candidates:
+        return ATTRACTION
+    if kind == "nonholonomic":
+        measure = {name: abs(f.steering) for name, f in candidates.items()}
+    else:
+        measure = {name: float(np.linalg.norm(_acted_on(f))) for name, f in candidates.items()}
+    return max(measure, key=measure.get)
+
+
+def diagnose(x, P: potentials.LbcsParameters, phase: int = 1) -> StallDiagnosis:
+    """The kind of rest law (13) is at in state x, and the family that holds it there.
+
+    The forces are those of the gradient law (13) uses (``law=True`` of
+    :func:`family_gradients`; ∇L itself except in ``gain_scheduled``).
+    """
+    shares = family_gradients(x, P, phase, law=True)
+    ell0 = P.robot.axle_distance
+    family_forces = {name: rest_forces(g, x, ell0) for name, g in zip(shares.names,
+                                                                         shares.gradients)}
+    forces = rest_forces(shares.total, x, ell0)
+    kind = stall_kind(forces)
+    return StallDiagnosis(kind, forces, family_forces, dominant_family(kind, family_forces))
+
+
+def summarise_stall(result, params: potentials.LbcsParameters) -> StallDiagnosis | None:
+    """Adds :data:`STALL_FIELDS` to a run's summary, and the diagnosis to its message.
+
+    The fields are null for every outcome but ``stalled``, so that they always exist. The
+    diagnosis is made at the run's final state and phase, where the stall was detected.
+
+    Args:
+        result: a ``simulate.SimulationResult`` whose summary is written.
+        params: the run's parameters.
+
+    Returns:
+        The :class:`StallDiagnosis`, or None when the run did not stall.
+    """
+    summary = result.summary
+    summary.update(dict.fromkeys(STALL_FIELDS))
+    if summary.get("outcome") != "stalled":
+        return None
+    found = diagnose(result.state[-1], params, int(result.phase[-1]))
+    summary.update(found.summary_fields())
+    summary["message"] = f"{summary['message']}; {found.message()}"
+    return found

@@ -29,7 +29,7 @@ import numpy as np
 from pydrake.systems.analysis import ApplySimulatorConfig, Simulator
 from pydrake.systems.framework import EventStatus
 
-from lbcs_drake import potentials
+from lbcs_drake import diagnosis, potentials
 from lbcs_drake.diagram import build_diagram
 from lbcs_drake.kinematics import StateIndex, end_effector_trajectory
 
@@ -287,6 +287,7 @@ def simulate(
 
     result = _collect(diagram, handles, simulator, scenario, scenario_name)
     result.summary = _summarise(result, handles, simulator, monitor, wall)
+    diagnosis.summarise_stall(result, handles.params)  # stall_kind, _forces, _dominant (E16)
     if crosscheck:
         try:
             _add_crosscheck(result)

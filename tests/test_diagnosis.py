@@ -1,11 +1,19 @@
-"""The stall classifier, on gradients with a known decomposition."""
+"""The stall classifier and the family decomposition of ∇L, against independent truths."""
 
+import csv
+import dataclasses
+import json
 import math
+import types
+from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import random_scenario, random_state
 
-from lbcs_drake import diagnosis
+from lbcs_drake import config, diagnosis, potentials
+from lbcs_drake.potentials import LbcsParameters
+from lbcs_drake.simulate import simulate
 
 ELL0 = 5.0
 
@@ -62,3 +70,221 @@ def test_flat_gradient_is_a_critical_point():
 def test_states_law_13_would_leave_are_unresolved(g_xy, d_heading, joints):
     forces = diagnosis.rest_forces(_gradient(2, g_xy, d_heading, joints), np.zeros(11), ELL0)
     assert diagnosis.stall_kind(forces) == "unresolved"
+
+
+# ---- the family decomposition of ∇L ----
+
+# (mode, phase, where the platform is relative to the switch disc)
+CASES = [
+    ("exact", 1, False),
+    ("exact", 1, True),
+    ("gain_scheduled", 1, True),
+    ("gain_scheduled", 1, False),
+    ("latched", 1, True),
+    ("latched", 2, False),
+    ("latched", 2, True),
+]
+
+
+def _setup(rng, n, mode, inside, spheres=2, rods=2, all_corners=False):
+    scenario = random_scenario(rng, n, spheres=spheres, rods=rods, two_step=mode)
+    if all_corners:
+        scenario = dataclasses.replace(
+            scenario, workspace=dataclasses.replace(scenario.workspace, bound_all_corners=True))
+    params = LbcsParameters.from_scenario(scenario)
+    return params, random_state(rng, params, scenario, inside_disc=inside)
+
+
+@pytest.mark.parametrize("n", [1, 2, 3, 4])
+@pytest.mark.parametrize("mode,phase,inside", CASES)
+def test_family_shares_add_up_to_the_analytic_gradient(rng, n, mode, phase, inside):
+    params, x = _setup(rng, n, mode, inside, all_corners=(n % 2 == 0))
+    ev = potentials.evaluate(x, params, phase)
+    shares = diagnosis.family_gradients(x, params, phase)
+    assert shares.names == (
+        ["attraction", "angle restoring", "velocity limits", "joint limits", "sphere 1",
+         "sphere 2", "rod 1", "rod 2", "arm workspace", "platform workspace"]
+    )
+    scale = max(1.0, float(np.abs(ev.gradient).max()))
+    np.testing.assert_allclose(shares.total, ev.gradient, rtol=0, atol=1e-9 * scale)
+    assert shares.values.sum() == pytest.approx(ev.lyapunov, rel=1e-12)
+    law = diagnosis.family_gradients(x, params, phase, law=True)
+    np.testing.assert_allclose(law.total, ev.law_gradient, rtol=0, atol=1e-9 * scale)
+    if mode == "gain_scheduled" and inside:  # the law drops ∇h_c (ERRATA E11): it differs
+        assert np.abs(ev.law_gradient - ev.gradient).max() > 1e-6 * scale
+
+
+def _family_values(x, P, phase):
+    """Each family's share of L, from the avoidance functions of potentials.evaluate."""
+    ev = potentials.evaluate(x, P, phase)
+    a, G, n = ev.avoidance, ev.auxiliary, P.n
+    v, varpi, omega = x[3], x[4], x[6 + n:]
+    theta = x[5:6 + n]
+    k3 = {1: 1.0, 2: 0.0}[phase] if P.two_step == "latched" else 1.0 - ev.h / P.switch_distance**4
+    values = {
+        "attraction": 0.5 * ev.pseudo_target_distance**2 + 0.5 * (v * v + varpi * varpi)
+        + 0.5 * ev.h * ev.end_effector_error**2 + 0.5 * omega @ omega,
+        "angle restoring": 0.5 * P.angle_restoring * k3 * np.sum((theta - P.theta_initial) ** 2),
+        "velocity limits": G * P.velocity_limits * np.sum(1 / a.U),
+        "joint limits": G * P.joint_limits * np.sum(1 / a.S),
+        "arm workspace": G * P.arm_workspace * np.sum(1 / a.B),
+        "platform workspace": G * P.platform_workspace
+        * np.sum(1 / a.H[: 4 if P.bound_all_corners else 2]),
+    }
+    for k in range(a.W.shape[1]):
+        values[f"sphere {k + 1}"] = G * P.sphere_avoidance * np.sum(1 / a.W[:, k])
+    for k in range(a.R.shape[1]):
+        values[f"rod {k + 1}"] = G * P.rod_avoidance * np.sum(1 / a.R[:, k])
+    return values
+
+
+@pytest.mark.parametrize("n", [1, 3])
+@pytest.mark.parametrize("mode,phase,inside", [CASES[1], CASES[2], CASES[4], CASES[6]])
+def test_each_share_against_central_differences_of_its_term(rng, n, mode, phase, inside):
+    params, x = _setup(rng, n, mode, inside)
+    shares = diagnosis.family_gradients(x, params, phase)
+    values = _family_values(x, params, phase)
+    np.testing.assert_allclose(shares.values, [values[name] for name in shares.names],
+                               rtol=1e-12, atol=1e-12)
+    step = 1e-5
+    for i in range(len(x)):
+        e = np.zeros_like(x)
+        e[i] = step
+        plus, minus = _family_values(x + e, params, phase), _family_values(x - e, params, phase)
+        for name in shares.names:
+            slope = (plus[name] - minus[name]) / (2 * step)
+            scale = max(1.0, abs(shares[name]).max())
+            assert shares[name][i] == pytest.approx(slope, abs=1e-5 * scale), (name, i)
+
+
+# ---- stall_forces at a state with a known gradient ----
+
+
+def _abeam_state(params, offset):
+    """At rest, heading 0.4 rad, the pseudo-target `offset` ft to the platform's left."""
+    x = np.zeros(2 * params.n + 7)
+    heading = 0.4
+    x[2] = heading
+    x[0:2] = params.pseudo_target - offset * np.array([-math.sin(heading), math.cos(heading)])
+    x[5 : 6 + params.n] = params.theta_initial
+    return x
+
+
+def test_stall_forces_with_the_pseudo_target_abeam_match_the_closed_form():
+    """No obstacles and no workspace terms (gains ς = μ = 0): ∇_(x0,y0) L = (1 + A)(x − e0),
+    A = A_U + A_S, along the normal n; the attraction gives (x − e0) and the speed and
+    joint-limit families, which do not depend on the position, exactly A_f (x − e0)."""
+    base = config.load_scenario(name="scenario1")
+    scenario = dataclasses.replace(
+        base, spheres=[], rods=[],
+        gains=dataclasses.replace(base.gains, arm_workspace=0.0, platform_workspace=0.0),
+    )
+    params = LbcsParameters.from_scenario(scenario)
+    ell0 = params.robot.axle_distance
+    offset = 6.0
+    x = _abeam_state(params, offset)
+    g_n = -offset  # (x − e0) · n: e0 is on the left, along +n
+    found = diagnosis.diagnose(x, params, 1)
+    n = params.n
+    lim = scenario.limits
+    # A_U with every speed 0: α Σ 2/max² (6a–c); A_S from the start angles (7a–d)
+    varpi_max = lim.max_speed * math.tan(math.radians(lim.max_steering_angle_deg)) / ell0
+    A_U = params.velocity_limits * (2 / lim.max_speed**2 + 2 / varpi_max**2
+                                    + (n + 1) * 2 / lim.max_joint_speed**2)
+    th = params.theta_initial
+    rel = np.abs(np.diff(th[1:]))
+    A_S = params.joint_limits * (1 / th[1] + 1 / (math.pi - th[1]) + np.sum(1 / rel)
+                                 + np.sum(1 / (math.pi - rel)))
+    families = found.family_forces
+    attraction = families["attraction"]
+    assert attraction.heading == pytest.approx(0.0, abs=1e-12)
+    assert attraction.normal == pytest.approx(g_n, rel=1e-12)
+    assert attraction.steering == pytest.approx(0.5 * ell0 * g_n, rel=1e-12)
+    for name, A_f in (("velocity limits", A_U), ("joint limits", A_S)):
+        assert families[name].normal == pytest.approx(A_f * g_n, rel=1e-12)
+        assert families[name].heading == pytest.approx(0.0, abs=1e-12)
+        assert families[name].heading_derivative == 0.0
+    assert found.forces.normal == pytest.approx((1 + A_U + A_S) * g_n, rel=1e-12)
+    assert found.forces.heading == pytest.approx(0.0, abs=1e-12)
+    # nothing balances the steering term: law (13) turns the car, this is no rest
+    assert found.forces.steering == pytest.approx(0.5 * ell0 * (1 + A_U + A_S) * g_n)
+    assert found.kind == "unresolved"
+    fields = found.summary_fields()
+    json.dumps(fields)  # plain JSON
+    assert fields["stall_forces"]["total"]["normal"] == pytest.approx(found.forces.normal)
+    assert set(fields["stall_forces"]["by_family"]) == {
+        "attraction", "angle restoring", "velocity limits", "joint limits", "arm workspace",
+        "platform workspace"}
+
+
+def test_the_dominant_family_is_the_largest_steering_share_but_never_the_attraction():
+    x = np.zeros(11)
+    forces = {name: diagnosis.rest_forces(_gradient(2, [0.0, g_n], d_heading), x, ELL0)
+              for name, g_n, d_heading in [("attraction", 10.0, 0.0), ("sphere 1", -1.0, -15.0),
+                                           ("rod 1", 0.0, -8.0), ("joint limits", 0.5, 0.0)]}
+    assert diagnosis.dominant_family("nonholonomic", forces) == "sphere 1"  # |−17.5| > |−8|
+    # elsewhere: the largest rest forces overall (g_h, steering, joints)
+    forces["joint limits"] = diagnosis.rest_forces(_gradient(2, [0.0, 0.0], 0.0, [30, 0, 0]),
+                                                   x, ELL0)
+    assert diagnosis.dominant_family("unresolved", forces) == "joint limits"
+
+
+def test_the_summary_fields_exist_and_are_null_unless_stalled():
+    result = types.SimpleNamespace(summary={"outcome": "converged", "message": "converged"})
+    assert diagnosis.summarise_stall(result, None) is None
+    assert result.summary == {"outcome": "converged", "message": "converged",
+                              "stall_kind": None, "stall_forces": None, "stall_dominant": None}
+
+
+# ---- real stalls ----
+
+
+def _field(study: str, workspace: int) -> str:
+    path = Path(__file__).resolve().parent.parent / "docs" / "sweeps" / study / "results.csv"
+    with path.open(encoding="utf-8") as f:
+        row = next(r for r in csv.DictReader(f) if int(r["workspace"]) == workspace)
+    assert row["outcome"] == "stalled"
+    return row["scenario_text"]
+
+
+def _check_shares_add_up(summary):
+    forces = summary["stall_forces"]
+    for key in ("heading", "normal", "heading_derivative", "steering"):
+        total = sum(f[key] for f in forces["by_family"].values())
+        assert total == pytest.approx(forces["total"][key], abs=1e-9), key
+    joints = np.sum([f["joints"] for f in forces["by_family"].values()], axis=0)
+    np.testing.assert_allclose(joints, forces["total"]["joints"], atol=1e-9)
+
+
+def test_a_stalled_random_field_is_nonholonomic_and_held_by_an_obstacle():
+    scenario = config.load_scenario(config.DEFAULT_SCENARIO_FILE, "scenario1",
+                                    _field("random200", 26))
+    result = simulate(scenario, "field26", crosscheck=False, max_wall_time=60)
+    s = result.summary
+    assert s["outcome"] == "stalled", s["message"]
+    assert s["stall_kind"] == "nonholonomic"
+    assert diagnosis.is_obstacle(s["stall_dominant"])
+    assert "nonholonomic stall (E16)" in s["message"] and s["stall_dominant"] in s["message"]
+    _check_shares_add_up(s)
+    # the total is the analytic gradient at the final state, split by rest_forces
+    params = LbcsParameters.from_scenario(scenario)
+    x = result.state[-1]
+    expected = diagnosis.rest_forces(potentials.evaluate(x, params, int(result.phase[-1]))
+                                     .gradient, x, params.robot.axle_distance)
+    total = s["stall_forces"]["total"]
+    assert total["normal"] == pytest.approx(expected.normal, rel=1e-9)
+    assert total["steering"] == pytest.approx(expected.steering, abs=1e-9)
+    # normal to the heading and balanced (ERRATA E16), a large position gradient
+    assert abs(total["heading"]) < 0.05 * abs(total["normal"]) and abs(total["normal"]) > 1.0
+    json.dumps(s)
+
+
+def test_the_exact_ring_trap_is_a_critical_point():
+    result = simulate(config.load_scenario(name="scenario1", text="{two_step: exact}"),
+                      "scenario1_exact", crosscheck=False, max_wall_time=60)
+    s = result.summary
+    assert s["outcome"] == "stalled", s["message"]
+    assert s["stall_kind"] == "critical_point"
+    assert "critical point of L (E11)" in s["message"]
+    assert np.linalg.norm(s["stall_forces"]["total"]["position"]) < diagnosis.CRITICAL_GRADIENT
+    _check_shares_add_up(s)
