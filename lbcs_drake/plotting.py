@@ -700,3 +700,132 @@ def plot_mode_comparison(results: dict):
     fig.suptitle(f"ERRATA E11: the two-step modes side by side — {name}")
     fig.subplots_adjust(top=0.94)
     return fig
+
+
+# --- ERRATA E16: what holds the robot at a stall -------------------------------------------
+
+#: Colours of the family arrows of :func:`plot_stall`, largest first.
+_FAMILY_COLOURS = ("tab:blue", "tab:red", "tab:green", "tab:purple", "tab:brown", "tab:olive")
+
+
+def _stadium(start, end, radius, resolution: int = 24) -> np.ndarray:
+    """(K, 2) outline of the set of points within ``radius`` of the segment start–end (xy)."""
+    start, end = np.asarray(start, float)[:2], np.asarray(end, float)[:2]
+    axis = end - start
+    angle = math.atan2(axis[1], axis[0]) if np.linalg.norm(axis) > 1e-12 else 0.0
+    half = np.linspace(-0.5 * math.pi, 0.5 * math.pi, resolution)
+    cap_end = end + radius * np.c_[np.cos(angle + half), np.sin(angle + half)]
+    cap_start = start + radius * np.c_[np.cos(angle + math.pi + half),
+                                       np.sin(angle + math.pi + half)]
+    return np.vstack([cap_end, cap_start, cap_end[:1]])
+
+
+def _draw_top_view(ax, result, x, params, context: bool) -> None:
+    """Walls, obstacles, goal, platform (box and heading) and arm at state x, seen from above.
+
+    With ``context``, also the platform-centre path, and legend labels for everything.
+    """
+    from matplotlib.patches import Circle, Polygon, Rectangle
+
+    def label(text):
+        return text if context else "_nolegend_"
+
+    eta = params.eta
+    ax.add_patch(Rectangle((-eta[0], -eta[1]), 2 * eta[0], 2 * eta[1], fill=False,
+                           edgecolor="black", linewidth=2.0, label=label("workspace walls")))
+    for k, (centre, radius) in enumerate(zip(params.sphere_centers, params.sphere_radii)):
+        ax.add_patch(Circle(centre[:2], radius, facecolor=_OBSTACLE_COLOUR, alpha=0.45,
+                            edgecolor="black", linewidth=0.8))
+        ax.annotate(f"sphere {k + 1}", centre[:2], ha="center", va="center", fontsize="small")
+    for k, (a, b, radius) in enumerate(zip(params.rod_starts, params.rod_ends,
+                                            params.rod_radii)):
+        ax.add_patch(Polygon(_stadium(a, b, radius), closed=True, facecolor=_OBSTACLE_COLOUR,
+                             alpha=0.45, edgecolor="black", linewidth=0.8))
+        ax.plot([a[0], b[0]], [a[1], b[1]], color="black", linewidth=1.0)
+        ax.annotate(f"rod {k + 1}", 0.5 * (a[:2] + b[:2]), ha="center", va="center",
+                    fontsize="small")
+    if context:
+        ax.plot(result.state[:, 0], result.state[:, 1], color="blue", linewidth=1.0,
+                label="platform-centre path")
+    e0, c = params.pseudo_target, params.switch_distance
+    ax.add_patch(Circle(e0, c, fill=False, edgecolor="navy", linestyle=":"))
+    ax.plot(*e0, "x", color="navy", markersize=9, label=label("pseudo-target e₀"))
+    ax.plot(*params.target[:2], "*", color="darkred", markersize=13, label=label("target eₐ (xy)"))
+    footprint = platform_corners(x, params.robot)[[0, 1, 3, 2]]  # FR, RR, RL, FL
+    ax.add_patch(Polygon(footprint, closed=True, facecolor="lightsteelblue", alpha=0.8,
+                         edgecolor=_ROBOT_COLOUR, linewidth=1.5, label=label("platform")))
+    heading = np.array([math.cos(x[2]), math.sin(x[2])])
+    ax.annotate("", xy=x[:2] + 0.75 * params.robot.axle_distance * heading, xytext=x[:2],
+                arrowprops={"arrowstyle": "-|>", "color": _ROBOT_COLOUR, "lw": 1.5})
+    arm = joint_positions(x, params.robot)
+    ax.plot(arm[:, 0], arm[:, 1], color=_ARM_COLOUR, linewidth=2.5, marker="o", markersize=3,
+            label=label("arm (projection)"))
+
+
+def plot_stall(result, families: int = 4, radius: float | None = None):
+    """What holds the robot where the run ended (ERRATA E16), seen from above.
+
+    (a) the whole workspace: walls, obstacles, the platform-centre path, the pseudo-target and
+    the target, the robot at the end; (b) a zoom on the robot with the arrow of
+    −∇_(x0,y0) L and of the largest family shares of it (:func:`diagnosis.family_gradients`),
+    all on one scale, their magnitudes in the legend.
+
+    Args:
+        result: a SimulationResult (normally one that stalled; any run's end can be drawn).
+        families: how many of the largest family shares are drawn.
+        radius: the zoom's half-width [ft]; default: the platform's size and the arrows fit.
+
+    Returns:
+        The matplotlib Figure.
+    """
+    from matplotlib.patches import Rectangle
+
+    from lbcs_drake import diagnosis
+    from lbcs_drake.potentials import LbcsParameters
+
+    params = LbcsParameters.from_scenario(result.scenario)
+    x = result.state[-1]
+    phase = int(result.phase[-1])
+    found = diagnosis.diagnose(x, params, phase)
+    shares = diagnosis.family_gradients(x, params, phase, law=True)
+    total = found.forces.position
+    position = shares.gradients[:, 0:2]
+    order = np.argsort(-np.linalg.norm(position, axis=1))[:max(families, 0)]
+
+    fig, (ax_all, ax_zoom) = _pyplot().subplots(1, 2, figsize=(14, 6.8))
+    _draw_top_view(ax_all, result, x, params, context=True)
+    _draw_top_view(ax_zoom, result, x, params, context=False)
+    ell = params.robot.axle_distance
+    half = radius or 2.2 * ell
+    largest = max(float(np.linalg.norm(total)), float(np.linalg.norm(position, axis=1).max()))
+    scale = 0.8 * half / largest if largest > 0 else 1.0  # arrow length [ft] per unit of ∇L
+    arrows = [("−∇_(x₀,y₀) L", total, "black", 3.0)]
+    arrows += [(shares.names[k], position[k], _FAMILY_COLOURS[j % len(_FAMILY_COLOURS)], 1.8)
+               for j, k in enumerate(order)]
+    for label, g, colour, width in arrows:
+        ax_zoom.quiver(x[0], x[1], -scale * g[0], -scale * g[1], angles="xy", scale_units="xy",
+                       scale=1.0, color=colour, width=0.004 * width, zorder=5,
+                       label=f"{label}: {np.linalg.norm(g):.3g}")
+    ax_zoom.set_xlim(x[0] - half, x[0] + half)
+    ax_zoom.set_ylim(x[1] - half, x[1] + half)
+    eta = params.eta
+    margin = 0.05 * max(eta[0], eta[1])
+    ax_all.set_xlim(-eta[0] - margin, eta[0] + margin)
+    ax_all.set_ylim(-eta[1] - margin, eta[1] + margin)
+    ax_all.add_patch(Rectangle((x[0] - half, x[1] - half), 2 * half, 2 * half, fill=False,
+                               edgecolor="grey", linestyle="--"))
+    for ax, what in ((ax_all, "(a) the workspace"), (ax_zoom, "(b) at the robot")):
+        ax.set_aspect("equal")
+        ax.set_xlabel("z₁ [ft]")
+        ax.set_ylabel("z₂ [ft]")
+        ax.set_title(what)
+        ax.grid(True, alpha=0.3)
+    ax_all.legend(loc="upper center", bbox_to_anchor=(0.5, -0.1), ncols=3, fontsize="small")
+    ax_zoom.legend(loc="upper center", bbox_to_anchor=(0.5, -0.1), ncols=2, fontsize="small",
+                   title=f"−∇_(x₀,y₀) L and its largest shares ({scale:.2g} ft per unit)")
+    kind = found.kind.replace("_", " ")
+    fig.suptitle(
+        f"{_title(result, 'stall')} at t = {result.time[-1]:.1f} s: {kind}; "
+        f"|∇_(x₀,y₀) L| = {np.linalg.norm(total):.3g}; held by {found.dominant}"
+    )
+    return fig
