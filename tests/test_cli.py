@@ -323,3 +323,20 @@ def test_ctrl_c_during_a_long_run_leaves_a_complete_folder(tmp_path):
     summary = _assert_complete(out_dir, "interrupted")
     assert 2.0 < summary["final_time"] < 30.0
     _no_staging_left(tmp_path)
+
+
+@pytest.mark.parametrize("text, outcome", [("{two_step: exact}", "stalled"), ("{}", "converged")])
+def test_stall_png_is_written_for_a_stalled_run_only(tmp_path, capsys, text, outcome):
+    out_dir = tmp_path / "out"
+    code, out, _ = _main(capsys, "--output_dir", out_dir, "--quiet", "--no_replay",
+                         "--scenario_text", text)
+    assert code == 0
+    summary = _assert_complete(out_dir, outcome)
+    stall = out_dir / "stall.png"
+    if outcome == "stalled":
+        assert summary["stall_kind"] == "critical_point"  # the ring trap (ERRATA E11)
+        assert "critical point" in out
+        assert stall.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and stall.stat().st_size > 10_000
+    else:
+        assert summary["stall_kind"] is None and summary["stall_forces"] is None
+        assert not stall.exists()
