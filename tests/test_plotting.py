@@ -312,3 +312,45 @@ def test_save_figure_writes_and_closes(tmp_path):
     path = plotting.save_figure(plotting.plot_angles(make_result(2)), tmp_path / "a" / "x.png", 80)
     assert path.exists() and png_size(path)[0] > 300
     assert plt.get_fignums() == before
+
+
+@pytest.mark.parametrize("n", [2, 3])
+def test_stall_view_draws_the_gradient_and_its_largest_shares(n):
+    """At the run's end: −∇_(x0,y0) L and the largest family shares as arrows from the
+    platform centre, in the legend by name and magnitude, largest first; one circle per
+    sphere and the platform's four corners."""
+    from matplotlib.patches import Circle, Polygon
+    from matplotlib.quiver import Quiver
+
+    from lbcs_drake import diagnosis, potentials
+
+    result = make_result(n)
+    params = potentials.LbcsParameters.from_scenario(result.scenario)
+    result.state[-1, 0:2] += [0.0, 4.0]  # off the pseudo-target: a gradient worth drawing
+    result.state[-1, 5 : 6 + n] = params.theta_initial  # the end of make_result is on S = 0
+    fig = plotting.plot_stall(result, families=3)
+    _, zoom = fig.axes[:2]
+    x = result.state[-1]
+    ev = potentials.evaluate(x, params, int(result.phase[-1]))
+    arrows = [c for c in zoom.collections if isinstance(c, Quiver)]
+    assert len(arrows) == 4
+    for arrow in arrows:
+        np.testing.assert_allclose(arrow.get_offsets()[0], x[:2])
+    # the first arrow is −∇_(x0,y0) L (the analytic gradient), drawn on the arrows' scale
+    lengths = np.hypot([a.U[0] for a in arrows], [a.V[0] for a in arrows])
+    scale = lengths[0] / np.linalg.norm(ev.gradient[:2])
+    np.testing.assert_allclose([arrows[0].U[0], arrows[0].V[0]], -scale * ev.gradient[:2],
+                               rtol=1e-9)
+    labels = [text.get_text() for text in zoom.get_legend().get_texts()]
+    shares = diagnosis.family_gradients(x, params, int(result.phase[-1]))
+    norms = {name: np.linalg.norm(shares[name][:2]) for name in shares.names}
+    largest = sorted(norms, key=norms.get, reverse=True)[:3]
+    assert labels[0].startswith("−∇_(x₀,y₀) L: ")
+    assert [label.split(":")[0] for label in labels[1:]] == largest
+    np.testing.assert_allclose(lengths[1:], scale * np.array([norms[k] for k in largest]),
+                               rtol=1e-9)
+    circles = [p for p in zoom.patches if isinstance(p, Circle)]
+    assert len(circles) == len(result.scenario.spheres) + 1  # and the switch disc
+    platform = [p for p in zoom.patches if isinstance(p, Polygon)
+                and len(p.get_xy()) == 5]  # four corners, closed
+    assert len(platform) == 1
