@@ -179,24 +179,21 @@ def _shares(t, x, P: potentials.LbcsParameters):
     G = t.G
     attraction = 0.5 * t.d2 + 0.5 * (v * v + varpi * varpi) + 0.5 * t.h * t.E2 + 0.5 * (omega @ omega)
     restoring = 0.5 * P.angle_restoring * t.k3 * t.sum_dtheta2
-    shares = [
-        attraction,
-        restoring,
-        G * (P.velocity_limits * np.sum(1.0 / t.U)),
-        G * (P.joint_limits * np.sum(1.0 / t.S)),
+    # A_f per avoidance family; W and R are (bodies, obstacles): obstacle k sums column k
+    avoidance = [
+        P.velocity_limits * np.sum(1.0 / t.U),
+        P.joint_limits * np.sum(1.0 / t.S),
+        *(P.sphere_avoidance * np.sum(1.0 / t.W, axis=0)),
+        *(P.rod_avoidance * np.sum(1.0 / t.R, axis=0)),
+        P.arm_workspace * np.sum(1.0 / t.B),
+        P.platform_workspace * np.sum(1.0 / t.H[: t.n_corners]),
     ]
-    # W and R are (bodies, obstacles): family k is the sum over every body of column k
-    shares += [G * (P.sphere_avoidance * np.sum(1.0 / t.W[:, k])) for k in range(t.W.shape[1])]
-    shares += [G * (P.rod_avoidance * np.sum(1.0 / t.R[:, k])) for k in range(t.R.shape[1])]
-    shares += [
-        G * (P.arm_workspace * np.sum(1.0 / t.B)),
-        G * (P.platform_workspace * np.sum(1.0 / t.H[: t.n_corners])),
-    ]
-    # the share's derivative with respect to the end-effector weight h: G = ½ d² + ½ h E²
+    shares = [attraction, restoring] + [G * A_f for A_f in avoidance]
+    # each share's derivative with respect to the end-effector weight h: G = ½ d² + ½ h E²,
+    # so ∂(G·A_f)/∂h = ½ E² A_f; V3's k3 = 1 − h/c⁴ (ERRATA E2)
     half_E2 = 0.5 * t.E2
-    c4 = P.switch_distance**4
-    d_dh = [half_E2, -0.5 * P.angle_restoring * t.sum_dtheta2 / c4]  # k3 = 1 − h/c⁴ (E2)
-    d_dh += [half_E2 * (share / G) for share in shares[2:]]  # G·A_f: ∂/∂h = A_f · ½ E²
+    d_dh = [half_E2, -0.5 * P.angle_restoring * t.sum_dtheta2 / P.switch_distance**4]
+    d_dh += [half_E2 * A_f for A_f in avoidance]
     return shares, d_dh
 
 
@@ -312,7 +309,7 @@ class StallDiagnosis:
             largest = float(np.abs(np.concatenate([f.position, [f.heading_derivative],
                                                    f.joints])).max())
             return (
-                f"critical point of L (E11): every component of ∇L is below {largest:.2g}; "
+                f"critical point of L (E11): no component of ∇L exceeds {largest:.2g}; "
                 f"largest share: {self.dominant}"
             )
         return (f"unresolved stall: not at rest under law (13), {_unbalanced(f)}; "
