@@ -278,12 +278,15 @@ class StallDiagnosis:
         family_forces: the rest forces of each family's share, by name; they add up to
             ``forces`` (:func:`family_gradients`).
         dominant: the family that holds the robot (:func:`dominant_family`).
+        kinks: the joints that rest on a kink of L (ERRATA E7), as (i, left slope, right
+            slope) of L along θi: L rises both ways although ∂L/∂θi is not balanced.
     """
 
     kind: str
     forces: RestForces
     family_forces: dict
     dominant: str
+    kinks: tuple = ()
 
     def summary_fields(self) -> dict:
         """``stall_kind``, ``stall_forces`` (total and by family) and ``stall_dominant``."""
@@ -312,8 +315,11 @@ class StallDiagnosis:
                 f"critical point of L (E11): no component of ∇L exceeds {largest:.2g}; "
                 f"largest share: {self.dominant}"
             )
-        return (f"unresolved stall: not at rest under law (13), {_unbalanced(f)}; "
-                f"largest share: {self.dominant}")
+        text = f"unresolved stall: not at rest under law (13), {_unbalanced(f)}"
+        for i, left, right in self.kinks:
+            text += (f"; θ{i} rests on a kink of the minimum distance (E7), one-sided slopes "
+                     f"{left:.3g} and {right:.3g}")
+        return f"{text}; largest share: {self.dominant}"
 
 
 def _unbalanced(forces: RestForces) -> str:
@@ -362,7 +368,38 @@ def diagnose(x, P: potentials.LbcsParameters, phase: int = 1) -> StallDiagnosis:
                                                                          shares.gradients)}
     forces = rest_forces(shares.total, x, ell0)
     kind = stall_kind(forces)
-    return StallDiagnosis(kind, forces, family_forces, dominant_family(kind, family_forces))
+    kinks = _joint_kinks(x, P, phase, forces) if kind == "unresolved" else ()
+    return StallDiagnosis(kind, forces, family_forces, dominant_family(kind, family_forces),
+                          kinks)
+
+
+#: The step of the one-sided slopes of :func:`_joint_kinks` [rad].
+KINK_STEP = 1e-7
+
+
+def _joint_kinks(x, P: potentials.LbcsParameters, phase: int, forces: RestForces) -> tuple:
+    """The unbalanced joints where L rises on both sides (a kink minimum, ERRATA E7).
+
+    A link parallel to a rod makes the minimum distance, and so L, non-differentiable
+    (ERRATA E7): there ∂L/∂θi is one of two one-sided slopes, and law (13) can rest (or
+    chatter) at the kink although neither slope is zero.
+    """
+    x = np.asarray(x, dtype=float)
+    index = StateIndex(P.n)
+    theta = np.arange(index.size)[index.theta]
+    scale = BALANCE_FRACTION * max(float(np.linalg.norm(forces.position)), CRITICAL_GRADIENT)
+    here = potentials.lyapunov(x, P, phase)
+    kinks = []
+    for i, component in enumerate(forces.joints):
+        if abs(component) <= scale:
+            continue
+        step = np.zeros_like(x)
+        step[theta[i]] = KINK_STEP
+        right = (potentials.lyapunov(x + step, P, phase) - here) / KINK_STEP
+        left = (here - potentials.lyapunov(x - step, P, phase)) / KINK_STEP
+        if left < 0.0 < right and min(-left, right) > scale:
+            kinks.append((i, float(left), float(right)))
+    return tuple(kinks)
 
 
 def summarise_stall(result, params: potentials.LbcsParameters) -> StallDiagnosis | None:

@@ -236,6 +236,33 @@ def test_the_summary_fields_exist_and_are_null_unless_stalled():
                               "stall_kind": None, "stall_forces": None, "stall_dominant": None}
 
 
+def test_a_vertical_link_between_two_vertical_rods_rests_on_a_kink():
+    """ERRATA E7: link 1 upright midway between two upright rods in its plane. Tilting it
+    either way brings its top nearer one rod, so L rises both ways: a kink minimum, where
+    the analytic ∂L/∂θ1 is one of two one-sided slopes of opposite sign."""
+    base = config.load_scenario(name="scenario1")
+    rods = [config.Rod(start=[0.0, y, 0.0], end=[0.0, y, 12.0], radius=0.5) for y in (-4.0, 4.0)]
+    scenario = dataclasses.replace(
+        base,
+        robot=dataclasses.replace(base.robot, link_lengths=[6.0]),
+        start=config.Start(position=[0.0, 0.0], heading_deg=0.0, base_angle_deg=90.0,
+                           link_angles_deg=[90.0]),
+        goal=dataclasses.replace(base.goal, pseudo_target=[10.0, 0.0]),
+        spheres=[], rods=rods, two_step="latched",
+    )
+    params = LbcsParameters.from_scenario(scenario)
+    x = params.initial_state(scenario)
+    L = [potentials.lyapunov(x + s * np.eye(len(x))[6], params, 1) for s in (-1e-3, 0.0, 1e-3)]
+    assert L[0] > L[1] < L[2]  # L rises both ways along θ1
+    assert abs(potentials.evaluate(x, params, 1).gradient[6]) > 0.1  # yet ∂L/∂θ1 ≠ 0
+    found = diagnosis.diagnose(x, params, 1)
+    assert found.kind == "unresolved"
+    (kink,) = found.kinks
+    assert kink[0] == 1 and kink[1] < 0 < kink[2]
+    assert kink[2] == pytest.approx(-kink[1], rel=1e-3)  # the two rods mirror each other
+    assert "θ1 rests on a kink of the minimum distance (E7)" in found.message()
+
+
 # ---- real stalls ----
 
 
