@@ -20,6 +20,7 @@ from pydrake.common.yaml import yaml_dump_typed, yaml_load_data, yaml_load_typed
 from pydrake.systems.analysis import GetIntegrationSchemes, SimulatorConfig
 
 TWO_STEP_MODES = ("exact", "gain_scheduled", "latched")  # ERRATA E11
+ESCAPE_MODES = ("none", "landmark")  # ERRATA E16
 DEFAULT_SCENARIO_FILE = Path(__file__).resolve().parent.parent / "scenarios" / "paper.yaml"
 DEFAULT_SCENARIO_NAME = "scenario1"
 
@@ -113,6 +114,9 @@ class Simulation:
     convergence_tolerance: float = 0.1  # distance counted as arrived [ft]
     stall_time: float = 20.0  # time at rest away from the goal that is a stall (E12) [s]
     log_period: float = 0.1  # sampling period of the logs [s]
+    # ratio r of the barrier ratchet: a step is cut where the smallest bounded avoidance
+    # function of a family falls to r times its last mark; 0: off (ERRATA E13) [-]
+    barrier_ratchet: float = 0.0
     simulator_config: SimulatorConfig = field(default_factory=_default_simulator_config)
 
     def __eq__(self, other):
@@ -120,6 +124,27 @@ class Simulation:
         if not isinstance(other, Simulation):
             return NotImplemented
         return list(_leaves(self)) == list(_leaves(other))
+
+
+@dataclasses.dataclass
+class Escape:
+    """The hybrid escape from nonholonomic stalls of law (13) (ERRATA E16).
+
+    With ``mode: landmark`` the controller watches its own progress every ``check_period``;
+    when L has fallen by less than 0.1 % for ``stall_time`` at rest and the stall is
+    nonholonomic (not a critical point of L), it drives, by the same LbCS, to a landmark beside
+    the platform where L is lower, and returns to the pseudo-target when L has fallen below its
+    value at the stall, at the landmark, or after ``max_duration`` (lbcs_drake.escape).
+    """
+
+    mode: str = "none"  # none | landmark (ESCAPE_MODES); none: law (13) alone [-]
+    stall_time: float = 5.0  # no 0.1 % fall of L for this long at rest starts an escape [s]
+    check_period: float = 0.5  # period of the controller's progress check [s]
+    distance: float = 4.0  # landmark ring radius: candidates at 1, 1.5 and 2 times it [ft]
+    margin: float = 0.5  # clearance of a landmark pose from every barrier [ft]
+    arrival_radius: float = 0.5  # within this of the landmark an escape ends [ft]
+    max_duration: float = 20.0  # the longest escape [s]
+    max_escapes: int = 5  # escapes per run at most (finite switching) [-]
 
 
 @dataclasses.dataclass
@@ -134,6 +159,7 @@ class Scenario:
     rods: list[Rod] = field(default_factory=list)
     gains: Gains = field(default_factory=Gains)
     simulation: Simulation = field(default_factory=Simulation)
+    escape: Escape = field(default_factory=Escape)
 
 
 def scenario_n(scenario: Scenario) -> int:
@@ -178,6 +204,9 @@ def _yaml_problems(node, schema, path: str, complete: bool = False) -> Iterator[
     elif schema in (bool, str):
         if not isinstance(node, schema):
             yield path, f"expected a {schema.__name__}, got {node!r}"
+    elif schema is int:
+        if not isinstance(node, int) or isinstance(node, bool):
+            yield path, f"expected an integer, got {_short(node)}"
     elif not isinstance(node, dict):
         yield path, f"expected a mapping, got {node!r}"
     else:
@@ -361,6 +390,7 @@ _POSITIVE = (
     "simulation.log_period",
     "simulation.simulator_config.accuracy",
     "simulation.simulator_config.max_step_size",
+    "escape.",
 )
 
 
@@ -394,11 +424,17 @@ def _check_numbers(s: Scenario) -> Iterator[tuple[str, str]]:
             yield path, f"must be positive, got {value}"
     if not (steering := s.limits.max_steering_angle_deg) < 90.0:
         yield "limits.max_steering_angle_deg", f"must be in (0, 90), got {steering}"
+    if not 0.0 <= (ratchet := s.simulation.barrier_ratchet) < 1.0:
+        yield "simulation.barrier_ratchet", f"must be in [0, 1), got {ratchet}"
+    if s.escape.max_escapes < 1:
+        yield "escape.max_escapes", f"must be positive, got {s.escape.max_escapes}"
 
 
 def _check_choices(s: Scenario) -> Iterator[tuple[str, str]]:
     if s.two_step not in TWO_STEP_MODES:
         yield "two_step", f"must be one of {', '.join(TWO_STEP_MODES)}, got {s.two_step!r}"
+    if s.escape.mode not in ESCAPE_MODES:
+        yield "escape.mode", f"must be one of {', '.join(ESCAPE_MODES)}, got {s.escape.mode!r}"
     scheme, schemes = s.simulation.simulator_config.integration_scheme, GetIntegrationSchemes()
     if scheme not in schemes:
         choices = ", ".join(schemes)

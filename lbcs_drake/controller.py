@@ -1,6 +1,21 @@
-"""LbcsController: law (13) as a Drake LeafSystem, a thin adapter over :mod:`potentials`."""
+"""LbcsController: law (13) as a Drake LeafSystem, a thin adapter over :mod:`potentials`.
+
+Its hybrid states live in the Context and switch by Drake events only, so a user's own
+``Simulator`` on the diagram behaves exactly as :func:`simulate.simulate`:
+
+- the latched two-step phase (ERRATA E11): a witness function on d − c;
+- the escape from nonholonomic stalls (ERRATA E16, :mod:`lbcs_drake.escape`), with
+  ``escape.mode: landmark``: a periodic unrestricted update checks progress and starts an
+  escape; witness functions and the same check end it;
+- the barrier ratchet (ERRATA E13), with ``simulation.barrier_ratchet`` r > 0: per bounded
+  family of avoidance functions, a witness on its smallest member minus r times its mark cuts
+  every integrator step that would more than divide the margin by 1/r; the event moves the
+  mark. A step can then never jump from a positive margin across zero.
+"""
 
 from __future__ import annotations
+
+import math
 
 import numpy as np
 from pydrake.common.value import AbstractValue
@@ -12,13 +27,20 @@ from pydrake.systems.framework import (
     WitnessFunctionDirection,
 )
 
-from lbcs_drake import kernel, potentials
+from lbcs_drake import diagnosis, escape, kernel, potentials
+from lbcs_drake.escape import EscapeSettings
 from lbcs_drake.kinematics import StateIndex
 from lbcs_drake.potentials import LbcsParameters
 
 #: Elements of the latched mode's discrete state.
 PHASE, SWITCH_TIME, LYAPUNOV_BEFORE, LYAPUNOV_AFTER = range(4)
-
+#: Elements of the escape's mode group (what the evaluation depends on).
+ESCAPING, LANDMARK_X, LANDMARK_Y, LYAPUNOV_STAR, ESCAPE_START = range(5)
+#: Elements of the escape's bookkeeping group, then the switch records from RECORDS on.
+MARK_TIME, MARK_LYAPUNOV, ESCAPE_COUNT, SEGMENT, REFUSAL, RECORD_COUNT, RECORDS = range(7)
+#: Fields of one switch record.
+RECORD_FIELDS = ("time", "kind", "lyapunov_before", "lyapunov_after", "landmark_x",
+                 "landmark_y")
 
 class LbcsController(LeafSystem):
     """The Lyapunov-based control scheme: law (13) from the total potential L (12).
@@ -28,17 +50,26 @@ class LbcsController(LeafSystem):
     Outputs (each reads one cache entry, computed once per context):
 
     - ``control`` (n+3): (ρ1, ρ2, σ0..σn), law (13).
-    - ``lyapunov`` (3): (L, dL/dt = ∇L·f(x, u), dissipation −(δ1 v² + δ2 ϖ² + Σ δ ωi²)).
+    - ``lyapunov`` (3): (L, dL/dt = ∇L·f(x, u), dissipation −(δ1 v² + δ2 ϖ² + Σ δ ωi²)) of
+      the L in force: the nominal L, or during an escape the escape LbCS's L.
     - ``clearance`` (q+m): per obstacle (spheres, then rods), the minimum over the robot's
       bodies of the distance minus the obstacle's radius [ft].
     - ``phase`` (1): the two-step phase, 1 before the switch, 2 after. In the ``latched`` mode it
       is the discrete state; in ``exact`` and ``gain_scheduled`` it says whether the platform is
       inside the switch disc d ≤ c.
+    - ``mode`` (3): (escaping 0/1, escapes started, segment). The segment counts the switches
+      of the L in force (the latched phase switch, every escape start and return), so the logs
+      split by it into pieces where dL/dt = dissipation holds.
 
     In the ``latched`` mode (ERRATA E11) the context holds a discrete state
     (phase, switch time, L just before, L just after the switch). A witness function on d − c
     switches it once, permanently, by an unrestricted update; an initialization event does the
     same when the run starts inside the disc.
+
+    With an escape (:mod:`lbcs_drake.escape`) two more discrete groups: the mode (escaping,
+    landmark, L*, start time), on which the evaluation depends, and the bookkeeping (progress
+    mark, counts, the switch records), on which it does not. With the barrier ratchet one
+    more group holds the marks of the bounded families.
 
     .. pydrake_system::
 
@@ -50,21 +81,29 @@ class LbcsController(LeafSystem):
         - lyapunov
         - clearance
         - phase
+        - mode
     """
 
-    def __init__(self, params: LbcsParameters, compiled: bool | None = None):
+    def __init__(self, params: LbcsParameters, compiled: bool | None = None,
+                 escape_settings: EscapeSettings | None = None, barrier_ratchet: float = 0.0):
         """
         Args:
             params: the scheme's parameters.
             compiled: evaluate with the compiled kernel (:mod:`kernel`, numba) rather than the
                 NumPy reference :func:`potentials.evaluate`; default: when numba is available.
+            escape_settings: the escape (``config.Escape``); None or mode ``none``: none.
+            barrier_ratchet: the ratchet's ratio r in [0, 1); 0: no ratchet.
         """
         super().__init__()
         self._params = params
-        self._fast = kernel.FastParameters(params) if (
-            kernel.AVAILABLE if compiled is None else compiled
-        ) else None
+        self._compiled = kernel.AVAILABLE if compiled is None else compiled
+        self._fast = kernel.FastParameters(params) if self._compiled else None
+        self._escape = escape_settings if escape_settings is not None else EscapeSettings()
+        self._escaping_on = self._escape.enabled
+        self._ratchet = float(barrier_ratchet)
+        self._escape_fast = {}  # landmark -> kernel arguments: a memo, not state
         index = StateIndex(params.n)
+        self._index = index
         self._state_port = self.DeclareVectorInputPort("state", index.size)
         prerequisites = {self.input_port_ticket(self._state_port.get_index())}
         self._latched = params.two_step == "latched"
@@ -78,13 +117,30 @@ class LbcsController(LeafSystem):
                 UnrestrictedUpdateEvent(self._switch),
             )
             self.DeclareInitializationUnrestrictedUpdateEvent(self._initialize_phase)
-        self._evaluation = self.DeclareCacheEntry(
+        nominal_prerequisites = set(prerequisites)
+        mode_prerequisites = set(prerequisites)
+        if self._escaping_on:
+            self._declare_escape(prerequisites)
+            mode_prerequisites.add(self.discrete_state_ticket(self._book_index))
+            mode_prerequisites.add(self.discrete_state_ticket(self._mode_index))
+        self._nominal = self.DeclareCacheEntry(
             "LbCS evaluation: L, its gradient and law (13)",
             ValueProducer(
-                allocate=AbstractValue.Make(object()).Clone, calc=self._calc_evaluation
+                allocate=AbstractValue.Make(object()).Clone, calc=self._calc_nominal
             ),
-            prerequisites_of_calc=prerequisites,
+            prerequisites_of_calc=nominal_prerequisites,
         )
+        self._evaluation = self._nominal
+        if self._escaping_on:
+            self._evaluation = self.DeclareCacheEntry(
+                "LbCS evaluation in force: the nominal one, or the escape's",
+                ValueProducer(
+                    allocate=AbstractValue.Make(object()).Clone, calc=self._calc_evaluation
+                ),
+                prerequisites_of_calc=prerequisites,
+            )
+        if self._ratchet > 0.0:
+            self._declare_ratchet()
         ticket = {self._evaluation.ticket()}
         self.DeclareVectorOutputPort(
             "control", index.control_size, self._calc_control, prerequisites_of_calc=ticket
@@ -99,10 +155,58 @@ class LbcsController(LeafSystem):
         self.DeclareVectorOutputPort(
             "phase", 1, self._calc_phase, prerequisites_of_calc=phase_prerequisites
         )
+        if not self._latched and not self._escaping_on:
+            mode_prerequisites = {self.nothing_ticket()}
+        self.DeclareVectorOutputPort(
+            "mode", 3, self._calc_mode, prerequisites_of_calc=mode_prerequisites
+        )
+
+    def _declare_escape(self, prerequisites):
+        cap = int(self._escape.max_escapes)
+        self._mode_index = self.DeclareDiscreteState(
+            np.array([0.0, np.nan, np.nan, np.nan, np.nan])
+        )
+        prerequisites.add(self.discrete_state_ticket(self._mode_index))
+        book = np.full(RECORDS + 2 * cap * len(RECORD_FIELDS), np.nan)
+        book[[ESCAPE_COUNT, SEGMENT, REFUSAL, RECORD_COUNT]] = 0.0
+        self._book_index = self.DeclareDiscreteState(book)
+        self.DeclarePeriodicUnrestrictedUpdateEvent(
+            self._escape.check_period, 0.0, self._check_progress
+        )
+        direction = WitnessFunctionDirection.kPositiveThenNonPositive
+        self._descended_witness = self.MakeWitnessFunction(
+            "escape: nominal L below (1 - eps) L*", direction, self._descended_guard,
+            UnrestrictedUpdateEvent(self._return_descended),
+        )
+        self._arrived_witness = self.MakeWitnessFunction(
+            "escape: platform at the landmark", direction, self._arrived_guard,
+            UnrestrictedUpdateEvent(self._return_arrived),
+        )
+
+    def _declare_ratchet(self):
+        self._ratchet_index = self.DeclareDiscreteState(np.full(len(potentials.BARRIERS), np.inf))
+        self.DeclareInitializationUnrestrictedUpdateEvent(self._initialize_ratchet)
+        p = self._params
+        present = (True, True, len(p.sphere_radii) > 0, len(p.rod_radii) > 0, True, True)
+        self._ratchet_witnesses = [
+            self.MakeWitnessFunction(
+                f"barrier ratchet: min {name} - r mark",
+                WitnessFunctionDirection.kPositiveThenNonPositive,
+                lambda context, k=k: self._ratchet_guard(context, k),
+                UnrestrictedUpdateEvent(
+                    lambda context, event, state, k=k: self._ratchet_step(context, state, k)
+                ),
+            )
+            for k, name in enumerate(potentials.BARRIERS) if present[k]
+        ]
 
     @property
     def params(self) -> LbcsParameters:
         return self._params
+
+    @property
+    def escape_settings(self) -> EscapeSettings:
+        return self._escape
 
     # ---- the evaluation, once per context ----
 
@@ -120,31 +224,124 @@ class LbcsController(LeafSystem):
         value = context.get_discrete_state(self._discrete_index).CopyToVector()
         return (value[SWITCH_TIME], value[LYAPUNOV_BEFORE], value[LYAPUNOV_AFTER])
 
+    def escaping(self, context) -> bool:
+        """Whether an escape is in force in this context."""
+        if not self._escaping_on:
+            return False
+        return bool(context.get_discrete_state(self._mode_index).GetAtIndex(ESCAPING))
+
+    def landmark(self, context):
+        """The landmark of the escape in force (2,), else None."""
+        if not self.escaping(context):
+            return None
+        value = context.get_discrete_state(self._mode_index).CopyToVector()
+        return value[[LANDMARK_X, LANDMARK_Y]]
+
+    def mode(self, context) -> np.ndarray:
+        """(escaping, escapes started, segment), as the ``mode`` port."""
+        segment = (self.phase(context) - 1) if self._latched else 0
+        if not self._escaping_on:
+            return np.array([0.0, 0.0, float(segment)])
+        book = context.get_discrete_state(self._book_index)
+        return np.array([float(self.escaping(context)), book.GetAtIndex(ESCAPE_COUNT),
+                         book.GetAtIndex(SEGMENT)])
+
+    def escape_status(self, context) -> dict:
+        """The escape's counts and why the last stall was not escaped ("" if it was)."""
+        if not self._escaping_on:
+            return {"enabled": False, "escapes": 0, "max_escapes": 0, "refusal": ""}
+        book = context.get_discrete_state(self._book_index).CopyToVector()
+        return {
+            "enabled": True,
+            "escapes": int(book[ESCAPE_COUNT]),
+            "max_escapes": int(self._escape.max_escapes),
+            "refusal": escape.REFUSALS[int(book[REFUSAL])],
+        }
+
+    def escape_log(self, context) -> list[dict]:
+        """Every recorded switch of the escape, in order: {time, kind, lyapunov_before,
+        lyapunov_after, landmark}."""
+        if not self._escaping_on:
+            return []
+        book = context.get_discrete_state(self._book_index).CopyToVector()
+        width = len(RECORD_FIELDS)
+        log = []
+        for k in range(int(book[RECORD_COUNT])):
+            r = book[RECORDS + k * width : RECORDS + (k + 1) * width]
+            log.append({
+                "time": float(r[0]),
+                "kind": escape.SWITCH_KINDS[int(r[1])],
+                "lyapunov_before": float(r[2]),
+                "lyapunov_after": float(r[3]),
+                "landmark": [float(r[4]), float(r[5])],
+            })
+        return log
+
     def cached_evaluation(self, context):
-        """The cache entry's value: L, dL/dt, the control, the clearances and the domain check.
+        """The cache entry's value: L, dL/dt, the control, the clearances and the domain check
+        of the L in force.
 
         A :class:`kernel.FastEvaluation` with the compiled kernel, else a full
         :class:`potentials.Evaluation`; both have the attributes the outputs read.
         """
         return self._evaluation.Eval(context)
 
+    def nominal_evaluation(self, context):
+        """As :meth:`cached_evaluation`, of the nominal L (the pseudo-target's), even during
+        an escape."""
+        return self._nominal.Eval(context)
+
+    def params_in_force(self, context) -> LbcsParameters:
+        """The parameters of the L in force: the nominal ones or the escape LbCS's."""
+        landmark = self.landmark(context)
+        if landmark is None:
+            return self._params
+        return escape.escape_parameters(self._params, landmark)
+
     def evaluation(self, context) -> potentials.Evaluation:
         """The full :class:`potentials.Evaluation` (gradient, closest points, every avoidance
-        function) for this context, from the NumPy reference."""
+        function) of the L in force for this context, from the NumPy reference."""
         if self._fast is None:
             return self._evaluation.Eval(context)
-        return potentials.evaluate(self._state_port.Eval(context), self._params, self._phase_index(context))
+        return potentials.evaluate(
+            self._state_port.Eval(context), self.params_in_force(context),
+            self._phase_in_force(context),
+        )
 
     def _phase_index(self, context) -> int:
         return self.phase(context) if self._latched else 1
 
-    def _calc_evaluation(self, context, abstract_value):
+    def _phase_in_force(self, context) -> int:
+        return 1 if self.escaping(context) else self._phase_index(context)
+
+    def _evaluate(self, x, params, phase, fast):
+        if fast is not None:
+            return kernel.FastEvaluation(x, fast, phase)
+        return potentials.evaluate(x, params, phase)
+
+    def _calc_nominal(self, context, abstract_value):
         x = self._state_port.Eval(context)
-        phase = self._phase_index(context)
-        if self._fast is not None:
-            abstract_value.set_value(kernel.FastEvaluation(x, self._fast, phase))
+        abstract_value.set_value(
+            self._evaluate(x, self._params, self._phase_index(context), self._fast)
+        )
+
+    def _escape_evaluation(self, x, landmark):
+        params = escape.escape_parameters(self._params, landmark)
+        fast = None
+        if self._compiled:
+            key = (float(landmark[0]), float(landmark[1]))
+            fast = self._escape_fast.get(key)
+            if fast is None:
+                fast = self._escape_fast[key] = kernel.FastParameters(params)
+        return self._evaluate(x, params, 1, fast)
+
+    def _calc_evaluation(self, context, abstract_value):
+        landmark = self.landmark(context)
+        if landmark is None:
+            abstract_value.set_value(self._nominal.Eval(context))
         else:
-            abstract_value.set_value(potentials.evaluate(x, self._params, phase))
+            x = self._state_port.Eval(context)
+            abstract_value.set_value(self._escape_evaluation(x, landmark))
 
     # ---- outputs ----
 
@@ -161,16 +358,28 @@ class LbcsController(LeafSystem):
     def _calc_phase(self, context, output):
         output.SetAtIndex(0, float(self.phase(context)))
 
-    # ---- the latched switch (ERRATA E11) ----
+    def _calc_mode(self, context, output):
+        output.SetFromVector(self.mode(context))
+
+    # ---- witness functions ----
 
     def DoGetWitnessFunctions(self, context):
-        if self._latched and self.phase(context) == 1:
-            return [self._switch_witness]
-        return []
+        witnesses = []
+        escaping = self.escaping(context)
+        if self._latched and self.phase(context) == 1 and not escaping:
+            witnesses.append(self._switch_witness)
+        if escaping:
+            witnesses += [self._descended_witness, self._arrived_witness]
+        if self._ratchet > 0.0:
+            witnesses += self._ratchet_witnesses
+        return witnesses
+
+    # ---- the latched switch (ERRATA E11) ----
 
     def _switch_guard(self, context):
-        ev = self.cached_evaluation(context)
-        return ev.pseudo_target_distance - self._params.switch_distance
+        x = self._state_port.Eval(context)
+        e0 = self._params.pseudo_target
+        return math.hypot(x[0] - e0[0], x[1] - e0[1]) - self._params.switch_distance
 
     def _latch(self, context, state):
         x = self._state_port.Eval(context)
@@ -179,6 +388,11 @@ class LbcsController(LeafSystem):
         state.get_mutable_discrete_state(self._discrete_index).SetFromVector(
             [2.0, context.get_time(), before, after]
         )
+        if self._escaping_on:  # a new segment, and a new progress mark
+            book = state.get_mutable_discrete_state(self._book_index)
+            book.SetAtIndex(SEGMENT, book.GetAtIndex(SEGMENT) + 1.0)
+            book.SetAtIndex(MARK_TIME, context.get_time())
+            book.SetAtIndex(MARK_LYAPUNOV, after)
 
     def _switch(self, context, event, state):
         if self.phase(context) == 1:
@@ -189,4 +403,141 @@ class LbcsController(LeafSystem):
         x = self._state_port.Eval(context)
         if potentials.phase_of(x, self._params) == 2:
             self._latch(context, state)
+        return EventStatus.Succeeded()
+
+    # ---- the escape (ERRATA E16, lbcs_drake.escape) ----
+
+    def _record(self, book, time, kind, before, after, landmark):
+        k = int(book.GetAtIndex(RECORD_COUNT))
+        width = len(RECORD_FIELDS)
+        if RECORDS + (k + 1) * width > book.size():
+            return
+        values = (time, float(escape.SWITCH_KINDS.index(kind)), before, after, *landmark)
+        for j, value in enumerate(values):
+            book.SetAtIndex(RECORDS + k * width + j, float(value))
+        book.SetAtIndex(RECORD_COUNT, k + 1.0)
+
+    def _check_progress(self, context, state):
+        """The periodic check: a progress mark, and the switches it decides."""
+        t = context.get_time()
+        book = state.get_mutable_discrete_state(self._book_index)
+        escaping = self.escaping(context)
+        if escaping and not self._still_escaping(context, state):  # a witness ended it
+            return EventStatus.Succeeded()
+        L = float(self.cached_evaluation(context).lyapunov)
+        mark_t, mark_L = book.GetAtIndex(MARK_TIME), book.GetAtIndex(MARK_LYAPUNOV)
+        if not math.isfinite(mark_t) or L < (1.0 - escape.STALL_RELATIVE_FALL) * mark_L:
+            book.SetAtIndex(MARK_TIME, t)
+            book.SetAtIndex(MARK_LYAPUNOV, L)
+            stalled = False
+        else:
+            stalled = t - mark_t >= self._escape.stall_time - 1e-9
+        if escaping:
+            started = context.get_discrete_state(self._mode_index).GetAtIndex(ESCAPE_START)
+            if t - started >= self._escape.max_duration - 1e-9:
+                self._end_escape(context, state, "return_timeout")
+            elif stalled:
+                self._end_escape(context, state, "return_stalled")
+            return EventStatus.Succeeded()
+        if not stalled:
+            return EventStatus.Succeeded()
+        book.SetAtIndex(MARK_TIME, t)  # a refused stall is looked at again after stall_time
+        book.SetAtIndex(MARK_LYAPUNOV, L)
+        x = self._state_port.Eval(context)
+        refusal = 0
+        if book.GetAtIndex(ESCAPE_COUNT) >= self._escape.max_escapes:
+            refusal = escape.REFUSED_CAP
+        elif not escape.at_rest(x, self._params):
+            refusal = escape.REFUSED_UNRESOLVED
+        else:
+            gradient = potentials.evaluate(x, self._params, self._phase_index(context)).gradient
+            kind = diagnosis.stall_kind(
+                diagnosis.rest_forces(gradient, x, self._params.robot.axle_distance)
+            )
+            if kind == "critical_point":
+                refusal = escape.REFUSED_CRITICAL
+            elif kind != "nonholonomic":
+                refusal = escape.REFUSED_UNRESOLVED
+        landmark = None
+        if not refusal:
+            landmark, _ = escape.choose_landmark(
+                x, self._params, self._phase_index(context), self._escape, L
+            )
+            if landmark is None:
+                refusal = escape.REFUSED_NO_LANDMARK
+        book.SetAtIndex(REFUSAL, float(refusal))
+        if landmark is not None:
+            self._start_escape(context, state, x, L, landmark)
+        return EventStatus.Succeeded()
+
+    def _start_escape(self, context, state, x, lyapunov_star, landmark):
+        t = context.get_time()
+        after = float(self._escape_evaluation(x, landmark).lyapunov)
+        state.get_mutable_discrete_state(self._mode_index).SetFromVector(
+            [1.0, landmark[0], landmark[1], lyapunov_star, t]
+        )
+        book = state.get_mutable_discrete_state(self._book_index)
+        book.SetAtIndex(ESCAPE_COUNT, book.GetAtIndex(ESCAPE_COUNT) + 1.0)
+        book.SetAtIndex(SEGMENT, book.GetAtIndex(SEGMENT) + 1.0)
+        book.SetAtIndex(MARK_TIME, t)
+        book.SetAtIndex(MARK_LYAPUNOV, after)
+        self._record(book, t, "start", lyapunov_star, after, landmark)
+
+    def _end_escape(self, context, state, kind):
+        t = context.get_time()
+        mode = context.get_discrete_state(self._mode_index).CopyToVector()
+        landmark = mode[[LANDMARK_X, LANDMARK_Y]]
+        before = float(self.cached_evaluation(context).lyapunov)
+        after = float(self._nominal.Eval(context).lyapunov)
+        mode[ESCAPING] = 0.0
+        state.get_mutable_discrete_state(self._mode_index).SetFromVector(mode)
+        book = state.get_mutable_discrete_state(self._book_index)
+        book.SetAtIndex(SEGMENT, book.GetAtIndex(SEGMENT) + 1.0)
+        book.SetAtIndex(MARK_TIME, t)
+        book.SetAtIndex(MARK_LYAPUNOV, after)
+        self._record(book, t, kind, before, after, landmark)
+        if self._latched and self.phase(context) == 1:
+            x = self._state_port.Eval(context)
+            if potentials.phase_of(x, self._params) == 2:  # the disc was reached meanwhile
+                self._latch(context, state)
+
+    def _descended_guard(self, context):
+        star = context.get_discrete_state(self._mode_index).GetAtIndex(LYAPUNOV_STAR)
+        return self._nominal.Eval(context).lyapunov - (1.0 - escape.DESCENT_FRACTION) * star
+
+    def _arrived_guard(self, context):
+        x = self._state_port.Eval(context)
+        landmark = self.landmark(context)
+        return math.hypot(x[0] - landmark[0], x[1] - landmark[1]) - self._escape.arrival_radius
+
+    def _still_escaping(self, context, state) -> bool:
+        """Escaping in the context, and no event of this instant has ended it already (the
+        handlers of one instant update one state in turn)."""
+        pending = state.get_discrete_state().get_vector(self._mode_index).GetAtIndex(ESCAPING)
+        return self.escaping(context) and bool(pending)
+
+    def _return_descended(self, context, event, state):
+        if self._still_escaping(context, state):
+            self._end_escape(context, state, "return_descended")
+        return EventStatus.Succeeded()
+
+    def _return_arrived(self, context, event, state):
+        if self._still_escaping(context, state):
+            self._end_escape(context, state, "return_arrived")
+        return EventStatus.Succeeded()
+
+    # ---- the barrier ratchet (ERRATA E13) ----
+
+    def _ratchet_guard(self, context, k):
+        mark = context.get_discrete_state(self._ratchet_index).GetAtIndex(k)
+        return self.cached_evaluation(context).barrier_margins[k] - self._ratchet * mark
+
+    def _ratchet_step(self, context, state, k):
+        margin = self.cached_evaluation(context).barrier_margins[k]
+        state.get_mutable_discrete_state(self._ratchet_index).SetAtIndex(k, margin)
+        return EventStatus.Succeeded()
+
+    def _initialize_ratchet(self, context, state):
+        margins = self.cached_evaluation(context).barrier_margins
+        state.get_mutable_discrete_state(self._ratchet_index).SetFromVector(margins)
         return EventStatus.Succeeded()

@@ -16,13 +16,14 @@ from pydrake.systems.framework import Diagram, DiagramBuilder
 from pydrake.systems.primitives import LogVectorOutput, VectorLogSink
 
 from lbcs_drake.controller import LbcsController
+from lbcs_drake.escape import EscapeSettings
 from lbcs_drake.kinematics import RobotGeometry
 from lbcs_drake.plant import MobileManipulatorPlant
 from lbcs_drake.potentials import LbcsParameters
 from lbcs_drake.scene import EnvironmentIds, register_environment
 
 #: The logged signals: the controller's outputs and the plant's state.
-LOGGED_SIGNALS = ("state", "control", "lyapunov", "clearance", "phase")
+LOGGED_SIGNALS = ("state", "control", "lyapunov", "clearance", "phase", "mode")
 
 
 class DiagramHandles(typing.NamedTuple):
@@ -128,7 +129,14 @@ def build_diagram(
             ),
         )
     # the Lyapunov-based controller, law (13)
-    controller = builder.AddNamedSystem("controller", LbcsController(params))
+    controller = builder.AddNamedSystem(
+        "controller",
+        LbcsController(
+            params,
+            escape_settings=EscapeSettings.from_config(scenario.escape),
+            barrier_ratchet=scenario.simulation.barrier_ratchet,
+        ),
+    )
     # close the loop: state -> controller -> control -> plant
     builder.Connect(plant.GetOutputPort("state"), controller.GetInputPort("state"))
     builder.Connect(controller.GetOutputPort("control"), plant.GetInputPort("control"))

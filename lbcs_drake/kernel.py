@@ -43,9 +43,12 @@ INFO = (
     "min_B",
     "min_H",
     "in_domain",
+    "min_H_bounded",
 )
 
 _EPS = 1e-30
+#: The ``info`` entries of ``potentials.BARRIERS``: min_U .. min_B and min_H_bounded.
+_BARRIER_INFO = np.array([4, 5, 6, 7, 8, 11])
 
 
 @njit(cache=True, inline="always")
@@ -334,10 +337,12 @@ def _kernel(x, phase, mode, geom, lengths, limits, theta0, e0, ea, eta, bound_al
         for r in range(6):
             A += vsig / B[i, r]
             mins[4] = min(mins[4], B[i, r])
+    min_h_bounded = np.inf
     for k in range(4):
         for r in range(4):
             if k < n_corners:
                 A += mu / H[k, r]
+                min_h_bounded = min(min_h_bounded, H[k, r])
             mins[5] = min(mins[5], H[k, r])
     for k in range(6):
         if not mins[k] > 0.0:
@@ -464,7 +469,7 @@ def _kernel(x, phase, mode, geom, lengths, limits, theta0, e0, ea, eta, bound_al
 
     lyap = np.empty(3)
     lyap[0], lyap[1], lyap[2] = L, rate, dissipation
-    info = np.empty(11)
+    info = np.empty(12)
     info[0] = math.sqrt(d2)
     info[1] = math.sqrt(E2)
     info[2] = G
@@ -472,6 +477,7 @@ def _kernel(x, phase, mode, geom, lengths, limits, theta0, e0, ea, eta, bound_al
     for k in range(6):
         info[4 + k] = mins[k]
     info[10] = 1.0 if in_domain else 0.0
+    info[11] = min_h_bounded  # the corners L bounds (ERRATA E5); min_H covers all four
     return control, lyap, clearance, info
 
 
@@ -512,7 +518,7 @@ class FastEvaluation:
     """The kernel's results under the names of :class:`potentials.Evaluation` that the
     controller's outputs and the run's monitor read."""
 
-    __slots__ = ("clearance", "control", "dissipation", "end_effector_error", "in_domain",
+    __slots__ = ("barrier_margins", "clearance", "control", "dissipation", "end_effector_error", "in_domain",
                  "lyapunov", "lyapunov_rate", "min_joint_margin", "min_workspace_margin",
                  "pseudo_target_distance")
 
@@ -526,3 +532,4 @@ class FastEvaluation:
         self.in_domain = bool(info[10]) and math.isfinite(lyap[0])
         self.min_joint_margin = info[5]
         self.min_workspace_margin = min(info[8], info[9])
+        self.barrier_margins = info[_BARRIER_INFO]

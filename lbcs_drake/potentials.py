@@ -46,6 +46,9 @@ from lbcs_drake.kinematics import (
 )
 
 TWO_STEP_MODES = ("exact", "gain_scheduled", "latched")
+#: The families of avoidance functions that L (12) bounds, in the order of
+#: ``Evaluation.barrier_margins``.
+BARRIERS = ("U", "S", "W", "R", "B", "H")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -182,6 +185,15 @@ class Evaluation:
     spheres: geometry.ClosestPoints
     rods: geometry.ClosestPoints
     clearance: np.ndarray  # (q+m,) min over bodies of distance − radius, spheres then rods
+    bounded_corners: int = 2  # the corners whose H are in L: 2, or 4 (ERRATA E5)
+
+    @property
+    def barrier_margins(self) -> np.ndarray:
+        """The smallest avoidance function of each family that L bounds (:data:`BARRIERS`):
+        U, S, W, R, B and H of the bounded corners; inf for an empty family."""
+        a = self.avoidance
+        families = (a.U, a.S, a.W, a.R, a.B, a.H[: self.bounded_corners])
+        return np.array([float(f.min()) if f.size else math.inf for f in families])
 
     @property
     def in_domain(self) -> bool:
@@ -507,6 +519,7 @@ def evaluate(x, P: LbcsParameters, phase: int = 1) -> Evaluation:
         spheres=sph,
         rods=rod,
         clearance=clearance,
+        bounded_corners=n_corners,
     )
 
 

@@ -4,8 +4,10 @@ A monitor, called by the Simulator after every step, ends the run with one outco
 
 - ``converged``: platform error and end-effector error below ``convergence_tolerance`` [ft]
   and every speed (|v| [ft/s], |ϖ| and |ωi| [rad/s]) below the same number;
-- ``stalled`` (ERRATA E12): for ``stall_time`` seconds within one phase, L has fallen by less
-  than 0.1 % and the motion has dissipated less than 0.1 % of L, and the run has not converged;
+- ``stalled`` (ERRATA E12): for ``stall_time`` seconds within one mode segment (the latched
+  phase, an escape or the return from one), L has fallen by less than 0.1 % and the motion has
+  dissipated less than 0.1 % of L, and the run has not converged; the message says why no
+  escape left it (``escape.mode: landmark``), e.g. that the cap was reached;
 - ``constraint_violated`` (ERRATA E13): an avoidance function ≤ 0 (named in the message), or a
   non-finite state;
 - ``time_limit``: ``duration`` reached;
@@ -31,6 +33,7 @@ from pydrake.systems.framework import EventStatus
 
 from lbcs_drake import potentials
 from lbcs_drake.diagram import build_diagram
+from lbcs_drake.escape import STALL_RELATIVE_FALL  # ERRATA E12; the escape's check shares it
 from lbcs_drake.kinematics import StateIndex, end_effector_trajectory
 
 OUTCOMES = (
@@ -43,8 +46,6 @@ OUTCOMES = (
     "wall_time_limit",
 )
 
-#: Relative fall of L below which a window of ``stall_time`` counts as a stall (ERRATA E12).
-STALL_RELATIVE_FALL = 1e-3
 
 
 @dataclasses.dataclass
@@ -67,6 +68,7 @@ class SimulationResult:
     clearance: np.ndarray
     phase: np.ndarray
     summary: dict
+    mode: np.ndarray | None = None  # (T, 3): escaping, escapes started, segment (see controller)
 
     @property
     def outcome(self) -> str:
@@ -77,7 +79,10 @@ class SimulationResult:
         names = (
             "time state control lyapunov lyapunov_rate dissipation end_effector clearance phase"
         )
-        return {name: getattr(self, name) for name in names.split()}
+        arrays = {name: getattr(self, name) for name in names.split()}
+        if self.mode is not None:
+            arrays["mode"] = self.mode
+        return arrays
 
     def save(self, output_dir) -> Path:
         """Writes ``summary.json``, ``trajectory.npz`` and ``scenario.yaml`` into output_dir."""
@@ -107,8 +112,8 @@ class _RunMonitor:
         self._tty = progress and sys.stderr.isatty()
         self._last_print = -math.inf
         self._next_line = 0.0
-        self._window = collections.deque()  # (t, L, ∫ −dissipation dt) within the current phase
-        self._window_phase = None
+        self._window = collections.deque()  # (t, L, ∫ −dissipation dt) within the segment
+        self._window_phase = None  # (phase, segment) of the window
         self._dissipated = 0.0
         self._last = None  # (t, dissipation) of the previous step
         self.outcome = None
@@ -158,15 +163,29 @@ class _RunMonitor:
                 f"{np.linalg.norm(x[:2] - self._params.pseudo_target):.3g} ft, end-effector "
                 f"error {ev.end_effector_error:.3g} ft",
             )
-        stall = self._stalled(t, ev, self._controller.phase(controller_context))
+        segment = (self._controller.phase(controller_context),
+                   float(self._controller.mode(controller_context)[2]))
+        stall = self._stalled(t, ev, segment)
         if stall:
-            return self._finish("stalled", stall)
+            return self._finish("stalled", stall + self._escape_note(controller_context))
         if time.perf_counter() > self._deadline:
             return self._finish(
                 "wall_time_limit",
                 f"wall-time limit {self._max_wall_time:g} s reached at t = {t:.1f} s",
             )
         return EventStatus.DidNothing()
+
+    def _escape_note(self, controller_context) -> str:
+        """Why the escape did not leave this stall, for the message ("" without an escape)."""
+        status = self._controller.escape_status(controller_context)
+        if not status["enabled"]:
+            return ""
+        count, cap = status["escapes"], status["max_escapes"]
+        if count >= cap:
+            return f"; the escape cap was reached ({count} of max_escapes {cap})"
+        if status["refusal"]:
+            return f"; not escaped: {status['refusal']} ({count} escapes so far)"
+        return f"; {count} escapes so far"
 
     def _track_extrema(self, x, ev):
         self.min_clearance = np.minimum(self.min_clearance, ev.clearance)
@@ -187,7 +206,8 @@ class _RunMonitor:
         )
 
     def _stalled(self, t, ev, phase) -> str:
-        """ERRATA E12: L has not fallen (nor energy been dissipated) for stall_time seconds."""
+        """ERRATA E12: L has not fallen (nor energy been dissipated) for stall_time seconds
+        within one segment ``phase`` = (phase, segment): the window restarts at a switch."""
         if phase != self._window_phase:
             self._window.clear()
             self._window_phase = phase
@@ -317,7 +337,7 @@ def _collect(diagram, handles, simulator, scenario, scenario_name) -> Simulation
         controller_context = handles.controller.GetMyContextFromRoot(root)
         plant_context = handles.plant.GetMyContextFromRoot(root)
         final = {"state": plant_context.get_continuous_state_vector().CopyToVector()}
-        for name in ("control", "lyapunov", "clearance", "phase"):
+        for name in ("control", "lyapunov", "clearance", "phase", "mode"):
             final[name] = handles.controller.GetOutputPort(name).Eval(controller_context)
         times = np.append(times, t_final)
         data = {name: np.vstack([data[name], np.atleast_2d(final[name])]) for name in data}
@@ -335,11 +355,20 @@ def _collect(diagram, handles, simulator, scenario, scenario_name) -> Simulation
         clearance=data["clearance"],
         phase=data["phase"][:, 0],
         summary={},
+        mode=data["mode"],
     )
 
 
+def _segments(result: SimulationResult) -> np.ndarray:
+    """A label per sample that changes at every switch of the L in force: the phase and the
+    controller's segment (the latched switch, every escape start and return)."""
+    segment = result.mode[:, 2] if result.mode is not None else np.zeros_like(result.phase)
+    return result.phase * 1e6 + segment
+
+
 def _max_rise_within_phase(lyapunov, phase) -> float:
-    """The largest rise of L between consecutive samples of the same phase (0 if none)."""
+    """The largest rise of L between consecutive samples of the same phase or segment label
+    (0 if none)."""
     same = phase[1:] == phase[:-1]
     rises = np.diff(lyapunov)[same]
     return float(max(0.0, rises.max())) if rises.size else 0.0
@@ -351,6 +380,17 @@ def _identity_error(rate, dissipation) -> float:
         return 0.0
     scale = max(1.0, float(np.abs(dissipation).max()))
     return float(np.abs(rate - dissipation).max() / scale)
+
+
+def _identity_error_by_mode(result: SimulationResult) -> dict:
+    """The identity error over the samples of the nominal mode and of escapes."""
+    escaping = (result.mode[:, 0] > 0) if result.mode is not None else np.zeros(len(result.time), bool)
+    errors = {"nominal": _identity_error(result.lyapunov_rate[~escaping],
+                                         result.dissipation[~escaping])}
+    if escaping.any():
+        errors["escape"] = _identity_error(result.lyapunov_rate[escaping],
+                                           result.dissipation[escaping])
+    return errors
 
 
 def _finite_or_none(value):
@@ -366,9 +406,9 @@ def _summarise(result: SimulationResult, handles, simulator, monitor, wall) -> d
         result.clearance.min(axis=0) if result.clearance.size else np.zeros(0)
     )
     by_obstacle = np.minimum(monitor.min_clearance, logged_clearance)
-    switch_time, before, after = handles.controller.switch_record(
-        handles.controller.GetMyContextFromRoot(root)
-    )
+    controller_context = handles.controller.GetMyContextFromRoot(root)
+    switch_time, before, after = handles.controller.switch_record(controller_context)
+    escape_status = handles.controller.escape_status(controller_context)
     if params.two_step != "latched" and np.any(result.phase == 2):
         switch_time = result.time[np.argmax(result.phase == 2)]  # first logged entry into the disc
     phases = sorted({int(p) for p in result.phase})
@@ -390,7 +430,7 @@ def _summarise(result: SimulationResult, handles, simulator, monitor, wall) -> d
         "max_speed_ratio": float(monitor.max_speed_ratio),
         "lyapunov_initial": float(result.lyapunov[0]),
         "lyapunov_final": float(result.lyapunov[-1]),
-        "lyapunov_max_rise": _max_rise_within_phase(result.lyapunov, result.phase),
+        "lyapunov_max_rise": _max_rise_within_phase(result.lyapunov, _segments(result)),
         "lyapunov_identity_error": _identity_error(result.lyapunov_rate, result.dissipation),
         "lyapunov_identity_error_by_phase": {
             str(p): _identity_error(
@@ -398,10 +438,13 @@ def _summarise(result: SimulationResult, handles, simulator, monitor, wall) -> d
             )
             for p in phases
         },
+        "lyapunov_identity_error_by_mode": _identity_error_by_mode(result),
         "switch_time": _finite_or_none(switch_time),
         "lyapunov_jump": _finite_or_none(after - before),
         "steps": int(simulator.get_num_steps_taken()),
         "derivative_evaluations": int(integrator.get_num_derivative_evaluations()),
         "wall_time_s": float(wall),
         "realtime_factor": float(result.time[-1] / wall) if wall > 0 else None,
+        "escapes": int(escape_status["escapes"]),
+        "escape_log": handles.controller.escape_log(controller_context),
     }

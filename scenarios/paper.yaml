@@ -1,6 +1,6 @@
 # The scenarios of section 7 of Prasad, Sharma, Vanualailai & Kumar (Int. J. Control, 2021),
 # "Motion control of an articulated mobile manipulator in 3D using the Lyapunov-based control
-# scheme", with the decisions of /work/shared/ERRATA.md (E4, E8-E12).
+# scheme", with the decisions of docs/errata.md (E4, E8-E12, E16).
 #
 # This file documents the format: every key is written out. A scenario file maps a scenario
 # name to a scenario; a scenario may leave keys out (the defaults of lbcs_drake/config.py,
@@ -56,6 +56,7 @@ scenario1:
     convergence_tolerance: 0.1  # [ft]
     stall_time: 20.0            # at rest away from the goal this long is a stall (E12) [s]
     log_period: 0.1             # [s]
+    barrier_ratchet: 0.0        # r: cut a step where a barrier's margin falls to r × its mark; 0: off
     simulator_config:           # Drake's SimulatorConfig
       integration_scheme: runge_kutta3
       max_step_size: 0.1        # [s]
@@ -64,6 +65,15 @@ scenario1:
       start_time: 0.0           # [s]
       target_realtime_rate: 0.0  # 0: as fast as possible
       publish_every_time_step: false
+  escape:                       # the hybrid escape from nonholonomic stalls (ERRATA E16)
+    mode: none                  # none | landmark
+    stall_time: 5.0             # no 0.1 % fall of L this long at rest starts an escape [s]
+    check_period: 0.5           # period of the controller's progress check [s]
+    distance: 4.0               # landmark ring radius: candidates at 1, 1.5, 2 × [ft]
+    margin: 0.5                 # clearance of a landmark pose from every barrier [ft]
+    arrival_radius: 0.5         # within this of the landmark the escape ends [ft]
+    max_duration: 20.0          # the longest escape [s]
+    max_escapes: 5              # escapes per run at most
 
 # Scenario 2 (section 7.2, Table 1, Figures 7-10): two links, a low bar of three rods.
 scenario2:
@@ -112,6 +122,7 @@ scenario2:
     convergence_tolerance: 0.1
     stall_time: 20.0
     log_period: 0.1
+    barrier_ratchet: 0.0
     simulator_config:
       integration_scheme: runge_kutta3
       max_step_size: 0.1
@@ -120,6 +131,15 @@ scenario2:
       start_time: 0.0
       target_realtime_rate: 0.0
       publish_every_time_step: false
+  escape:
+    mode: none
+    stall_time: 5.0
+    check_period: 0.5
+    distance: 4.0
+    margin: 0.5
+    arrival_radius: 0.5
+    max_duration: 20.0
+    max_escapes: 5
 
 # Scenario 3 (section 7.3, Table 2, Figures 11-13): four links, a sphere, a shelf.
 scenario3:
@@ -172,6 +192,7 @@ scenario3:
     convergence_tolerance: 0.1
     stall_time: 20.0
     log_period: 0.1
+    barrier_ratchet: 0.0
     simulator_config:
       integration_scheme: runge_kutta3
       max_step_size: 0.1
@@ -180,6 +201,15 @@ scenario3:
       start_time: 0.0
       target_realtime_rate: 0.0
       publish_every_time_step: false
+  escape:
+    mode: none
+    stall_time: 5.0
+    check_period: 0.5
+    distance: 4.0
+    margin: 0.5
+    arrival_radius: 0.5
+    max_duration: 20.0
+    max_escapes: 5
 
 # Scenario 3 with two gains changed: with Table 2's gains the platform stalls in front of
 # the sphere, a real local minimum of L (ERRATA E12). Identical to scenario3 otherwise.
@@ -231,6 +261,7 @@ scenario3_tuned:
     convergence_tolerance: 0.1
     stall_time: 20.0
     log_period: 0.1
+    barrier_ratchet: 0.0
     simulator_config:
       integration_scheme: runge_kutta3
       max_step_size: 0.1
@@ -239,3 +270,84 @@ scenario3_tuned:
       start_time: 0.0
       target_realtime_rate: 0.0
       publish_every_time_step: false
+  escape:
+    mode: none
+    stall_time: 5.0
+    check_period: 0.5
+    distance: 4.0
+    margin: 0.5
+    arrival_radius: 0.5
+    max_duration: 20.0
+    max_escapes: 5
+
+# Scenario 3 with Table 2's gains and the escape on: where law (13) alone stalls in front
+# of the sphere (ERRATA E12, E16), the escape manoeuvres round it. Identical to scenario3
+# otherwise.
+scenario3_escape:
+  robot:
+    axle_distance: 5.0
+    axle_length: 4.3
+    safety_margin: 1.0
+    base_height: 1.0
+    link_lengths: [5.0, 5.0, 5.0, 5.0]
+  limits:                       # not restated by Table 2: scenario 1's (ERRATA E9)
+    max_speed: 5.0
+    max_steering_angle_deg: 70.0
+    max_joint_speed: 1.0
+  start:
+    position: [-15.0, 15.0]
+    heading_deg: 0.0
+    base_angle_deg: 0.0
+    link_angles_deg: [72.0, -72.0, 72.0, -72.0]  # ±2π/5
+  goal:
+    pseudo_target: [15.0, -10.0]
+    end_effector_target: [22.0, -15.0, 12.0]  # just above the shelf
+    switch_distance: 1.0        # c, not restated: scenario 1's (ERRATA E9)
+  two_step: latched
+  workspace:                    # Table 2's (20, 20, 10) excludes the target (ERRATA E10)
+    half_length: 25.0
+    half_width: 25.0
+    height: 25.0
+    bound_all_corners: false
+  spheres:
+    - {center: [0.0, 0.0, 1.0], radius: 2.0}
+  rods:
+    # The shelf "(25, 25, 12)-(25, -25, 12), width 5": a horizontal frame of four thin
+    # rods at z = 12 (ERRATA E10).
+    - {start: [25.0, 25.0, 12.0], end: [25.0, -25.0, 12.0], radius: 0.1}  # back
+    - {start: [20.0, 25.0, 12.0], end: [20.0, -25.0, 12.0], radius: 0.1}  # front
+    - {start: [20.0, 25.0, 12.0], end: [25.0, 25.0, 12.0], radius: 0.1}   # end, y = 25
+    - {start: [20.0, -25.0, 12.0], end: [25.0, -25.0, 12.0], radius: 0.1}  # end, y = -25
+  gains:
+    convergence: 10.0
+    angle_restoring: 5.0        # κ, not restated: scenario 1's (ERRATA E9)
+    velocity_limits: 0.1
+    joint_limits: 0.1
+    sphere_avoidance: 0.5
+    rod_avoidance: 0.1
+    arm_workspace: 0.1
+    platform_workspace: 0.1
+    end_effector_attraction: 0.1
+  simulation:
+    duration: 500.0
+    convergence_tolerance: 0.1
+    stall_time: 20.0
+    log_period: 0.1
+    barrier_ratchet: 0.0
+    simulator_config:
+      integration_scheme: runge_kutta3
+      max_step_size: 0.1
+      accuracy: 1.0e-6
+      use_error_control: true
+      start_time: 0.0
+      target_realtime_rate: 0.0
+      publish_every_time_step: false
+  escape:
+    mode: landmark
+    stall_time: 5.0
+    check_period: 0.5
+    distance: 4.0
+    margin: 0.5
+    arrival_radius: 0.5
+    max_duration: 20.0
+    max_escapes: 5

@@ -27,7 +27,7 @@ from lbcs_drake.config import (
 SCENARIO_DIR = Path(__file__).resolve().parent.parent / "scenarios"
 SCENARIO_FILES = sorted(SCENARIO_DIR.glob("*.yaml"))
 PAPER = config.DEFAULT_SCENARIO_FILE
-PAPER_NAMES = ("scenario1", "scenario2", "scenario3", "scenario3_tuned")
+PAPER_NAMES = ("scenario1", "scenario2", "scenario3", "scenario3_tuned", "scenario3_escape")
 
 
 def _write(tmp_path, text, name="s.yaml"):

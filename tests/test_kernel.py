@@ -37,6 +37,7 @@ def test_kernel_matches_the_reference(trial):
         assert got.min_joint_margin == pytest.approx(ref.min_joint_margin, rel=1e-12)
         assert got.min_workspace_margin == pytest.approx(ref.min_workspace_margin, rel=1e-12)
         assert got.in_domain == ref.in_domain
+        np.testing.assert_allclose(got.barrier_margins, ref.barrier_margins, rtol=1e-12)
 
 
 @pytest.mark.parametrize("where", ["speed", "rod", "corner", "angle"])

@@ -1,0 +1,171 @@
+"""The escape manoeuvre from nonholonomic stalls of law (13): its settings and its landmark.
+
+Law (13) is a smooth static feedback; at a nonholonomic stall (ERRATA E16) the position
+gradient of L points sideways, where the car cannot move, and no such feedback can leave it
+(Brockett). The escape is a second mode of a hybrid controller (``controller.LbcsController``):
+
+- **Escape mode.** The same L (12) and law (13) with the pseudo-target e0 replaced by a
+  landmark p_k and the end-effector terms in their phase-1 form (h = 0, V3's factor 1): a
+  complete LbCS function with every obstacle, limit and workspace term, so within the mode
+  dL_k/dt = −(δ1 v² + δ2 ϖ² + Σ δ ωi²) exactly and the robot stays in the domain D.
+- **Landmark.** Let L* be the nominal L at the stall. The candidates are a ring of
+  :data:`DIRECTIONS` points around the platform at 1, 1.5 and 2 × ``distance``; a candidate
+  is feasible when the nominal L with the platform placed there (heading and arm as now, at
+  rest) is below (1 − 2ε) L* (ε = :data:`DESCENT_FRACTION`) and that pose, and the poses along
+  the straight line to it, keep ``margin`` from every barrier. The lowest feasible candidate
+  is chosen: a point downhill and to the side, where the car would go if it could move
+  sideways; the escape LbCS gets there by a manoeuvre (reverse, turn).
+- **Return** at the first of: the nominal L falls below (1 − ε) L*; arrival within
+  ``arrival_radius`` of the landmark; ``max_duration``; the escape mode itself stalling. After
+  a return by descent any later nominal stall has a lower L than this one (the nominal L never
+  rises within a mode), so the same stall is not revisited; ``max_escapes`` bounds the rest:
+  the switching is finite by construction.
+
+Pure NumPy (and the compiled kernel when available); no Drake systems.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import numpy as np
+
+from lbcs_drake import kernel, potentials
+from lbcs_drake.potentials import LbcsParameters
+
+#: Landmark directions around the platform, evenly spaced.
+DIRECTIONS = 16
+#: Landmark radii, in units of ``escape.distance``.
+RADII = (1.0, 1.5, 2.0)
+#: ε: an escape returns when the nominal L is below (1 − ε) L*; a landmark must offer
+#: (1 − 2ε) L*.
+DESCENT_FRACTION = 0.01
+#: Poses checked along the straight line to a landmark (besides the landmark itself).
+PATH_SAMPLES = 4
+#: Relative fall of L below which a window of ``stall_time`` counts as a stall (ERRATA E12),
+#: for the run's monitor and the escape's own check alike.
+STALL_RELATIVE_FALL = 1e-3
+#: Speeds below this fraction of their limits (|v|/v_max, |ϖ|/ϖ_max, |ωi|/u_max) are at rest.
+REST_SPEED_RATIO = 0.02
+
+#: Kinds of the recorded switches, by code (the code is what the Context holds).
+SWITCH_KINDS = ("start", "return_descended", "return_arrived", "return_timeout",
+                "return_stalled")
+#: Why a stall was not escaped, by code (0: it was, or no stall yet).
+REFUSALS = (
+    "",
+    "the stall is a critical point of L",
+    "the stall is unresolved (not at rest, or not balanced)",
+    "no feasible landmark",
+    "the escape cap was reached",
+)
+REFUSED_CRITICAL, REFUSED_UNRESOLVED, REFUSED_NO_LANDMARK, REFUSED_CAP = 1, 2, 3, 4
+
+
+@dataclasses.dataclass(frozen=True)
+class EscapeSettings:
+    """The escape's numbers (``config.Escape``), in the controller's units."""
+
+    mode: str = "none"
+    stall_time: float = 5.0  # [s]
+    check_period: float = 0.5  # [s]
+    distance: float = 4.0  # [ft]
+    margin: float = 0.5  # [ft]
+    arrival_radius: float = 0.5  # [ft]
+    max_duration: float = 20.0  # [s]
+    max_escapes: int = 5
+
+    @property
+    def enabled(self) -> bool:
+        return self.mode != "none"
+
+    @classmethod
+    def from_config(cls, escape) -> EscapeSettings:
+        """From a ``config.Escape``."""
+        return cls(**{f.name: getattr(escape, f.name) for f in dataclasses.fields(cls)})
+
+
+def escape_parameters(params: LbcsParameters, landmark) -> LbcsParameters:
+    """The parameters of the escape LbCS towards ``landmark``: e0 replaced, and the two-step
+    weights of the latched mode's phase 1 (h = 0, V3's factor 1), whatever the mode."""
+    return dataclasses.replace(
+        params, pseudo_target=np.array(landmark, dtype=float), two_step="latched"
+    )
+
+
+def candidates(x, settings: EscapeSettings) -> np.ndarray:
+    """The landmark candidates (K, 2) around the platform centre (x0, y0) [ft]."""
+    angles = np.arange(DIRECTIONS) * (2.0 * math.pi / DIRECTIONS)
+    ring = np.stack([np.cos(angles), np.sin(angles)], axis=1)
+    return np.concatenate(
+        [np.asarray(x[:2], dtype=float) + radius * settings.distance * ring for radius in RADII]
+    )
+
+
+class _Evaluator:
+    """Nominal L and the margins of a pose, by the kernel when available."""
+
+    def __init__(self, params: LbcsParameters, phase: int):
+        self._params, self._phase = params, phase
+        self._fast = kernel.FastParameters(params) if kernel.AVAILABLE else None
+
+    def __call__(self, y):
+        """(L, in D, smallest clearance, smallest workspace margin) at state y."""
+        if self._fast is not None:
+            ev = kernel.FastEvaluation(y, self._fast, self._phase)
+        else:
+            ev = potentials.evaluate(y, self._params, self._phase)
+        clearance = float(np.min(ev.clearance, initial=math.inf))
+        return float(ev.lyapunov), bool(ev.in_domain), clearance, float(ev.min_workspace_margin)
+
+
+def choose_landmark(x, params: LbcsParameters, phase: int, settings: EscapeSettings,
+                    lyapunov_star: float):
+    """The landmark of an escape from a stall at x, or None when no candidate is feasible.
+
+    Args:
+        x: the state at the stall (2n+7,).
+        params: the nominal scheme's parameters.
+        phase: the nominal phase in force (latched mode), else 1.
+        settings: the escape's settings.
+        lyapunov_star: L*, the nominal L at the stall.
+
+    Returns:
+        (landmark (2,) or None, nominal L at rest there or nan).
+    """
+    evaluate = _Evaluator(params, phase)
+    n = params.n
+    rest = np.asarray(x, dtype=float).copy()
+    rest[3:5] = 0.0
+    rest[6 + n:] = 0.0
+
+    def feasible(y):
+        L, inside, clearance, workspace = evaluate(y)
+        return L, inside and clearance >= settings.margin and workspace >= settings.margin
+
+    best, best_L = None, math.inf
+    limit = (1.0 - 2.0 * DESCENT_FRACTION) * lyapunov_star
+    for point in candidates(x, settings):
+        y = rest.copy()
+        y[0:2] = point
+        L, ok = feasible(y)
+        if not (ok and L < limit and L < best_L):
+            continue
+        path_ok = True
+        for s in np.arange(1, PATH_SAMPLES + 1) / (PATH_SAMPLES + 1):
+            y[0:2] = (1.0 - s) * rest[0:2] + s * point
+            if not feasible(y)[1]:
+                path_ok = False
+                break
+        if path_ok:
+            best, best_L = point, L
+    return best, (best_L if best is not None else math.nan)
+
+
+def at_rest(x, params: LbcsParameters) -> bool:
+    """Every speed below :data:`REST_SPEED_RATIO` of its limit."""
+    n = params.n
+    ratios = np.abs(np.concatenate([[x[3] / params.v_max, x[4] / params.varpi_max],
+                                    np.asarray(x[6 + n:]) / params.u_max]))
+    return bool(ratios.max() < REST_SPEED_RATIO)
