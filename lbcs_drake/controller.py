@@ -35,7 +35,7 @@ from lbcs_drake.potentials import LbcsParameters
 #: Elements of the latched mode's discrete state.
 PHASE, SWITCH_TIME, LYAPUNOV_BEFORE, LYAPUNOV_AFTER = range(4)
 #: Elements of the escape's mode group (what the evaluation depends on).
-ESCAPING, LANDMARK_X, LANDMARK_Y, LYAPUNOV_STAR, ESCAPE_START = range(5)
+ESCAPING, LANDMARK_X, LANDMARK_Y, LYAPUNOV_STAR, ESCAPE_START, RETURN_LEVEL, ARRIVAL = range(7)
 #: Elements of the escape's bookkeeping group, then the switch records from RECORDS on.
 MARK_TIME, MARK_LYAPUNOV, ESCAPE_COUNT, SEGMENT, REFUSAL, RECORD_COUNT, RECORDS = range(7)
 #: Fields of one switch record.
@@ -163,9 +163,7 @@ class LbcsController(LeafSystem):
 
     def _declare_escape(self, prerequisites):
         cap = int(self._escape.max_escapes)
-        self._mode_index = self.DeclareDiscreteState(
-            np.array([0.0, np.nan, np.nan, np.nan, np.nan])
-        )
+        self._mode_index = self.DeclareDiscreteState(np.array([0.0] + [np.nan] * 6))
         prerequisites.add(self.discrete_state_ticket(self._mode_index))
         book = np.full(RECORDS + 2 * cap * len(RECORD_FIELDS), np.nan)
         book[[ESCAPE_COUNT, SEGMENT, REFUSAL, RECORD_COUNT]] = 0.0
@@ -175,7 +173,7 @@ class LbcsController(LeafSystem):
         )
         direction = WitnessFunctionDirection.kPositiveThenNonPositive
         self._descended_witness = self.MakeWitnessFunction(
-            "escape: nominal L below (1 - eps) L*", direction, self._descended_guard,
+            "escape: nominal L down to the return level", direction, self._descended_guard,
             UnrestrictedUpdateEvent(self._return_descended),
         )
         self._arrived_witness = self.MakeWitnessFunction(
@@ -460,21 +458,23 @@ class LbcsController(LeafSystem):
                 refusal = escape.REFUSED_UNRESOLVED
         landmark = None
         if not refusal:
-            landmark, _ = escape.choose_landmark(
+            landmark, landmark_L = escape.choose_landmark(
                 x, self._params, self._phase_index(context), self._escape, L
             )
             if landmark is None:
                 refusal = escape.REFUSED_NO_LANDMARK
         book.SetAtIndex(REFUSAL, float(refusal))
         if landmark is not None:
-            self._start_escape(context, state, x, L, landmark)
+            self._start_escape(context, state, x, L, landmark, landmark_L)
         return EventStatus.Succeeded()
 
-    def _start_escape(self, context, state, x, lyapunov_star, landmark):
+    def _start_escape(self, context, state, x, lyapunov_star, landmark, landmark_L):
         t = context.get_time()
         after = float(self._escape_evaluation(x, landmark).lyapunov)
         state.get_mutable_discrete_state(self._mode_index).SetFromVector(
-            [1.0, landmark[0], landmark[1], lyapunov_star, t]
+            [1.0, landmark[0], landmark[1], lyapunov_star, t,
+             escape.return_level(lyapunov_star, landmark_L),
+             escape.arrival_radius(x, landmark, self._escape)]
         )
         book = state.get_mutable_discrete_state(self._book_index)
         book.SetAtIndex(ESCAPE_COUNT, book.GetAtIndex(ESCAPE_COUNT) + 1.0)
@@ -502,13 +502,14 @@ class LbcsController(LeafSystem):
                 self._latch(context, state)
 
     def _descended_guard(self, context):
-        star = context.get_discrete_state(self._mode_index).GetAtIndex(LYAPUNOV_STAR)
-        return self._nominal.Eval(context).lyapunov - (1.0 - escape.DESCENT_FRACTION) * star
+        level = context.get_discrete_state(self._mode_index).GetAtIndex(RETURN_LEVEL)
+        return self._nominal.Eval(context).lyapunov - level
 
     def _arrived_guard(self, context):
         x = self._state_port.Eval(context)
-        landmark = self.landmark(context)
-        return math.hypot(x[0] - landmark[0], x[1] - landmark[1]) - self._escape.arrival_radius
+        mode = context.get_discrete_state(self._mode_index)
+        lx, ly = mode.GetAtIndex(LANDMARK_X), mode.GetAtIndex(LANDMARK_Y)
+        return math.hypot(x[0] - lx, x[1] - ly) - mode.GetAtIndex(ARRIVAL)
 
     def _still_escaping(self, context, state) -> bool:
         """Escaping in the context, and no event of this instant has ended it already (the

@@ -8,18 +8,21 @@ gradient of L points sideways, where the car cannot move, and no such feedback c
   landmark p_k and the end-effector terms in their phase-1 form (h = 0, V3's factor 1): a
   complete LbCS function with every obstacle, limit and workspace term, so within the mode
   dL_k/dt = −(δ1 v² + δ2 ϖ² + Σ δ ωi²) exactly and the robot stays in the domain D.
-- **Landmark.** Let L* be the nominal L at the stall. The candidates are a ring of
-  :data:`DIRECTIONS` points around the platform at 1, 1.5 and 2 × ``distance``; a candidate
+- **Landmark.** Let L* be the nominal L at the stall. The candidates are rings of
+  :data:`DIRECTIONS` points around the platform at :data:`RADII` × ``distance``; a candidate
   is feasible when the nominal L with the platform placed there (heading and arm as now, at
-  rest) is below (1 − 2ε) L* (ε = :data:`DESCENT_FRACTION`) and that pose, and the poses along
-  the straight line to it, keep ``margin`` from every barrier. The lowest feasible candidate
-  is chosen: a point downhill and to the side, where the car would go if it could move
-  sideways; the escape LbCS gets there by a manoeuvre (reverse, turn).
-- **Return** at the first of: the nominal L falls below (1 − ε) L*; arrival within
-  ``arrival_radius`` of the landmark; ``max_duration``; the escape mode itself stalling. After
-  a return by descent any later nominal stall has a lower L than this one (the nominal L never
-  rises within a mode), so the same stall is not revisited; ``max_escapes`` bounds the rest:
-  the switching is finite by construction.
+  rest), L_k, is below (1 − 2ε) L* (ε = :data:`DESCENT_FRACTION`) and that pose keeps
+  ``margin`` from every barrier. Among the feasible candidates those whose straight line from
+  the platform keeps every pose inside D come first, then the lowest L_k: a point downhill and
+  to the side, where the car would go if it could move sideways; the escape LbCS gets there
+  by a manoeuvre (reverse, turn).
+- **Return** at the first of: the nominal L falls to the return level
+  L_r = L_k + ½ (L* − L_k), below (1 − ε) L*; arrival within the arrival radius of the
+  landmark (``arrival_radius``, at most a quarter of the landmark's initial distance);
+  ``max_duration``; the escape mode itself stalling. After a return by descent any later
+  nominal stall has an L below L_r < L* (the nominal L never rises within a mode), so the same
+  stall is not revisited; ``max_escapes`` bounds the rest: the switching is finite by
+  construction.
 
 Pure NumPy (and the compiled kernel when available); no Drake systems.
 """
@@ -36,8 +39,9 @@ from lbcs_drake.potentials import LbcsParameters
 
 #: Landmark directions around the platform, evenly spaced.
 DIRECTIONS = 16
-#: Landmark radii, in units of ``escape.distance``.
-RADII = (1.0, 1.5, 2.0)
+#: Landmark radii, in units of ``escape.distance``: the small ones serve stalls near the goal,
+#: where L is small and a far landmark cannot be lower.
+RADII = (0.25, 0.5, 1.0, 1.5, 2.0)
 #: ε: an escape returns when the nominal L is below (1 − ε) L*; a landmark must offer
 #: (1 − 2ε) L*.
 DESCENT_FRACTION = 0.01
@@ -132,7 +136,7 @@ def choose_landmark(x, params: LbcsParameters, phase: int, settings: EscapeSetti
         lyapunov_star: L*, the nominal L at the stall.
 
     Returns:
-        (landmark (2,) or None, nominal L at rest there or nan).
+        (landmark (2,) or None, L_k: the nominal L at rest there, or nan).
     """
     evaluate = _Evaluator(params, phase)
     n = params.n
@@ -144,23 +148,37 @@ def choose_landmark(x, params: LbcsParameters, phase: int, settings: EscapeSetti
         L, inside, clearance, workspace = evaluate(y)
         return L, inside and clearance >= settings.margin and workspace >= settings.margin
 
-    best, best_L = None, math.inf
+    best, best_key = None, (True, math.inf)
     limit = (1.0 - 2.0 * DESCENT_FRACTION) * lyapunov_star
     for point in candidates(x, settings):
         y = rest.copy()
         y[0:2] = point
         L, ok = feasible(y)
-        if not (ok and L < limit and L < best_L):
+        if not (ok and L < limit and (False, L) < best_key):
             continue
-        path_ok = True
+        blocked = False
         for s in np.arange(1, PATH_SAMPLES + 1) / (PATH_SAMPLES + 1):
             y[0:2] = (1.0 - s) * rest[0:2] + s * point
-            if not feasible(y)[1]:
-                path_ok = False
+            if not evaluate(y)[1]:
+                blocked = True
                 break
-        if path_ok:
-            best, best_L = point, L
-    return best, (best_L if best is not None else math.nan)
+        if (blocked, L) < best_key:
+            best, best_key = point, (blocked, L)
+    return best, (best_key[1] if best is not None else math.nan)
+
+
+def return_level(lyapunov_star: float, lyapunov_landmark: float) -> float:
+    """L_r: an escape returns when the nominal L falls to it (halfway down to the landmark's
+    L_k, and at least ε L* below L*)."""
+    level = lyapunov_landmark + 0.5 * (lyapunov_star - lyapunov_landmark)
+    return min(level, (1.0 - DESCENT_FRACTION) * lyapunov_star)
+
+
+def arrival_radius(x, landmark, settings: EscapeSettings) -> float:
+    """The arrival radius of an escape from x: ``arrival_radius``, at most a quarter of the
+    distance to the landmark [ft] (a near landmark is then still reached, not just touched)."""
+    distance = math.hypot(landmark[0] - x[0], landmark[1] - x[1])
+    return min(settings.arrival_radius, 0.25 * distance)
 
 
 def at_rest(x, params: LbcsParameters) -> bool:
