@@ -1,0 +1,261 @@
+"""The escape from nonholonomic stalls (ERRATA E16) and the barrier ratchet (ERRATA E13)."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from pydrake.autodiffutils import ExtractGradient, InitializeAutoDiff
+from pydrake.systems.analysis import Simulator
+
+from lbcs_drake import config, diagnosis, escape, potentials
+from lbcs_drake.controller import (
+    ARRIVAL,
+    ESCAPE_START,
+    ESCAPING,
+    LANDMARK_X,
+    LANDMARK_Y,
+    LYAPUNOV_STAR,
+    RETURN_LEVEL,
+    LbcsController,
+)
+from lbcs_drake.diagram import build_diagram
+from lbcs_drake.kinematics import dynamics
+from lbcs_drake.simulate import simulate
+
+PAPER = config.DEFAULT_SCENARIO_FILE
+
+#: Field 2 of the 200-field study around scenario 1 (seed 1, all corners bounded): law (13)
+#: alone stalls there at t = 33 s, 7 ft from the pseudo-target.
+FIELD_2 = (
+    "{workspace: {bound_all_corners: true}, spheres: [{center: [-2.98, -8.31, 2.47], radius: "
+    "1.36}, {center: [-15.79, 14.55, 1.98], radius: 0.6}], rods: [{start: [10.17, -7.2, 1.25], "
+    "end: [15.32, -3.82, 1.25], radius: 0.47}]}"
+)
+
+
+def _field(escape_text="{mode: landmark}", extra=""):
+    text = FIELD_2[:-1] + f", escape: {escape_text}" + (f", {extra}" if extra else "") + "}"
+    return config.load_scenario(PAPER, "scenario1", text)
+
+
+# ---- the scenario section ------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("text,match", [
+    ("{escape: {mode: sideways}}", "escape.mode: must be one of none, landmark"),
+    ("{escape: {distance: 0.0}}", "escape.distance: must be positive"),
+    ("{escape: {stall_time: -1.0}}", "escape.stall_time: must be positive"),
+    ("{escape: {max_escapes: 0}}", "escape.max_escapes: must be positive"),
+    ("{escape: {max_escapes: 1.5}}", "escape.max_escapes: expected an integer"),
+    ("{escape: {speed: 1.0}}", "escape.speed: unknown key"),
+    ("{simulation: {barrier_ratchet: 1.0}}", r"simulation.barrier_ratchet: must be in \[0, 1\)"),
+])
+def test_bad_escape_settings_are_one_line_errors(text, match):
+    with pytest.raises(config.ScenarioError, match=match) as error:
+        config.load_scenario(text=text)
+    assert "\n" not in str(error.value)
+
+
+def test_escape_defaults_to_none_and_the_escape_scenario_turns_it_on():
+    assert config.load_scenario().escape == config.Escape()
+    assert config.Escape().mode == "none"
+    s3, s3e = (config.load_scenario(PAPER, n) for n in ("scenario3", "scenario3_escape"))
+    assert s3e.escape.mode == "landmark"
+    s3e.escape = s3.escape
+    assert s3e == s3
+
+
+@pytest.mark.parametrize("two_step", ["exact", "gain_scheduled", "latched"])
+def test_escape_none_adds_no_state_and_no_event(two_step):
+    scenario = config.load_scenario(text=f"{{two_step: {two_step}}}")
+    params = potentials.LbcsParameters.from_scenario(scenario)
+    plain = LbcsController(params)
+    with_escape = LbcsController(
+        params, escape_settings=escape.EscapeSettings(mode="landmark")
+    )
+    groups = 1 if two_step == "latched" else 0
+    assert plain.CreateDefaultContext().num_discrete_state_groups() == groups
+    assert with_escape.CreateDefaultContext().num_discrete_state_groups() == groups + 2
+    # no periodic event: alone, with its input fixed, the plain controller's Simulator has
+    # nothing to stop for; the escape's check stops it every check_period
+    steps = {}
+    for name, controller in (("plain", plain), ("escape", with_escape)):
+        simulator = Simulator(controller)
+        controller.GetInputPort("state").FixValue(
+            simulator.get_mutable_context(), params.initial_state(scenario)
+        )
+        simulator.AdvanceTo(2.0)
+        steps[name] = simulator.get_num_steps_taken()
+    assert steps == {"plain": 1, "escape": 4}  # escape: steps end at t = 0.5, 1.0, 1.5, 2.0
+    context = plain.CreateDefaultContext()
+    plain.GetInputPort("state").FixValue(context, params.initial_state(scenario))
+    assert len(plain.GetWitnessFunctions(context)) == (1 if two_step == "latched" else 0)
+
+
+# ---- switches through the Simulator --------------------------------------------------------
+
+
+def test_a_stalled_field_converges_with_the_escape():
+    plain = simulate(_field("{mode: none}"), crosscheck=False)
+    assert plain.outcome == "stalled"
+    result = simulate(_field(), crosscheck=False)
+    s = result.summary
+    assert s["outcome"] == "converged", s["message"]
+    assert 1 <= s["escapes"] <= 5
+    kinds = [e["kind"] for e in s["escape_log"]]
+    assert kinds[0] == "start" and kinds[1].startswith("return_")
+    assert s["min_clearance"] > 0 and s["min_workspace_margin"] > 0
+    # every mode is an LbCS: L never rises within a segment, and dL/dt = dissipation
+    assert s["lyapunov_max_rise"] <= 1e-9 * s["lyapunov_initial"]
+    assert max(s["lyapunov_identity_error_by_mode"].values()) <= 1e-9
+    assert set(s["lyapunov_identity_error_by_mode"]) == {"nominal", "escape"}
+    # the mode log: escaping samples, and a segment that counts the switches
+    mode = result.mode
+    assert mode[:, 0].any() and mode[-1, 1] == s["escapes"]
+    switches = 2 * s["escapes"] - int(kinds[-1] == "start") + 1  # + the latched phase switch
+    assert mode[-1, 2] == switches
+    assert np.all(np.diff(mode[:, 2]) >= 0)
+    # the escape's L (independent: AutoDiffXd through potentials with the landmark) is the
+    # one the ports report while escaping, and its identity holds there
+    params = potentials.LbcsParameters.from_scenario(result.scenario)
+    start = s["escape_log"][0]
+    inside = np.flatnonzero(mode[:, 0] > 0)
+    landmark_params = escape.escape_parameters(params, start["landmark"])
+    for k in inside[:: max(1, len(inside) // 5)]:
+        x, u = result.state[k], result.control[k]
+        value = potentials.lyapunov(InitializeAutoDiff(x).ravel(), landmark_params, 1)
+        gradient = ExtractGradient(np.array([value])).ravel()
+        assert result.lyapunov[k] == pytest.approx(value.value(), rel=1e-12)
+        rate = gradient @ dynamics(x, u, params.robot)
+        assert rate == pytest.approx(result.dissipation[k], rel=1e-9, abs=1e-12)
+
+
+def _escaping_simulator(scenario, landmark_offset, return_level, arrival=0.5):
+    """A diagram whose controller starts escaping towards start + offset at t = 0."""
+    diagram, handles = build_diagram(scenario)
+    simulator = Simulator(diagram)
+    simulator.get_mutable_context().SetAccuracy(1e-6)
+    simulator.Initialize()
+    root = simulator.get_mutable_context()
+    controller = handles.controller
+    context = controller.GetMyMutableContextFromRoot(root)
+    x = handles.plant.GetOutputPort("state").Eval(handles.plant.GetMyContextFromRoot(root))
+    mode = np.array([0.0] + [np.nan] * 6)
+    mode[ESCAPING] = 1.0
+    mode[[LANDMARK_X, LANDMARK_Y]] = x[:2] + np.asarray(landmark_offset)
+    mode[LYAPUNOV_STAR] = controller.nominal_evaluation(context).lyapunov
+    mode[ESCAPE_START] = 0.0
+    mode[RETURN_LEVEL] = return_level(mode[LYAPUNOV_STAR])
+    mode[ARRIVAL] = arrival
+    context.SetDiscreteState(controller._mode_index, mode)
+    return simulator, handles
+
+
+@pytest.mark.parametrize("kind", ["return_arrived", "return_descended", "return_timeout",
+                                  "return_stalled"])
+def test_an_escape_returns_by_each_guard(kind):
+    text = {"return_timeout": "{mode: landmark, max_duration: 2.0}",
+            "return_stalled": "{mode: landmark, stall_time: 1.0}",
+            "return_arrived": "{mode: landmark, max_duration: 60.0}"}.get(kind, "{mode: landmark}")
+    scenario = config.load_scenario(text=f"{{escape: {text}}}")
+    offset = {"return_arrived": (1.5, 0.0), "return_descended": (20.0, -15.0),
+              "return_timeout": (-6.0, -6.0), "return_stalled": (0.0, 0.0)}[kind]
+    level = (lambda star: 0.99 * star) if kind == "return_descended" else (lambda star: -1e9)
+    simulator, handles = _escaping_simulator(scenario, offset, level)
+    simulator.AdvanceTo(20.0 if kind == "return_arrived" else 4.0)
+    context = handles.controller.GetMyContextFromRoot(simulator.get_context())
+    log = handles.controller.escape_log(context)
+    assert log and log[0]["kind"] == kind, log
+    t = log[0]["time"]
+    if kind == "return_timeout":
+        assert t == pytest.approx(2.0)
+    if kind == "return_stalled":
+        assert t == pytest.approx(1.0)
+    # the state at the instant of the return (re-run to it)
+    simulator, handles = _escaping_simulator(scenario, offset, level)
+    star = handles.controller.nominal_evaluation(
+        handles.controller.GetMyContextFromRoot(simulator.get_context())).lyapunov
+    simulator.AdvanceTo(t - 1e-9)
+    x = handles.plant.GetOutputPort("state").Eval(
+        handles.plant.GetMyContextFromRoot(simulator.get_context())
+    )
+    nominal = potentials.lyapunov(x, handles.params, 1)  # the reference, not the kernel
+    assert log[0]["lyapunov_after"] == pytest.approx(nominal, rel=1e-5)
+    if kind == "return_arrived":  # localised on the arrival circle
+        assert math.hypot(*(x[:2] - np.array(log[0]["landmark"]))) == pytest.approx(0.5, abs=1e-3)
+    if kind == "return_descended":  # localised on the return level
+        assert nominal == pytest.approx(0.99 * star, rel=1e-5)
+
+
+def test_the_cap_ends_the_run_stalled_and_says_so():
+    result = simulate(_field("{mode: landmark, max_escapes: 1, distance: 0.5}"), crosscheck=False)
+    s = result.summary
+    assert s["escapes"] == 1
+    assert s["outcome"] == "stalled"
+    assert "the escape cap was reached (1 of max_escapes 1)" in s["message"]
+
+
+# ---- the landmark ------------------------------------------------------------------------
+
+
+def test_landmark_is_lower_and_inside_the_domain_with_margin(rng):
+    scenario = _field()
+    params = potentials.LbcsParameters.from_scenario(scenario)
+    x = params.initial_state(scenario)
+    star = potentials.lyapunov(x, params, 1)
+    settings = escape.EscapeSettings(mode="landmark")
+    landmark, landmark_L = escape.choose_landmark(x, params, 1, settings, star)
+    assert landmark is not None
+    y = x.copy()
+    y[:2] = landmark
+    ev = potentials.evaluate(y, params, 1)
+    assert ev.lyapunov == pytest.approx(landmark_L, rel=1e-9)
+    assert ev.lyapunov < (1 - 2 * escape.DESCENT_FRACTION) * star
+    assert ev.in_domain and ev.clearance.min() >= settings.margin
+    assert ev.min_workspace_margin >= settings.margin
+    # every lower feasible candidate is path-blocked or higher
+    assert escape.return_level(star, landmark_L) < star
+    # no candidate at all when L* is already the lowest
+    assert escape.choose_landmark(x, params, 1, settings, 0.0)[0] is None
+
+
+def test_the_stall_of_field_2_is_nonholonomic_and_escaped():
+    """The controller's trigger: the plain run's last state is a nonholonomic stall
+    (diagnosis on the reference gradient), and with the escape the first start is there."""
+    plain = simulate(_field("{mode: none}"), crosscheck=False)
+    params = potentials.LbcsParameters.from_scenario(plain.scenario)
+    x = plain.state[-1]
+    forces = diagnosis.rest_forces(potentials.evaluate(x, params, 1).gradient, x,
+                                   params.robot.axle_distance)
+    assert diagnosis.stall_kind(forces) == "nonholonomic"
+    result = simulate(_field(), crosscheck=False)
+    start = result.summary["escape_log"][0]
+    # the start comes after escape.stall_time without progress, before the monitor's window
+    assert start["time"] < plain.summary["final_time"]
+    assert start["lyapunov_before"] == pytest.approx(plain.lyapunov[-1], rel=0.01)
+
+
+# ---- the barrier ratchet ---------------------------------------------------------------------
+
+#: Field 165 of the study: RK3 steps a link end across the ceiling z = η3 at t = 9.19 s.
+FIELD_165 = (
+    "{workspace: {bound_all_corners: true}, spheres: [{center: [-13.6, -4.17, 0.27], radius: "
+    "1.77}, {center: [6.95, 3.51, 1.98], radius: 1.5}, {center: [-9.97, 12.71, 0.39], radius: "
+    "1.61}], rods: [{start: [3.63, 11.41, 0.0], end: [3.63, 11.41, 2.71], radius: 1.03}, "
+    "{start: [-6.33, -6.31, 0.0], end: [-6.33, -6.31, 2.81], radius: 0.21}], "
+    "simulation: {duration: 9.25, barrier_ratchet: RATCHET}}"
+)
+
+
+@pytest.mark.slow
+def test_the_ratchet_keeps_a_crossing_step_inside_the_domain():
+    outcomes = {}
+    for ratchet in ("0.0", "0.5"):
+        scenario = config.load_scenario(PAPER, "scenario1", FIELD_165.replace("RATCHET", ratchet))
+        outcomes[ratchet] = simulate(scenario, crosscheck=False).summary
+    assert outcomes["0.0"]["outcome"] == "constraint_violated"
+    assert "z ≤ η3" in outcomes["0.0"]["message"]
+    assert outcomes["0.5"]["outcome"] == "time_limit", outcomes["0.5"]["message"]
+    assert outcomes["0.5"]["min_workspace_margin"] > 0
