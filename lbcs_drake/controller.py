@@ -27,7 +27,7 @@ from pydrake.systems.framework import (
     WitnessFunctionDirection,
 )
 
-from lbcs_drake import diagnosis, escape, kernel, potentials
+from lbcs_drake import escape, kernel, potentials
 from lbcs_drake.escape import EscapeSettings
 from lbcs_drake.kinematics import StateIndex
 from lbcs_drake.potentials import LbcsParameters
@@ -445,13 +445,9 @@ class LbcsController(LeafSystem):
         refusal = 0
         if book.GetAtIndex(ESCAPE_COUNT) >= self._escape.max_escapes:
             refusal = escape.REFUSED_CAP
-        elif not escape.at_rest(x, self._params):
-            refusal = escape.REFUSED_UNRESOLVED
         else:
             gradient = potentials.evaluate(x, self._params, self._phase_index(context)).gradient
-            kind = diagnosis.stall_kind(
-                diagnosis.rest_forces(gradient, x, self._params.robot.axle_distance)
-            )
+            kind = escape.stall_kind(gradient, x, self._params)
             if kind == "critical_point":
                 refusal = escape.REFUSED_CRITICAL
             elif kind != "nonholonomic":

@@ -34,7 +34,7 @@ import math
 
 import numpy as np
 
-from lbcs_drake import kernel, potentials
+from lbcs_drake import diagnosis, kernel, potentials
 from lbcs_drake.potentials import LbcsParameters
 
 #: Landmark directions around the platform, evenly spaced.
@@ -60,7 +60,7 @@ SWITCH_KINDS = ("start", "return_descended", "return_arrived", "return_timeout",
 REFUSALS = (
     "",
     "the stall is a critical point of L",
-    "the stall is unresolved (not at rest, or not balanced)",
+    "the stall is unresolved (the platform not at rest, or not balanced)",
     "no feasible landmark",
     "the escape cap was reached",
 )
@@ -181,9 +181,22 @@ def arrival_radius(x, landmark, settings: EscapeSettings) -> float:
     return min(settings.arrival_radius, 0.25 * distance)
 
 
-def at_rest(x, params: LbcsParameters) -> bool:
-    """Every speed below :data:`REST_SPEED_RATIO` of its limit."""
-    n = params.n
-    ratios = np.abs(np.concatenate([[x[3] / params.v_max, x[4] / params.varpi_max],
-                                    np.asarray(x[6 + n:]) / params.u_max]))
-    return bool(ratios.max() < REST_SPEED_RATIO)
+def platform_at_rest(x, params: LbcsParameters) -> bool:
+    """|v|/v_max and |ϖ|/ϖ_max below :data:`REST_SPEED_RATIO`. The arm may still move: a
+    platform held at a nonholonomic stall while the arm creeps or chatters across a kink
+    (ERRATA E7; scenario 3 with Table 2's gains) makes no progress either."""
+    return bool(max(abs(x[3]) / params.v_max, abs(x[4]) / params.varpi_max) < REST_SPEED_RATIO)
+
+
+def stall_kind(gradient, x, params: LbcsParameters) -> str:
+    """The kind of a stall for the escape: ``critical_point`` when the whole configuration
+    gradient vanishes (:func:`diagnosis.stall_kind`); else ``nonholonomic`` when the platform
+    is at rest and its part of the gradient is a nonholonomic balance (the joints' part, which
+    the arm's own inputs act on, left out); else ``unresolved``."""
+    forces = diagnosis.rest_forces(gradient, x, params.robot.axle_distance)
+    if diagnosis.stall_kind(forces) == "critical_point":
+        return "critical_point"
+    platform = dataclasses.replace(forces, joints=np.zeros_like(forces.joints))
+    if platform_at_rest(x, params) and diagnosis.stall_kind(platform) == "nonholonomic":
+        return "nonholonomic"
+    return "unresolved"

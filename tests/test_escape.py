@@ -259,3 +259,12 @@ def test_the_ratchet_keeps_a_crossing_step_inside_the_domain():
     assert "z ≤ η3" in outcomes["0.0"]["message"]
     assert outcomes["0.5"]["outcome"] == "time_limit", outcomes["0.5"]["message"]
     assert outcomes["0.5"]["min_workspace_margin"] > 0
+
+
+def test_scenario3_escape_converges_where_scenario3_stalls():
+    """Table 2's gains: law (13) alone stalls in front of the sphere (ERRATA E12, E16)."""
+    s = simulate(config.load_scenario(PAPER, "scenario3_escape"), crosscheck=False).summary
+    assert s["outcome"] == "converged", s["message"]
+    assert s["escapes"] >= 1 and s["min_clearance"] > 0 and s["min_workspace_margin"] > 0
+    assert max(s["lyapunov_identity_error_by_mode"].values()) <= 1e-9
+    assert s["lyapunov_max_rise"] <= 1e-9 * s["lyapunov_initial"]
