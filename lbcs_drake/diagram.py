@@ -24,12 +24,13 @@ from pydrake.systems.framework import Diagram, DiagramBuilder
 from pydrake.systems.primitives import LogVectorOutput, VectorLogSink
 
 from lbcs_drake.controller import LbcsController
+from lbcs_drake.escape import EscapeSettings
 from lbcs_drake.plant import MobileManipulatorPlant
 from lbcs_drake.potentials import LbcsParameters
 from lbcs_drake.scene import EnvironmentIds, register_environment
 
 #: The logged signals: the controller's outputs and the plant's state.
-LOGGED_SIGNALS = ("state", "control", "lyapunov", "clearance", "phase")
+LOGGED_SIGNALS = ("state", "control", "lyapunov", "clearance", "phase", "mode")
 
 
 class DiagramHandles(typing.NamedTuple):
@@ -103,10 +104,18 @@ def add_lbcs_controller(
 
     Returns:
         The :class:`LbcsController` (input ``state``; outputs ``control``, ``lyapunov``,
-        ``clearance``, ``phase``).
+        ``clearance``, ``phase``, ``mode``), with the scenario's escape (``escape``) and
+        barrier ratchet (``simulation.barrier_ratchet``).
     """
     params = LbcsParameters.from_scenario(scenario) if params is None else params
-    return builder.AddNamedSystem(name, LbcsController(params))
+    return builder.AddNamedSystem(
+        name,
+        LbcsController(
+            params,
+            escape_settings=EscapeSettings.from_config(scenario.escape),
+            barrier_ratchet=scenario.simulation.barrier_ratchet,
+        ),
+    )
 
 
 def make_simulator(diagram: Diagram, scenario) -> Simulator:

@@ -1,0 +1,202 @@
+"""The escape manoeuvre from nonholonomic stalls of law (13): its settings and its landmark.
+
+Law (13) is a smooth static feedback; at a nonholonomic stall (ERRATA E16) the position
+gradient of L points sideways, where the car cannot move, and no such feedback can leave it
+(Brockett). The escape is a second mode of a hybrid controller (``controller.LbcsController``):
+
+- **Escape mode.** The same L (12) and law (13) with the pseudo-target e0 replaced by a
+  landmark p_k and the end-effector terms in their phase-1 form (h = 0, V3's factor 1): a
+  complete LbCS function with every obstacle, limit and workspace term, so within the mode
+  dL_k/dt = −(δ1 v² + δ2 ϖ² + Σ δ ωi²) exactly and the robot stays in the domain D.
+- **Landmark.** Let L* be the nominal L at the stall. The candidates are rings of
+  :data:`DIRECTIONS` points around the platform at :data:`RADII` × ``distance``; a candidate
+  is feasible when the nominal L with the platform placed there (heading and arm as now, at
+  rest), L_k, is below (1 − 2ε) L* (ε = :data:`DESCENT_FRACTION`) and that pose keeps
+  ``margin`` from every barrier. Among the feasible candidates those whose straight line from
+  the platform keeps every pose inside D come first, then the lowest L_k: a point downhill and
+  to the side, where the car would go if it could move sideways; the escape LbCS gets there
+  by a manoeuvre (reverse, turn).
+- **Return** at the first of: the nominal L falls to the return level
+  L_r = L_k + ½ (L* − L_k), below (1 − ε) L*; arrival within the arrival radius of the
+  landmark (``arrival_radius``, at most a quarter of the landmark's initial distance);
+  ``max_duration``; the escape mode itself stalling. After a return by descent any later
+  nominal stall has an L below L_r < L* (the nominal L never rises within a mode), so the same
+  stall is not revisited; ``max_escapes`` bounds the rest: the switching is finite by
+  construction.
+
+Pure NumPy (and the compiled kernel when available); no Drake systems.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import numpy as np
+
+from lbcs_drake import diagnosis, kernel, potentials
+from lbcs_drake.potentials import LbcsParameters
+
+#: Landmark directions around the platform, evenly spaced.
+DIRECTIONS = 16
+#: Landmark radii, in units of ``escape.distance``: the small ones serve stalls near the goal,
+#: where L is small and a far landmark cannot be lower.
+RADII = (0.25, 0.5, 1.0, 1.5, 2.0)
+#: ε: an escape returns when the nominal L is below (1 − ε) L*; a landmark must offer
+#: (1 − 2ε) L*.
+DESCENT_FRACTION = 0.01
+#: Poses checked along the straight line to a landmark (besides the landmark itself).
+PATH_SAMPLES = 4
+#: Relative fall of L below which a window of ``stall_time`` counts as a stall (ERRATA E12),
+#: for the run's monitor and the escape's own check alike.
+STALL_RELATIVE_FALL = 1e-3
+#: Speeds below this fraction of their limits (|v|/v_max, |ϖ|/ϖ_max, |ωi|/u_max) are at rest.
+REST_SPEED_RATIO = 0.02
+
+#: Kinds of the recorded switches, by code (the code is what the Context holds).
+SWITCH_KINDS = ("start", "return_descended", "return_arrived", "return_timeout",
+                "return_stalled")
+#: Why a stall was not escaped, by code (0: it was, or no stall yet).
+REFUSALS = (
+    "",
+    "the stall is a critical point of L",
+    "the stall is unresolved (the platform not at rest, or not balanced)",
+    "no feasible landmark",
+    "the escape cap was reached",
+)
+REFUSED_CRITICAL, REFUSED_UNRESOLVED, REFUSED_NO_LANDMARK, REFUSED_CAP = 1, 2, 3, 4
+
+
+@dataclasses.dataclass(frozen=True)
+class EscapeSettings:
+    """The escape's numbers (``config.Escape``), in the controller's units."""
+
+    mode: str = "none"
+    stall_time: float = 5.0  # [s]
+    check_period: float = 0.5  # [s]
+    distance: float = 4.0  # [ft]
+    margin: float = 0.5  # [ft]
+    arrival_radius: float = 0.5  # [ft]
+    max_duration: float = 20.0  # [s]
+    max_escapes: int = 5
+
+    @property
+    def enabled(self) -> bool:
+        return self.mode != "none"
+
+    @classmethod
+    def from_config(cls, escape) -> EscapeSettings:
+        """From a ``config.Escape``."""
+        return cls(**{f.name: getattr(escape, f.name) for f in dataclasses.fields(cls)})
+
+
+def escape_parameters(params: LbcsParameters, landmark) -> LbcsParameters:
+    """The parameters of the escape LbCS towards ``landmark``: e0 replaced, and the two-step
+    weights of the latched mode's phase 1 (h = 0, V3's factor 1), whatever the mode."""
+    return dataclasses.replace(
+        params, pseudo_target=np.array(landmark, dtype=float), two_step="latched"
+    )
+
+
+def candidates(x, settings: EscapeSettings) -> np.ndarray:
+    """The landmark candidates (K, 2) around the platform centre (x0, y0) [ft]."""
+    angles = np.arange(DIRECTIONS) * (2.0 * math.pi / DIRECTIONS)
+    ring = np.stack([np.cos(angles), np.sin(angles)], axis=1)
+    return np.concatenate(
+        [np.asarray(x[:2], dtype=float) + radius * settings.distance * ring for radius in RADII]
+    )
+
+
+class _Evaluator:
+    """Nominal L and the margins of a pose, by the kernel when available."""
+
+    def __init__(self, params: LbcsParameters, phase: int):
+        self._params, self._phase = params, phase
+        self._fast = kernel.FastParameters(params) if kernel.AVAILABLE else None
+
+    def __call__(self, y):
+        """(L, in D, smallest clearance, smallest workspace margin) at state y."""
+        if self._fast is not None:
+            ev = kernel.FastEvaluation(y, self._fast, self._phase)
+        else:
+            ev = potentials.evaluate(y, self._params, self._phase)
+        clearance = float(np.min(ev.clearance, initial=math.inf))
+        return float(ev.lyapunov), bool(ev.in_domain), clearance, float(ev.min_workspace_margin)
+
+
+def choose_landmark(x, params: LbcsParameters, phase: int, settings: EscapeSettings,
+                    lyapunov_star: float):
+    """The landmark of an escape from a stall at x, or None when no candidate is feasible.
+
+    Args:
+        x: the state at the stall (2n+7,).
+        params: the nominal scheme's parameters.
+        phase: the nominal phase in force (latched mode), else 1.
+        settings: the escape's settings.
+        lyapunov_star: L*, the nominal L at the stall.
+
+    Returns:
+        (landmark (2,) or None, L_k: the nominal L at rest there, or nan).
+    """
+    evaluate = _Evaluator(params, phase)
+    n = params.n
+    rest = np.asarray(x, dtype=float).copy()
+    rest[3:5] = 0.0
+    rest[6 + n:] = 0.0
+
+    def feasible(y):
+        L, inside, clearance, workspace = evaluate(y)
+        return L, inside and clearance >= settings.margin and workspace >= settings.margin
+
+    best, best_key = None, (True, math.inf)
+    limit = (1.0 - 2.0 * DESCENT_FRACTION) * lyapunov_star
+    for point in candidates(x, settings):
+        y = rest.copy()
+        y[0:2] = point
+        L, ok = feasible(y)
+        if not (ok and L < limit and (False, L) < best_key):
+            continue
+        blocked = False
+        for s in np.arange(1, PATH_SAMPLES + 1) / (PATH_SAMPLES + 1):
+            y[0:2] = (1.0 - s) * rest[0:2] + s * point
+            if not evaluate(y)[1]:
+                blocked = True
+                break
+        if (blocked, L) < best_key:
+            best, best_key = point, (blocked, L)
+    return best, (best_key[1] if best is not None else math.nan)
+
+
+def return_level(lyapunov_star: float, lyapunov_landmark: float) -> float:
+    """L_r: an escape returns when the nominal L falls to it (halfway down to the landmark's
+    L_k, and at least ε L* below L*)."""
+    level = lyapunov_landmark + 0.5 * (lyapunov_star - lyapunov_landmark)
+    return min(level, (1.0 - DESCENT_FRACTION) * lyapunov_star)
+
+
+def arrival_radius(x, landmark, settings: EscapeSettings) -> float:
+    """The arrival radius of an escape from x: ``arrival_radius``, at most a quarter of the
+    distance to the landmark [ft] (a near landmark is then still reached, not just touched)."""
+    distance = math.hypot(landmark[0] - x[0], landmark[1] - x[1])
+    return min(settings.arrival_radius, 0.25 * distance)
+
+
+def platform_at_rest(x, params: LbcsParameters) -> bool:
+    """|v|/v_max and |ϖ|/ϖ_max below :data:`REST_SPEED_RATIO`. The arm may still move: a
+    platform held at a nonholonomic stall while the arm creeps or chatters across a kink
+    (ERRATA E7; scenario 3 with Table 2's gains) makes no progress either."""
+    return bool(max(abs(x[3]) / params.v_max, abs(x[4]) / params.varpi_max) < REST_SPEED_RATIO)
+
+
+def stall_kind(gradient, x, params: LbcsParameters) -> str:
+    """The kind of a stall for the escape: ``critical_point`` when the whole configuration
+    gradient vanishes (:func:`diagnosis.stall_kind`); else ``nonholonomic`` when the platform
+    is at rest and its part of the gradient is a nonholonomic balance (the joints' part, which
+    the arm's own inputs act on, left out); else ``unresolved``."""
+    forces = diagnosis.rest_forces(gradient, x, params.robot.axle_distance)
+    if diagnosis.stall_kind(forces) == "critical_point":
+        return "critical_point"
+    platform = dataclasses.replace(forces, joints=np.zeros_like(forces.joints))
+    if platform_at_rest(x, params) and diagnosis.stall_kind(platform) == "nonholonomic":
+        return "nonholonomic"
+    return "unresolved"
