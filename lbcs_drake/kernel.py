@@ -5,27 +5,35 @@ with AutoDiffXd. This module computes the same numbers with scalar loops compile
 the simulation loop, where NumPy's per-call overhead dominates (hundreds of small array
 operations per evaluation). The tests hold the two to each other at random states.
 
-Without numba installed, :data:`AVAILABLE` is False and the controller uses the reference.
+The compiled code is loaded without numba in the process: :func:`_kernel_packed` is compiled
+ahead of time (numba.pycc) into a small extension module in ``__pycache__``, built once per
+source and numba version on first use (about 20–60 s, like numba's own first compilation).
+Where that cannot be built (no C compiler), numba's JIT with ``cache=True`` runs the same
+code. ``LBCS_KERNEL=jit`` or ``reference`` chooses explicitly (:data:`KERNEL_ENV`). Without
+numba installed and no module built, :data:`AVAILABLE` is False and the controller uses the
+reference.
 """
 
 from __future__ import annotations
 
 import math
+import os
 
 import numpy as np
 
-try:
-    from numba import njit
+#: Compiled functions by name, with their numba options; compiled by :func:`_jit`.
+_COMPILED: dict[str, dict] = {}
 
-    AVAILABLE = True
-except ImportError:  # pragma: no cover - exercised only without numba
-    AVAILABLE = False
 
-    def njit(*args, **kwargs):
-        def wrap(f):
-            return f
+def _compiled(**options):
+    """Marks a function for numba (``njit(cache=True, **options)``) without importing numba:
+    the module's functions stay plain Python until :func:`_jit` replaces them."""
 
-        return wrap if not args or not callable(args[0]) else args[0]
+    def mark(f):
+        _COMPILED[f.__name__] = options
+        return f
+
+    return mark
 
 
 MODES = {"exact": 0, "gain_scheduled": 1, "latched": 2}
@@ -48,12 +56,12 @@ INFO = (
 _EPS = 1e-30
 
 
-@njit(cache=True, inline="always")
+@_compiled(inline="always")
 def _clip(v, lo, hi):
     return lo if v < lo else min(v, hi)
 
 
-@njit(cache=True)
+@_compiled()
 def _segment_segment(a0, d1, b0, d2):
     """(s, t) of the closest points of a0 + s d1 and b0 + t d2 (Ericson §5.1.9, robust denom)."""
     r0, r1, r2 = a0[0] - b0[0], a0[1] - b0[1], a0[2] - b0[2]
@@ -88,7 +96,7 @@ def _segment_segment(a0, d1, b0, d2):
     return s, t
 
 
-@njit(cache=True)
+@_compiled()
 def _point_rectangle(p, c, u, e, out):
     uu = u[0] * u[0] + u[1] * u[1] + u[2] * u[2]
     ee = e[0] * e[0] + e[1] * e[1] + e[2] * e[2]
@@ -99,7 +107,7 @@ def _point_rectangle(p, c, u, e, out):
         out[k] = c[k] + s * u[k] + t * e[k]
 
 
-@njit(cache=True)
+@_compiled()
 def _segment_rectangle(a0, a1, c, u, e, p_seg, p_rect):
     """Closest points of the segment [a0, a1] and the rectangle (c, u, e); returns distance²."""
     d = a1 - a0
@@ -158,7 +166,7 @@ def _segment_rectangle(a0, a1, c, u, e, p_seg, p_rect):
     return best
 
 
-@njit(cache=True)
+@_compiled()
 def _kernel(x, phase, mode, geom, lengths, limits, theta0, e0, ea, eta, bound_all,
             sph_c, sph_r, rod_a, rod_b, rod_r, gains):
     n = lengths.shape[0]
@@ -475,6 +483,53 @@ def _kernel(x, phase, mode, geom, lengths, limits, theta0, e0, ea, eta, bound_al
     return control, lyap, clearance, info
 
 
+@_compiled()
+def _kernel_packed(x, phase, packed):
+    """:func:`_kernel` with its parameters packed in one array (:class:`FastParameters`) and
+    its results in one array: one array to unbox and one to box per call instead of fifteen
+    and five; the same arithmetic, the same numbers."""
+    mode = int(packed[0])
+    n, q, m = int(packed[1]), int(packed[2]), int(packed[3])
+    bound_all = packed[4] != 0.0
+    k = 5
+    geom = packed[k : k + 5]
+    k += 5
+    lengths = packed[k : k + n]
+    k += n
+    limits = packed[k : k + 3]
+    k += 3
+    theta0 = packed[k : k + n + 1]
+    k += n + 1
+    e0 = packed[k : k + 2]
+    k += 2
+    ea = packed[k : k + 3]
+    k += 3
+    eta = packed[k : k + 3]
+    k += 3
+    sph_c = np.ascontiguousarray(packed[k : k + 3 * q]).reshape((q, 3))
+    k += 3 * q
+    sph_r = packed[k : k + q]
+    k += q
+    rod_a = np.ascontiguousarray(packed[k : k + 3 * m]).reshape((m, 3))
+    k += 3 * m
+    rod_b = np.ascontiguousarray(packed[k : k + 3 * m]).reshape((m, 3))
+    k += 3 * m
+    rod_r = packed[k : k + m]
+    k += m
+    gains = packed[k : k + 9]
+    control, lyap, clearance, info = _kernel(x, phase, mode, geom, lengths, limits, theta0, e0,
+                                             ea, eta, bound_all, sph_c, sph_r, rod_a, rod_b,
+                                             rod_r, gains)
+    # one array to box on the way back, too: control | lyap | clearance | info
+    out = np.empty(control.size + 3 + clearance.size + info.size)
+    out[: control.size] = control
+    k = control.size
+    out[k : k + 3] = lyap
+    out[k + 3 : k + 3 + clearance.size] = clearance
+    out[k + 3 + clearance.size :] = info
+    return out
+
+
 class FastParameters:
     """The arrays the kernel takes, built once from :class:`potentials.LbcsParameters`."""
 
@@ -500,12 +555,21 @@ class FastParameters:
                       P.sphere_avoidance, P.rod_avoidance, P.arm_workspace,
                       P.platform_workspace, P.end_effector_attraction]),
         )
+        mode, geom, lengths, *rest, bound_all, sph_c, sph_r, rod_a, rod_b, rod_r, gains = self.args
+        #: the same, packed for :func:`_kernel_packed`
+        self.packed = np.concatenate([
+            [mode, len(lengths), len(sph_r), len(rod_r), float(bound_all)], geom, lengths,
+            *rest, sph_c.ravel(), sph_r, rod_a.ravel(), rod_b.ravel(), rod_r, gains,
+        ]).astype(float)
+        #: where the packed result splits: (n + 3, n + 6 + q + m)
+        self.sizes = (len(lengths) + 3, len(lengths) + 6 + len(sph_r) + len(rod_r))
 
 
 def evaluate_fast(x, fast: FastParameters, phase: int = 1):
     """(control, (L, dL/dt, dissipation), clearance, info) at x; ``info`` as :data:`INFO`."""
-    mode, *rest = fast.args
-    return _kernel(np.asarray(x, dtype=float), int(phase), mode, *rest)
+    out = (_entry or _resolve())(np.ascontiguousarray(x, dtype=float), int(phase), fast.packed)
+    c, k = fast.sizes
+    return out[:c], out[c : c + 3], out[c + 3 : k], out[k:]
 
 
 class FastEvaluation:
@@ -526,3 +590,186 @@ class FastEvaluation:
         self.in_domain = bool(info[10]) and math.isfinite(lyap[0])
         self.min_joint_margin = info[5]
         self.min_workspace_margin = min(info[8], info[9])
+
+
+# ---- the compiled entry point: ahead-of-time module, numba's JIT, or none -------------------
+#
+# Loading a numba function from its cache costs about 0.5 s in a fresh process although
+# nothing is compiled: numba's first dispatch imports its whole CPU target (NumPy support,
+# linalg and with it scipy.linalg) and its typing registries, and importing numba is 0.4 s
+# more. So :func:`_kernel_packed` is also compiled ahead of time (numba.pycc) into a small
+# extension module in a cache folder, once per source and numba version; importing that is a
+# few milliseconds and needs no numba. The same LLVM compiles the same typed code, and the
+# tests hold the two to each other bit for bit.
+
+#: Which implementation :func:`evaluate_fast` uses: ``LBCS_KERNEL=aot`` (default: the
+#: ahead-of-time module, built on first use, else numba's JIT), ``jit`` or ``reference``.
+KERNEL_ENV = "LBCS_KERNEL"
+
+_SIGNATURE = "f8[::1](f8[::1], i8, f8[::1])"
+
+_entry = None  # the resolved compiled function
+BACKEND = None  # "aot" or "jit" once resolved
+
+
+def _numba_spec():
+    import importlib.util
+
+    try:
+        return importlib.util.find_spec("numba")
+    except (ImportError, ValueError):  # pragma: no cover
+        return None
+
+
+def _choice() -> str:
+    choice = os.environ.get(KERNEL_ENV, "aot").strip().lower() or "aot"
+    if choice not in ("aot", "jit", "reference"):
+        raise ValueError(f"{KERNEL_ENV} must be aot, jit or reference, got {choice!r}")
+    return choice
+
+
+def _aot_location():
+    """(folder, module name) of the ahead-of-time module for this source, numba and Python."""
+    import hashlib
+    import importlib.metadata
+    import platform
+    import sys
+    from pathlib import Path
+
+    here = Path(__file__).resolve()
+    try:
+        numba_version = importlib.metadata.version("numba")
+    except importlib.metadata.PackageNotFoundError:
+        numba_version = "none"
+    key = hashlib.sha1(here.read_bytes())
+    key.update(f"{numba_version} {sys.version} {platform.machine()}".encode())
+    name = f"_lbcs_kernel_{key.hexdigest()[:12]}"
+    folder = here.parent / "__pycache__"
+    if not os.access(folder if folder.exists() else here.parent, os.W_OK):
+        base = os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache"
+        folder = Path(base) / "lbcs_drake"
+    return folder, name
+
+
+def _find_aot(folder, name):
+    import importlib.machinery
+
+    for suffix in importlib.machinery.EXTENSION_SUFFIXES:
+        path = folder / (name + suffix)
+        if path.exists():
+            return path
+    return None
+
+
+def _import_aot(path, name):
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location(name, path)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module.kernel
+
+
+def _build_aot_locked(folder, name):
+    """Builds the module in a child process (one builder at a time: sweep workers start
+    together); returns its path, or None with the reason warned."""
+    import fcntl
+    import subprocess
+    import sys
+    import warnings
+    from pathlib import Path
+
+    folder.mkdir(parents=True, exist_ok=True)
+    with open(folder / "_lbcs_kernel.lock", "w") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)
+        path = _find_aot(folder, name)
+        if path is not None:  # another process built it meanwhile
+            return path
+        env = dict(os.environ, **{KERNEL_ENV: "jit"})
+        package_root = str(Path(__file__).resolve().parent.parent)
+        env["PYTHONPATH"] = os.pathsep.join(filter(None, [package_root, env.get("PYTHONPATH")]))
+        code = f"from lbcs_drake.kernel import build_aot; build_aot({str(folder)!r}, {name!r})"
+        try:
+            done = subprocess.run([sys.executable, "-c", code], check=False, env=env,
+                                  capture_output=True, text=True, timeout=900)
+        except (OSError, subprocess.TimeoutExpired) as error:
+            warnings.warn(f"the kernel was not compiled ahead of time ({error}); using numba's "
+                          "JIT", RuntimeWarning, stacklevel=4)
+            return None
+        if done.returncode != 0:
+            reason = (done.stderr.strip().splitlines() or ["unknown error"])[-1]
+            warnings.warn(f"the kernel was not compiled ahead of time ({reason}); using "
+                          "numba's JIT", RuntimeWarning, stacklevel=4)
+            return None
+        return _find_aot(folder, name)
+
+
+def build_aot(folder, name) -> None:
+    """Compiles :func:`_kernel_packed` ahead of time into ``folder/name<suffix>`` (numba.pycc),
+    written to a temporary name and renamed into place."""
+    import shutil
+    import tempfile
+    import warnings
+    from pathlib import Path
+
+    folder = Path(folder)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # numba.pycc's pending deprecation
+        from numba.pycc import CC
+
+        _jit()
+        staging = Path(tempfile.mkdtemp(prefix=".build-", dir=folder))
+        try:
+            cc = CC(name)
+            cc.output_dir = str(staging)
+            cc.verbose = False
+            cc.export("kernel", _SIGNATURE)(_kernel_packed.py_func)
+            cc.compile()
+            (built,) = [p for p in staging.iterdir() if p.name.startswith(name)]
+            os.replace(built, folder / built.name)
+        finally:
+            shutil.rmtree(staging, ignore_errors=True)
+
+
+def _jit():
+    """Replaces the marked functions by numba dispatchers (``cache=True``); returns the entry."""
+    from numba import njit
+
+    namespace = globals()
+    for fname, options in _COMPILED.items():
+        if not hasattr(namespace[fname], "py_func"):
+            namespace[fname] = njit(cache=True, **options)(namespace[fname])
+    return namespace["_kernel_packed"]
+
+
+def _resolve():
+    """The compiled entry point, chosen once per process (:data:`KERNEL_ENV`)."""
+    global _entry, BACKEND
+    choice = _choice()
+    if choice == "reference" or _numba_spec() is None and choice == "jit":
+        raise RuntimeError(f"the compiled kernel is off ({KERNEL_ENV}={choice}) or numba is "
+                           "not installed")
+    if choice == "aot":
+        folder, name = _aot_location()
+        path = _find_aot(folder, name)
+        if path is None and _numba_spec() is not None:
+            path = _build_aot_locked(folder, name)
+        if path is not None:
+            _entry, BACKEND = _import_aot(path, name), "aot"
+            return _entry
+    _entry, BACKEND = _jit(), "jit"
+    return _entry
+
+
+def _available() -> bool:
+    choice = _choice()
+    if choice == "reference":
+        return False
+    if _numba_spec() is not None:
+        return True
+    return choice == "aot" and _find_aot(*_aot_location()) is not None
+
+
+#: Whether the compiled kernel can run here (numba installed, or its ahead-of-time module
+#: built); False under ``LBCS_KERNEL=reference``. The controller uses the reference otherwise.
+AVAILABLE = _available()

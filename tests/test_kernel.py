@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import os
+
 import numpy as np
 import pytest
 from conftest import random_scenario, random_state
@@ -58,3 +60,52 @@ def test_kernel_domain_check_agrees(where):
     ref = potentials.evaluate(x, params)
     got = kernel.FastEvaluation(x, kernel.FastParameters(params))
     assert not ref.in_domain and not got.in_domain
+
+
+def _both_entries():
+    """The entry point in use and numba's JIT of the same source."""
+    entry = kernel._entry or kernel._resolve()
+    return entry, kernel._jit()
+
+
+@pytest.mark.parametrize("trial", range(12))
+def test_compiled_entries_agree_bit_for_bit(trial):
+    """The packed entry (ahead-of-time or JIT) gives exactly the numbers of the unpacked
+    kernel, which the reference test above holds to the NumPy truth."""
+    rng = np.random.default_rng(2000 + trial)
+    mode = ("exact", "gain_scheduled", "latched")[trial % 3]
+    scenario = random_scenario(rng, 1 + trial % 4, spheres=trial % 3, rods=(trial // 3) % 3,
+                               two_step=mode)
+    params = LbcsParameters.from_scenario(scenario)
+    fast = kernel.FastParameters(params)
+    entry, jit = _both_entries()
+    for _ in range(5):
+        x = random_state(rng, params, scenario, inside_disc=bool(trial % 2))
+        for phase in (1, 2):
+            unpacked = np.concatenate(kernel._kernel(x, phase, *fast.args))
+            np.testing.assert_array_equal(entry(x, phase, fast.packed), unpacked)
+            np.testing.assert_array_equal(jit(x, phase, fast.packed), unpacked)
+            got = kernel.evaluate_fast(x, fast, phase)
+            np.testing.assert_array_equal(np.concatenate(got), unpacked)
+
+
+def test_the_first_call_in_a_fresh_process_needs_no_numba():
+    """With the ahead-of-time module built, a run's first kernel call imports nothing of numba."""
+    import subprocess
+    import sys
+
+    kernel._entry or kernel._resolve()  # builds the module here if it is missing
+    if kernel.BACKEND != "aot":
+        pytest.skip("the kernel could not be compiled ahead of time here")
+    code = (
+        "import sys, time\n"
+        "from lbcs_drake import config, kernel, potentials\n"
+        "s = config.load_scenario(); p = potentials.LbcsParameters.from_scenario(s)\n"
+        "t = time.perf_counter(); kernel.evaluate_fast(p.initial_state(s), kernel.FastParameters(p))\n"
+        "print(kernel.BACKEND, 'numba' in sys.modules, time.perf_counter() - t)\n"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         check=True, env={**os.environ, kernel.KERNEL_ENV: "aot"})
+    backend, numba_loaded, seconds = out.stdout.split()
+    assert (backend, numba_loaded) == ("aot", "False")
+    assert float(seconds) < 0.3  # about 0.5–0.9 s when numba's JIT loads its cache
