@@ -30,6 +30,18 @@ body's signed distance to a point of the rod's axis, ``ComputeSignedDistanceToPo
 convex along the axis, and its minimum (golden-section search) minus the rod's radius is the
 pair's distance. Drake's value for the pair is then the smaller of the two upper bounds. The
 raw pairwise error and the number of refined pairs are reported as well.
+
+Which states. ``full`` compares every logged state (what :func:`crosscheck_states` does for
+any array it is given). ``closest``, the default after a run, compares the same pairs with the
+same tolerances at fewer states (:func:`select_samples`): for every obstacle the sample of its
+closest approach over the run (the one ``min_clearance_by_obstacle`` comes from, within the
+log) and :data:`CLOSEST_NEIGHBOURS` samples either side; a sparse grid of
+:data:`GRID_SAMPLES` states spread evenly over the run (the first and the last among them);
+and the final state. What it no longer checks: the states between grid points away from
+every obstacle's closest approach, i.e. the pairs of bodies that are not the closest to their
+obstacle there. Those pairs pass through the same closed forms and the same GJK, and their
+clearance is larger than the closest pair's, so an error there does not change any reported
+figure; ``full`` checks them on request.
 """
 
 from __future__ import annotations
@@ -49,6 +61,15 @@ CAPSULE_TOLERANCE = 1e-4
 
 #: Golden-section iterations of the refinement (0.618^80 ≈ 2e-17 of the rod's length).
 REFINE_ITERATIONS = 80
+
+#: ``closest`` mode: samples either side of each obstacle's closest approach.
+CLOSEST_NEIGHBOURS = 2
+
+#: ``closest`` mode: states of the sparse grid over the whole run.
+GRID_SAMPLES = 16
+
+#: The cross-check's modes: every logged state, or the closest approaches and a sparse grid.
+MODES = ("full", "closest")
 
 #: How far inside a side face Drake's witness on the box may lie and still count as on it [ft].
 SIDE_FACE_SLACK = 1e-4
@@ -72,6 +93,8 @@ class CrosscheckReport:
     pairwise_max_error: float = 0.0  # max error of the pairwise query alone, unrefined
     refined: int = 0  # capsule pairs refined by the point query
     penetrating: int = 0  # pairs overlapping (a distance < 0), not compared
+    mode: str = "full"  # which states: every one given, or select_samples' (MODES)
+    logged: int | None = None  # states of the run the samples were chosen from
 
     @property
     def ok(self) -> bool:
@@ -86,7 +109,7 @@ class CrosscheckReport:
         verdict = "agrees" if self.ok else "MISMATCH"
         text = (
             f"distance cross-check {verdict}: max error {self.max_error:.2g} ft over "
-            f"{self.samples} samples × {self.pairs} pairs (sphere pairs "
+            f"{self.samples} samples{self._of_logged()} × {self.pairs} pairs (sphere pairs "
             f"{self.max_error_sphere:.2g} ≤ {SPHERE_TOLERANCE:g}, capsule pairs "
             f"{self.max_error_capsule:.2g} ≤ {CAPSULE_TOLERANCE:g})"
         )
@@ -105,6 +128,11 @@ class CrosscheckReport:
             text += f"; worst: {self.worst}"
         return text
 
+    def _of_logged(self) -> str:
+        if self.logged is None or self.logged == self.samples:
+            return ""
+        return f" ({self.mode}: of {self.logged} logged)"
+
     def summary_fields(self) -> dict:
         """The fields of ``summary.json``."""
         return {
@@ -118,6 +146,10 @@ class CrosscheckReport:
             "distance_crosscheck_refined_pairs": int(self.refined),
             "distance_crosscheck_penetrating_pairs": int(self.penetrating),
             "distance_crosscheck_ok": bool(self.ok),
+            "distance_crosscheck_mode": self.mode,
+            "distance_crosscheck_logged_samples": int(
+                self.samples if self.logged is None else self.logged
+            ),
         }
 
 
@@ -270,6 +302,25 @@ class DistanceCrosscheck:
         )
 
 
+def select_samples(clearance, neighbours: int = CLOSEST_NEIGHBOURS,
+                   grid: int = GRID_SAMPLES) -> np.ndarray:
+    """The sample indices ``closest`` mode compares, sorted: every obstacle's closest approach
+    (the minimum of its column of the logged clearance, (T, q + m)) with ``neighbours``
+    samples either side, ``grid`` samples evenly spread from the first to the last, and the
+    last."""
+    clearance = np.asarray(clearance, dtype=float)
+    count = len(clearance)
+    if count == 0:
+        return np.zeros(0, dtype=int)
+    chosen = set(np.linspace(0, count - 1, max(2, grid)).round().astype(int).tolist())
+    chosen.add(count - 1)
+    if clearance.ndim == 2 and clearance.shape[1]:
+        finite = np.where(np.isfinite(clearance), clearance, np.inf)
+        for k in np.argmin(finite, axis=0):
+            chosen.update(range(max(0, k - neighbours), min(count, k + neighbours + 1)))
+    return np.array(sorted(chosen), dtype=int)
+
+
 def crosscheck_states(scenario, states) -> CrosscheckReport:
     """Drake's distances against ours at every state of a (T, 2n+7) array."""
     if not (scenario.spheres or scenario.rods):
@@ -277,7 +328,21 @@ def crosscheck_states(scenario, states) -> CrosscheckReport:
     return DistanceCrosscheck(scenario).compare(states)
 
 
-def crosscheck_result(result) -> CrosscheckReport:
-    """The cross-check along a run's logged states (a ``simulate.SimulationResult``)."""
-    return crosscheck_states(result.scenario, result.state)
-
+def crosscheck_result(result, mode: str = "full") -> CrosscheckReport:
+    """The cross-check along a run's logged states (a ``simulate.SimulationResult``): every
+    one (``full``) or :func:`select_samples`' (``closest``)."""
+    if mode not in MODES:
+        raise ValueError(f"cross-check mode must be one of {', '.join(MODES)}, got {mode!r}")
+    states = np.atleast_2d(result.state)
+    if mode == "closest":
+        index = select_samples(result.clearance)
+        states = states[index]
+    report = crosscheck_states(result.scenario, states)
+    report.mode, report.logged = mode, len(result.state)
+    if mode == "closest" and report.worst:
+        # name the sample by its index in the run, as full mode does
+        head, _, rest = report.worst.partition(" at sample ")
+        k, _, tail = rest.partition(":")
+        if k.isdigit():
+            report.worst = f"{head} at sample {int(index[int(k)])}:{tail}"
+    return report

@@ -252,7 +252,7 @@ class _RunMonitor:
 
 def simulate(
     scenario, scenario_name: str = "scenario", progress: bool = False, meshcat=None,
-    crosscheck: bool = True, max_wall_time: float | None = None,
+    crosscheck: bool | str = True, max_wall_time: float | None = None,
 ) -> SimulationResult:
     """Runs a scenario to its outcome.
 
@@ -264,12 +264,15 @@ def simulate(
             visualizer then run in the loop); None for the fast diagram without geometry.
         crosscheck: compare the minimum distances with Drake's along the logged states, after
             the run (:mod:`lbcs_drake.crosscheck`); a mismatch is added to the message.
+            ``"closest"`` (or True): every obstacle's closest approach and a sparse grid;
+            ``"full"``: every logged state; False or ``"off"``: none.
         max_wall_time: end the run with outcome ``wall_time_limit`` after this many seconds
             of wall time [s]; None or 0: no limit.
 
     Returns:
         The :class:`SimulationResult`, with the summary of the run.
     """
+    mode = _crosscheck_mode(crosscheck)  # a bad mode fails before the run, not after
     diagram, handles = build_diagram(scenario, meshcat=meshcat)
     simulator = make_simulator(diagram, scenario)  # with the accuracy the witness needs
     root = simulator.get_mutable_context()
@@ -302,20 +305,36 @@ def simulate(
 
     result = _collect(diagram, handles, simulator, scenario, scenario_name)
     result.summary = _summarise(result, handles, simulator, monitor, wall)
-    if crosscheck:
+    if mode != "off":
         try:
-            _add_crosscheck(result)
+            _add_crosscheck(result, mode)
         except KeyboardInterrupt:  # the run itself is complete: keep it, say what is missing
             result.summary["distance_crosscheck_ok"] = None
             result.summary["message"] += "; distance cross-check skipped (interrupted)"
     return result
 
 
-def _add_crosscheck(result: SimulationResult) -> None:
+#: The cross-check's modes for :func:`simulate`; True means the first.
+CROSSCHECK_MODES = ("closest", "full", "off")
+
+
+def _crosscheck_mode(crosscheck) -> str:
+    if crosscheck is True:
+        return CROSSCHECK_MODES[0]
+    if crosscheck is False or crosscheck is None:
+        return "off"
+    if crosscheck not in CROSSCHECK_MODES:
+        raise ValueError(
+            f"crosscheck must be one of {', '.join(CROSSCHECK_MODES)}, got {crosscheck!r}"
+        )
+    return crosscheck
+
+
+def _add_crosscheck(result: SimulationResult, mode: str = "closest") -> None:
     """Drake's distance queries against ours along the logs, into the summary (item 4)."""
     from lbcs_drake.crosscheck import crosscheck_result
 
-    report = crosscheck_result(result)
+    report = crosscheck_result(result, mode=mode)
     result.summary.update(report.summary_fields())
     if not report.ok:
         result.summary["message"] += "; " + report.message()

@@ -116,9 +116,75 @@ def test_along_paper_scenarios(name):
     from lbcs_drake.simulate import simulate
 
     scenario = config.load_scenario(None, name, "{simulation: {duration: 20.0, log_period: 0.2}}")
-    result = simulate(scenario, name)
+    result = simulate(scenario, name, crosscheck="full")
     s = result.summary
+    assert s["distance_crosscheck_mode"] == "full"
     assert s["distance_crosscheck_ok"], s["message"]
     assert s["distance_crosscheck_max_error"] <= crosscheck.CAPSULE_TOLERANCE
     assert s["distance_crosscheck_max_error_sphere"] <= crosscheck.SPHERE_TOLERANCE
     assert s["distance_crosscheck_samples"] == len(result.time)
+
+
+def test_select_samples_takes_each_closest_approach_its_neighbours_and_a_grid():
+    rng = np.random.default_rng(5)
+    clearance = rng.uniform(1.0, 5.0, size=(300, 3))
+    clearance[57, 0], clearance[200, 1], clearance[299, 2] = 0.1, 0.2, 0.3
+    chosen = crosscheck.select_samples(clearance, neighbours=2, grid=10)
+    for k in (57, 200, 299):
+        assert set(range(max(0, k - 2), min(300, k + 3))) <= set(chosen)
+    assert {0, 299} <= set(chosen)
+    assert np.all(np.diff(chosen) > 0)
+    assert len(chosen) <= 10 + 3 * 5 + 1
+
+
+@pytest.fixture(scope="module")
+def scenario1_run():
+    from lbcs_drake.simulate import simulate
+
+    scenario = config.load_scenario(None, "scenario1", "{simulation: {duration: 30.0}}")
+    return simulate(scenario, "scenario1", crosscheck=False)
+
+
+def _plant_mismatch(monkeypatch, where, error=2e-4):
+    """Ours is off by ``error`` ft at the states where ``where(x)`` holds, for the rod pairs."""
+    honest = crosscheck.DistanceCrosscheck.ours
+
+    def ours(self, x):
+        value = honest(self, x)
+        return value + error if where(x) else value
+
+    monkeypatch.setattr(crosscheck.DistanceCrosscheck, "ours", ours)
+
+
+def test_closest_mode_finds_a_mismatch_at_the_closest_approach(scenario1_run, monkeypatch):
+    result = scenario1_run
+    k = int(np.argmin(result.clearance[:, 0]))
+    closest = result.state[k]
+    _plant_mismatch(monkeypatch, lambda x: np.array_equal(x, closest))
+    full = crosscheck.crosscheck_result(result, mode="full")
+    cheap = crosscheck.crosscheck_result(result, mode="closest")
+    for report in (full, cheap):
+        assert not report.ok and "MISMATCH" in report.message()
+        assert f"at sample {k}:" in report.worst  # named by its index in the run
+    assert cheap.samples < full.samples / 5 and cheap.logged == full.samples
+    assert cheap.summary_fields()["distance_crosscheck_mode"] == "closest"
+    assert cheap.max_error_capsule == pytest.approx(full.max_error_capsule, rel=1e-9)
+
+
+def test_closest_mode_does_not_see_a_mismatch_away_from_every_approach(scenario1_run, monkeypatch):
+    """What closest mode gives up: a state neither near a closest approach nor on the grid."""
+    result = scenario1_run
+    chosen = set(crosscheck.select_samples(result.clearance).tolist())
+    k = next(i for i in range(len(result.state)) if i not in chosen)
+    far = result.state[k]
+    _plant_mismatch(monkeypatch, lambda x: np.array_equal(x, far))
+    assert not crosscheck.crosscheck_result(result, mode="full").ok
+    assert crosscheck.crosscheck_result(result, mode="closest").ok
+
+
+def test_closest_mode_agrees_on_the_paper_run(scenario1_run):
+    cheap = crosscheck.crosscheck_result(scenario1_run, mode="closest")
+    assert cheap.ok, cheap.message()
+    assert cheap.samples == len(crosscheck.select_samples(scenario1_run.clearance))
+    with pytest.raises(ValueError, match="full, closest"):
+        crosscheck.crosscheck_result(scenario1_run, mode="some")

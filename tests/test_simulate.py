@@ -177,7 +177,7 @@ def test_summary_fields():
 def test_ctrl_c_during_the_crosscheck_keeps_the_run(monkeypatch):
     from lbcs_drake import crosscheck
 
-    def interrupted(result):
+    def interrupted(result, **options):
         raise KeyboardInterrupt
 
     monkeypatch.setattr(crosscheck, "crosscheck_result", interrupted)
