@@ -10,7 +10,12 @@ Figures, not pass/fail:
    code on AutoDiffXd for the gradient — and per full diagram derivative evaluation, for
    n = 2, 4, 8 links × 1, 8, 32 obstacles (half spheres, half rods);
 2. the paper's scenarios end to end, with the share of the wall time spent in our math;
-3. the integrator and accuracy trade-off on scenario 1 against a tight reference run.
+3. the integrator and accuracy trade-off on scenario 1 against a tight reference run;
+4. what a user waits for (the issue's table): ``import lbcs_drake.simulate``, scenario 1's
+   first ``simulate`` in a fresh process (its ``wall_time_s`` and the whole process), scenario
+   1 warm, the whole ``lbcs-drake simulate`` command with figures and replay, and a sweep of
+   scenario 1 on 2 workers with the cross-check on. Medians of several fresh processes; the
+   load average is recorded, since other processes share the cores.
 """
 
 from __future__ import annotations
@@ -18,8 +23,12 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
+import os
 import platform
 import statistics
+import subprocess
+import sys
+import tempfile
 import time
 from pathlib import Path
 
@@ -198,6 +207,83 @@ def integrator_table():
     return {"reference_time_to_converge": reference.summary["time_to_converge"], "runs": rows}
 
 
+def _fresh(code: str, repeats: int):
+    """Runs ``code`` in fresh interpreters (this checkout first on the path); the medians of
+    the whole process's wall time and of the float the code prints last."""
+    env = dict(os.environ, PYTHONPATH=os.pathsep.join(
+        filter(None, [str(HERE.parent), os.environ.get("PYTHONPATH")])))
+    whole, printed = [], []
+    for _ in range(repeats):
+        start = time.perf_counter()
+        out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True,
+                             text=True, check=True, cwd=HERE.parent)
+        whole.append(time.perf_counter() - start)
+        lines = out.stdout.split()
+        printed.append(float(lines[-1]) if lines else float("nan"))
+    return statistics.median(whole), statistics.median(printed)
+
+
+_FIRST_RUN = (
+    "from lbcs_drake import config\n"
+    "from lbcs_drake.simulate import simulate\n"
+    "print(simulate(config.load_scenario(), 'scenario1').summary['wall_time_s'])\n"
+)
+
+
+def _sweep_runs_per_minute(runs: int, workers: int, crosscheck: str) -> float:
+    from lbcs_drake import sweep
+
+    gains = ",".join(f"{10 + 0.05 * k:g}" for k in range(runs))
+    plan = sweep.plan_sweep(grid=[f"gains.convergence={gains}"])
+    with tempfile.TemporaryDirectory() as folder:
+        start = time.perf_counter()
+        sweep.run_sweep(plan, folder, workers=workers, figures=False, progress=False,
+                        crosscheck=crosscheck)
+        wall = time.perf_counter() - start
+    return 60.0 * runs / wall
+
+
+def user_table(repeats: int, sweep_runs: int):
+    """The issue's table: what a user waits for."""
+    rows = []
+
+    def row(figure, value, unit, target):
+        rows.append({"figure": figure, "value": value, "unit": unit, "target": target,
+                     "load_average": os.getloadavg()[0]})
+        print(f"  {figure}: {value:.3g} {unit} (target {target}; load {rows[-1]['load_average']:.1f})",
+              flush=True)
+
+    whole, _ = _fresh("import lbcs_drake.simulate\nprint(0)", repeats)
+    row("python -c 'import lbcs_drake.simulate'", whole, "s", "—")
+    whole, first = _fresh(_FIRST_RUN, repeats)
+    row("scenario 1, first simulate in a fresh process, wall_time_s", first, "s", "≤ 0.25 s")
+    row("scenario 1, first simulate in a fresh process, whole process", whole, "s", "—")
+    scenario = config.load_scenario()
+    warm = statistics.median(
+        simulate(scenario, "scenario1", crosscheck=False).summary["wall_time_s"]
+        for _ in range(max(3, repeats))
+    )
+    row("scenario 1, warm, to convergence, wall_time_s", warm, "s", "≤ 0.12 s")
+    for mode in ("closest", "full"):
+        result = simulate(scenario, "scenario1", crosscheck=False)
+        from lbcs_drake.crosscheck import crosscheck_result
+
+        start = time.perf_counter()
+        crosscheck_result(result, mode=mode)
+        row(f"scenario 1, distance cross-check ({mode})", time.perf_counter() - start, "s", "—")
+    with tempfile.TemporaryDirectory() as folder:
+        code = ("import sys, time\nfrom lbcs_drake import cli\nt = time.perf_counter()\n"
+                f"cli.main(['simulate', '--overwrite', '--quiet', '--output_dir', {folder!r}])\n"
+                "print(time.perf_counter() - t)\n")
+        whole, _ = _fresh(code, repeats)
+    row("lbcs-drake simulate, whole command, with figures and replay", whole, "s", "≤ 2 s")
+    for mode in ("closest", "full"):
+        rate = _sweep_runs_per_minute(sweep_runs, 2, mode)
+        row(f"sweep of scenario 1, 2 workers, cross-check {mode}", rate, "runs/min",
+            "≥ 400 runs/min")
+    return rows
+
+
 def _markdown(rows, keys):
     head = "| " + " | ".join(keys) + " |\n|" + "---|" * len(keys) + "\n"
     fmt = lambda v: f"{v:.3g}" if isinstance(v, float) else str(v)
@@ -208,7 +294,18 @@ def main():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true", help="fewer repetitions, no integrator study")
     parser.add_argument("--output", type=Path, default=HERE / "results.json")
+    parser.add_argument("--only_user", action="store_true",
+                        help="only table 4 (start-up, command, sweep); keep the other tables "
+                        "of the output file")
     args = parser.parse_args()
+    if args.only_user:
+        results = json.loads(args.output.read_text()) if args.output.exists() else {}
+        print("4. what a user waits for", flush=True)
+        results["user"] = user_table(3, 24)
+        print(_markdown(results["user"], ["figure", "value", "unit", "target", "load_average"]))
+        args.output.write_text(json.dumps(results, indent=1) + "\n")
+        print(f"written {args.output}")
+        return
     repeats = 50 if args.quick else 200
     results = {"machine": {"python": platform.python_version(), "processor": platform.processor(),
                            "machine": platform.machine()}}
@@ -219,7 +316,10 @@ def main():
     if not args.quick:
         print("3. integrators on scenario1 (60 s simulated) against runge_kutta5 at 1e-10", flush=True)
         results["integrators"] = integrator_table()
+    print("4. what a user waits for", flush=True)
+    results["user"] = user_table(3 if args.quick else 5, 24 if args.quick else 48)
     print()
+    print(_markdown(results["user"], ["figure", "value", "unit", "target", "load_average"]))
     print(_markdown(results["evaluation"], ["n", "obstacles", "pairs", "kernel_us",
                                             "diagram_derivative_us", "numpy_analytic_us",
                                             "autodiff_us", "autodiff_over_derivative"]))

@@ -70,6 +70,10 @@ def _parser() -> argparse.ArgumentParser:
         "--max_wall_time", type=float, default=None, metavar="SECONDS",
         help="end the run after this wall time, as outcome wall_time_limit (default: no limit)",
     )
+    simulate.add_argument(
+        "--crosscheck", choices=("closest", "full", "off"), default="closest",
+        help="compare our distances with Drake's at every obstacle's closest approach and a sparse grid of the logged states (closest, the default), at every logged state (full), or not at all (off)"
+    )
     _add_diagram_and_gallery(commands)
     _add_sweep(commands)
     return parser
@@ -114,6 +118,10 @@ def _add_sweep(commands) -> None:
     sweep.add_argument(
         "--max_wall_time", type=float, default=None, metavar="SECONDS",
         help="stop a run after this wall time, as outcome wall_time_limit",
+    )
+    sweep.add_argument(
+        "--crosscheck", choices=("closest", "full", "off"), default="closest",
+        help="each run's distance cross-check, as for simulate (default: closest)"
     )
 
 
@@ -256,7 +264,7 @@ def _simulate(args) -> int:
         with _handling_ctrl_c() as ctrl_c:
             result = simulate(
                 scenario, args.scenario_name, progress=not args.quiet, meshcat=meshcat,
-                max_wall_time=args.max_wall_time,
+                max_wall_time=args.max_wall_time, crosscheck=args.crosscheck,
             )
             ctrl_c.writing = True
             written = _write_outputs(
@@ -327,6 +335,7 @@ def _sweep(args) -> int:
             workers=args.workers, dask_scheduler=args.dask_scheduler, resume=args.resume,
             overwrite=args.overwrite, keep_runs=args.keep_runs, figures=not args.no_figures,
             progress=not args.quiet, max_wall_time=args.max_wall_time,
+            crosscheck=args.crosscheck,
         )
     except sweep.SweepError as error:
         _error(error)

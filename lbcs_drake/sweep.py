@@ -74,6 +74,7 @@ class Run:
     scenario_text: str  # YAML merged over the named scenario (one line)
     keep_dir: str | None = None  # where to write the run's full output folder, if kept
     max_wall_time: float | None = None  # stop the run after this wall time (local pool) [s]
+    crosscheck: str = "closest"  # the run's distance cross-check: closest, full or off
 
 
 @dataclasses.dataclass
@@ -236,7 +237,8 @@ def run_one(run: Run) -> dict:
     from lbcs_drake.simulate import simulate
 
     result = simulate(
-        scenario, run.scenario_name, progress=False, max_wall_time=run.max_wall_time
+        scenario, run.scenario_name, progress=False, max_wall_time=run.max_wall_time,
+        crosscheck=run.crosscheck,
     )
     if run.keep_dir:
         result.save(run.keep_dir)
@@ -502,6 +504,7 @@ def run_sweep(
     figures: bool = True,
     progress: bool = True,
     max_wall_time: float | None = None,
+    crosscheck: str = "closest",
 ) -> SweepReport:
     """Runs the plan's runs not yet in ``output_dir/results.csv``; writes the figures.
 
@@ -517,6 +520,8 @@ def run_sweep(
         progress: show the progress bar on stderr.
         max_wall_time: stop a run after this many seconds of wall time, as outcome
             ``wall_time_limit`` (checked by the run's monitor after every step).
+        crosscheck: each run's distance cross-check: ``closest`` (every obstacle's closest
+            approach and a sparse grid), ``full`` (every logged state) or ``off``.
 
     Raises:
         SweepError: ``results.csv`` exists and neither ``resume`` nor ``overwrite`` is given.
@@ -537,6 +542,8 @@ def run_sweep(
         todo = [dataclasses.replace(r, keep_dir=str(runs_dir / r.run_id)) for r in todo]
     if max_wall_time:
         todo = [dataclasses.replace(r, max_wall_time=max_wall_time) for r in todo]
+    if crosscheck != "closest":
+        todo = [dataclasses.replace(r, crosscheck=crosscheck) for r in todo]
     bar = _Progress(len(plan.runs), counts, progress)
     failures, new, interrupted, pool = [], 0, False, None
 
