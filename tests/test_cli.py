@@ -323,3 +323,29 @@ def test_ctrl_c_during_a_long_run_leaves_a_complete_folder(tmp_path):
     summary = _assert_complete(out_dir, "interrupted")
     assert 2.0 < summary["final_time"] < 30.0
     _no_staging_left(tmp_path)
+
+
+@pytest.mark.parametrize("mode", ["full", "closest", "off"])
+def test_crosscheck_option_chooses_the_states_compared(tmp_path, capsys, mode):
+    out = tmp_path / mode
+    code, _, _ = _main(capsys, "--scenario_text", "{simulation: {duration: 3.0}}", "--quiet",
+                       "--no_figures", "--no_replay", "--output_dir", out, "--crosscheck", mode)
+    assert code == 0
+    s = json.loads((out / "summary.json").read_text())
+    logged = len(np.load(out / "trajectory.npz")["time"])
+    if mode == "off":
+        assert "distance_crosscheck_ok" not in s
+        return
+    assert s["distance_crosscheck_ok"] and s["distance_crosscheck_mode"] == mode
+    assert s["distance_crosscheck_logged_samples"] == logged
+    if mode == "full":
+        assert s["distance_crosscheck_samples"] == logged
+    else:
+        assert s["distance_crosscheck_samples"] < logged
+
+
+def test_a_bad_crosscheck_mode_is_refused(capsys):
+    with pytest.raises(SystemExit) as exit_:
+        cli.main(["simulate", "--crosscheck", "some"])
+    assert exit_.value.code == 2
+    assert "invalid choice: 'some'" in capsys.readouterr().err

@@ -233,3 +233,18 @@ def test_max_wall_time_stops_a_run_and_keeps_it(tmp_path):
     assert row["outcome"] == sweep.WALL_TIME_LIMIT, row["message"]
     assert row["message"].startswith("wall-time limit 0.5 s reached at t = ")
     assert 0.0 < float(row["final_time"]) < 500.0
+
+
+def test_run_one_takes_the_run_s_crosscheck_mode():
+    import dataclasses
+
+    from lbcs_drake import sweep
+
+    plan = sweep.plan_sweep(scenario_text="{simulation: {duration: 2.0}}",
+                            grid=["gains.convergence=10"])
+    (run,) = plan.runs
+    assert run.crosscheck == "closest"
+    row = sweep.run_one(run)
+    assert row["distance_crosscheck_mode"] == "closest" and row["distance_crosscheck_ok"]
+    row = sweep.run_one(dataclasses.replace(run, crosscheck="off"))
+    assert "distance_crosscheck_ok" not in row
