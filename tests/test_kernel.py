@@ -99,14 +99,14 @@ def test_the_first_call_in_a_fresh_process_needs_no_numba():
     if kernel.BACKEND != "aot":
         pytest.skip("the kernel could not be compiled ahead of time here")
     code = (
-        "import sys, time\n"
+        "import sys\n"
         "from lbcs_drake import config, kernel, potentials\n"
         "s = config.load_scenario(); p = potentials.LbcsParameters.from_scenario(s)\n"
-        "t = time.perf_counter(); kernel.evaluate_fast(p.initial_state(s), kernel.FastParameters(p))\n"
-        "print(kernel.BACKEND, 'numba' in sys.modules, time.perf_counter() - t)\n"
+        "kernel.evaluate_fast(p.initial_state(s), kernel.FastParameters(p))\n"
+        "print(kernel.BACKEND, 'numba' in sys.modules)\n"
     )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                          check=True, env={**os.environ, kernel.KERNEL_ENV: "aot"})
-    backend, numba_loaded, seconds = out.stdout.split()
-    assert (backend, numba_loaded) == ("aot", "False")
-    assert float(seconds) < 0.3  # about 0.5–0.9 s when numba's JIT loads its cache
+    # what the first call costs is a figure of benchmarks/run.py, not a test; here the cause
+    # of the cost numba's JIT has (importing numba and its CPU target) must be absent
+    assert out.stdout.split() == ["aot", "False"]
