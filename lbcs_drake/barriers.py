@@ -198,8 +198,25 @@ def point_jacobians(x, robot: RobotGeometry, points, link, lam):
 
 # ---- the closest points, compiled --------------------------------------------------------
 
+#: The functions below that numba compiles, on first use (:func:`_compiled`).
+_JIT_NAMES = ("_closest_points", "_gradient_row", "_position_barriers")
 
-@kernel.njit(cache=True)
+
+def _compiled(name: str):
+    """The numba-compiled version of one of :data:`_JIT_NAMES` (compiled on first use, with
+    :mod:`kernel`'s closest-point routines, which are compiled on demand as well)."""
+    namespace = globals()
+    if not hasattr(namespace[name], "py_func"):
+        from numba import njit
+
+        kernel._jit()  # the kernel's routines these call, as numba dispatchers
+        for fname in _JIT_NAMES:
+            if not hasattr(namespace[fname], "py_func"):
+                namespace[fname] = njit(cache=True)(namespace[fname])
+    return namespace[name]
+
+
+
 def _closest_points(x, lengths, half_len, half_wid, a_h, sph_c, rod_a, rod_b):
     """``potentials.minimum_distances`` with the compiled kernel's closest-point routines.
 
@@ -275,7 +292,6 @@ def _closest_points(x, lengths, half_len, half_wid, a_h, sph_c, rod_a, rod_b):
     return body, obst, dist
 
 
-@kernel.njit(cache=True)
 def _gradient_row(x, p, link, lam, normal, tangents, row):
     """row = normalᵀ ∂p/∂q for a point p on the platform (link 0) or on link ``link``."""
     row[0], row[1] = normal[0], normal[1]
@@ -288,7 +304,6 @@ def _gradient_row(x, p, link, lam, normal, tangents, row):
                              + normal[2] * tangents[i - 1, 2])
 
 
-@kernel.njit(cache=True)
 def _position_barriers(x, lengths, half_len, half_wid, a_h, sph_c, sph_r, rod_a, rod_b, rod_r,
                        eta, margin, joint_margin):
     """The compiled :func:`position_barriers`: (h, ∇_q h, clearance)."""
@@ -391,7 +406,7 @@ def closest_points(x, B: BarrierParameters, compiled: bool | None = None):
     if not (kernel.AVAILABLE if compiled is None else compiled):
         return minimum_distances(x, P)
     r = P.robot
-    body, obst, dist = _closest_points(
+    body, obst, dist = _compiled("_closest_points")(
         np.asarray(x, float), np.asarray(r.link_lengths, float), r.half_length, r.half_width,
         r.base_height, B.sphere_centers, B.rod_starts, B.rod_ends,
     )
@@ -450,7 +465,7 @@ def position_barriers(x, B: BarrierParameters, compiled: bool | None = None) -> 
     n, P, robot, m = B.n, B.scheme, B.robot, B.margin
     d = float(np.hypot(*(x[:2] - P.pseudo_target)))
     if kernel.AVAILABLE if compiled is None else compiled:
-        h, gradient, clearance = _position_barriers(
+        h, gradient, clearance = _compiled("_position_barriers")(
             x, np.asarray(robot.link_lengths, float), robot.half_length, robot.half_width,
             robot.base_height, B.sphere_centers, np.asarray(P.sphere_radii, float), B.rod_starts,
             B.rod_ends, np.asarray(P.rod_radii, float), np.asarray(P.eta, float), m,

@@ -1,0 +1,126 @@
+"""Tables of the escape study: the 200 random fields (seed 1) with the escape on, against the
+same fields without it.
+
+    python benchmarks/escape_study.py [--write docs/sweeps/escape200.md]
+
+Reads the ``results.csv`` of four sweeps (``lbcs-drake sweep --random_workspaces 200 --seed 1``
+around scenario 1; the commands are in ``docs/sweeps.md``):
+
+- ``docs/sweeps/random200`` and ``docs/sweeps/random200_all_corners``: escape off;
+- ``docs/sweeps/escape200`` and ``docs/sweeps/escape200_all_corners``: ``escape: {mode:
+  landmark}``.
+
+Prints, per sweep with the escape, the counts by outcome and by stall kind, the time to
+converge, the minimum clearance, the escapes per run and the worst identity error within a
+mode; then what each run that stalled without the escape became with it.
+"""
+
+from __future__ import annotations
+
+import argparse
+import collections
+import csv
+import json
+import math
+import statistics
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+SWEEPS = ROOT / "docs" / "sweeps"
+PAIRS = (
+    ("E5 as printed (right corners)", "random200", "escape200"),
+    ("all four corners bounded", "random200_all_corners", "escape200_all_corners"),
+)
+
+
+def _rows(name: str) -> dict[str, dict]:
+    path = SWEEPS / name / "results.csv"
+    with open(path, newline="") as f:
+        return {row["workspace"]: row for row in csv.DictReader(f)}
+
+
+def _float(cell) -> float:
+    try:
+        return float(cell)
+    except (TypeError, ValueError):
+        return math.nan
+
+
+def _identity_by_mode(row) -> float:
+    try:
+        return max(json.loads(row.get("lyapunov_identity_error_by_mode") or "{}").values(),
+                   default=math.nan)
+    except (ValueError, TypeError):
+        return math.nan
+
+
+def _quantiles(values) -> str:
+    values = sorted(v for v in values if math.isfinite(v))
+    if not values:
+        return "–"
+    q = statistics.quantiles(values, n=4) if len(values) > 1 else [values[0]] * 3
+    return f"{values[0]:.3g} / {q[0]:.3g} / {q[1]:.3g} / {q[2]:.3g} / {values[-1]:.3g}"
+
+
+def study_table(label: str, before: dict, after: dict) -> list[str]:
+    """The markdown lines of one pair of sweeps."""
+    outcomes = sorted({r["outcome"] for r in (*before.values(), *after.values())})
+    count_b = collections.Counter(r["outcome"] for r in before.values())
+    count_a = collections.Counter(r["outcome"] for r in after.values())
+    lines = [f"### {label}", "", "| outcome | escape off | escape on |", "|---|---:|---:|"]
+    lines += [f"| {o} | {count_b[o]} | {count_a[o]} |" for o in outcomes]
+    kinds = collections.Counter(r.get("stall_kind") or "–" for r in after.values()
+                                if r["outcome"] == "stalled")
+    converged = [r for r in after.values() if r["outcome"] == "converged"]
+    escapes = collections.Counter(int(_float(r.get("escapes")) or 0) for r in after.values())
+    lines += [
+        "",
+        f"- stalls by kind (escape on): {dict(kinds) or 'none'}",
+        "- time to converge [s], min / quartiles / max: "
+        + _quantiles(_float(r["time_to_converge"]) for r in converged),
+        "- minimum clearance [ft], min / quartiles / max: "
+        + _quantiles(_float(r["min_clearance"]) for r in after.values()),
+        "- escapes per run: " + ", ".join(f"{k}: {v}" for k, v in sorted(escapes.items())),
+        f"- largest dL/dt − dissipation within a mode (relative): "
+        f"{max((_identity_by_mode(r) for r in after.values()), default=math.nan):.2g}",
+        f"- runs that touched an obstacle: "
+        f"{sum(_float(r['min_clearance']) <= 0 for r in after.values())}",
+    ]
+    return lines
+
+
+def became(before: dict, after: dict) -> list[str]:
+    """What each run that stalled without the escape became with it."""
+    lines = ["| field | escape off | escape on | escapes | t [s] |", "|---:|---|---|---:|---:|"]
+    for field in sorted((w for w, r in before.items() if r["outcome"] == "stalled"), key=int):
+        a = after.get(field)
+        if a is None:
+            continue
+        t = a["time_to_converge"] or a["final_time"]
+        lines.append(f"| {field} | stalled | {a['outcome']} | {a.get('escapes') or 0} | "
+                     f"{_float(t):.1f} |")
+    return lines
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--write", type=Path, default=None, help="also write the markdown here")
+    args = parser.parse_args(argv)
+    lines = []
+    for label, off, on in PAIRS:
+        if not (SWEEPS / on / "results.csv").exists():
+            lines += [f"### {label}", "", f"(no {on}/results.csv yet)", ""]
+            continue
+        before, after = _rows(off), _rows(on)
+        lines += study_table(label, before, after) + [""]
+        lines += [f"What the stalled runs of `{off}` became with the escape:", ""]
+        lines += became(before, after) + [""]
+    text = "\n".join(lines)
+    print(text)
+    if args.write:
+        args.write.write_text(text + "\n")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
