@@ -81,10 +81,10 @@ def study_table(label: str, before: dict, after: dict) -> list[str]:
         "- minimum clearance [ft], min / quartiles / max: "
         + _quantiles(_float(r["min_clearance"]) for r in after.values()),
         "- escapes per run: " + ", ".join(f"{k}: {v}" for k, v in sorted(escapes.items())),
-        f"- largest dL/dt − dissipation within a mode (relative): "
-        f"{max((_identity_by_mode(r) for r in after.values()), default=math.nan):.2g}",
-        f"- runs that touched an obstacle: "
-        f"{sum(_float(r['min_clearance']) <= 0 for r in after.values())}",
+        "- largest dL/dt − dissipation within a mode (relative): "
+        + f"{max((_identity_by_mode(r) for r in after.values()), default=math.nan):.2g}",
+        "- runs that touched an obstacle: "
+        + f"{sum(_float(r['min_clearance']) <= 0 for r in after.values())}",
     ]
     return lines
 
