@@ -198,8 +198,33 @@ def point_jacobians(x, robot: RobotGeometry, points, link, lam):
 
 # ---- the closest points, compiled --------------------------------------------------------
 
+#: This module's functions for numba, compiled on first use by :func:`_jit`.
+_COMPILED: list[str] = []
 
-@kernel.njit(cache=True)
+
+def _compiled(f):
+    """Marks a function for numba (``njit(cache=True)``) without importing numba."""
+    _COMPILED.append(f.__name__)
+    return f
+
+
+def _jit() -> None:
+    """Replaces the marked functions by numba dispatchers, once; the kernel's closest-point
+    routines they call become dispatchers first (``kernel._jit``: the kernel itself runs
+    from its ahead-of-time module, whose routines are not callable from numba)."""
+    namespace = globals()
+    if all(hasattr(namespace[name], "py_func") for name in _COMPILED):
+        return
+    from numba import njit
+
+    kernel._jit()
+    for name in _COMPILED:
+        if not hasattr(namespace[name], "py_func"):
+            namespace[name] = njit(cache=True)(namespace[name])
+
+
+
+@_compiled
 def _closest_points(x, lengths, half_len, half_wid, a_h, sph_c, rod_a, rod_b):
     """``potentials.minimum_distances`` with the compiled kernel's closest-point routines.
 
@@ -275,7 +300,7 @@ def _closest_points(x, lengths, half_len, half_wid, a_h, sph_c, rod_a, rod_b):
     return body, obst, dist
 
 
-@kernel.njit(cache=True)
+@_compiled
 def _gradient_row(x, p, link, lam, normal, tangents, row):
     """row = normalᵀ ∂p/∂q for a point p on the platform (link 0) or on link ``link``."""
     row[0], row[1] = normal[0], normal[1]
@@ -288,7 +313,7 @@ def _gradient_row(x, p, link, lam, normal, tangents, row):
                              + normal[2] * tangents[i - 1, 2])
 
 
-@kernel.njit(cache=True)
+@_compiled
 def _position_barriers(x, lengths, half_len, half_wid, a_h, sph_c, sph_r, rod_a, rod_b, rod_r,
                        eta, margin, joint_margin):
     """The compiled :func:`position_barriers`: (h, ∇_q h, clearance)."""
@@ -391,6 +416,7 @@ def closest_points(x, B: BarrierParameters, compiled: bool | None = None):
     if not (kernel.AVAILABLE if compiled is None else compiled):
         return minimum_distances(x, P)
     r = P.robot
+    _jit()
     body, obst, dist = _closest_points(
         np.asarray(x, float), np.asarray(r.link_lengths, float), r.half_length, r.half_width,
         r.base_height, B.sphere_centers, B.rod_starts, B.rod_ends,
@@ -450,6 +476,7 @@ def position_barriers(x, B: BarrierParameters, compiled: bool | None = None) -> 
     n, P, robot, m = B.n, B.scheme, B.robot, B.margin
     d = float(np.hypot(*(x[:2] - P.pseudo_target)))
     if kernel.AVAILABLE if compiled is None else compiled:
+        _jit()
         h, gradient, clearance = _position_barriers(
             x, np.asarray(robot.link_lengths, float), robot.half_length, robot.half_width,
             robot.base_height, B.sphere_centers, np.asarray(P.sphere_radii, float), B.rod_starts,

@@ -2,7 +2,8 @@
 
 The builder functions add one block each to a user's ``DiagramBuilder`` from a scenario:
 :func:`add_mobile_manipulator` (system (3) at the start pose, with its geometry when given a
-SceneGraph), :func:`add_lbcs_controller` (law (13)) and, once the diagram is built,
+SceneGraph), :func:`add_lbcs_controller` (law (13)), :func:`add_controller` (the one the
+scenario's ``controller`` key names: LbCS or the CBF-QP baseline) and, once the diagram is built,
 :func:`make_simulator` (the scenario's ``SimulatorConfig`` and the accuracy the latched switch's
 witness function needs). :func:`build_diagram` and :func:`lbcs_drake.simulate.simulate` use
 them too, so a hand-built loop runs exactly as ``simulate`` does.
@@ -12,6 +13,11 @@ evaluations never pay for it; ``scene_graph=True`` adds one (the plant's ``geome
 into it, the scenario's world as anchored geometry), and a ``meshcat`` adds a
 MeshcatVisualizer and the closest-point overlay for the live view. :func:`build_scene_diagram`
 is the plant and the SceneGraph alone, for replaying logged states (cross-check, replay).
+
+Any controller closes the loop in :func:`build_diagram`: a system with an input port ``state``
+(2n+7) and an output port ``control`` (n+3). Every one of its outputs named in
+:data:`LOGGED_SIGNALS` or :data:`OPTIONAL_SIGNALS` is logged and exported; the run's monitor
+(:mod:`lbcs_drake.simulate`) needs nothing else.
 """
 
 from __future__ import annotations
@@ -25,20 +31,25 @@ from pydrake.systems.primitives import LogVectorOutput, VectorLogSink
 
 from lbcs_drake.controller import LbcsController
 from lbcs_drake.escape import EscapeSettings
+from lbcs_drake.kinematics import StateIndex
 from lbcs_drake.plant import MobileManipulatorPlant
 from lbcs_drake.potentials import LbcsParameters
 from lbcs_drake.scene import EnvironmentIds, register_environment
 
-#: The logged signals: the controller's outputs and the plant's state.
+#: The logged signals: the plant's state and the LbCS controller's outputs.
 LOGGED_SIGNALS = ("state", "control", "lyapunov", "clearance", "phase", "mode")
+#: Further controller outputs logged when a controller has them (the CBF-QP baseline's).
+OPTIONAL_SIGNALS = ("qp_status", "qp_fallbacks")
+#: The ports every controller must have.
+REQUIRED_INPUT, REQUIRED_OUTPUT = "state", "control"
 
 
 class DiagramHandles(typing.NamedTuple):
     """The blocks of the diagram that callers need to reach."""
 
     plant: MobileManipulatorPlant
-    controller: LbcsController
-    loggers: dict[str, VectorLogSink]  # keyed by LOGGED_SIGNALS
+    controller: object  # the LbcsController, the CbfQpController or a user's system
+    loggers: dict[str, VectorLogSink]  # "state" and the controller's outputs it has
     params: LbcsParameters
     scene_graph: SceneGraph | None = None  # with scene_graph=True or a meshcat
     environment: EnvironmentIds | None = None
@@ -118,6 +129,59 @@ def add_lbcs_controller(
     )
 
 
+def add_controller(
+    builder: DiagramBuilder, scenario, name: str = "controller",
+    *, params: LbcsParameters | None = None,
+):
+    """Adds the controller the scenario's ``controller`` key names to a DiagramBuilder.
+
+    Args:
+        builder: the DiagramBuilder.
+        scenario: a ``config.Scenario``; ``controller: lbcs`` (default) adds law (13) as
+            :func:`add_lbcs_controller` does, ``controller: cbf_qp`` the CBF-QP baseline
+            (:class:`lbcs_drake.cbf_qp.CbfQpController`, with the ``cbf_qp`` section).
+        name: the controller's name in the diagram.
+        params: the scenario's :class:`LbcsParameters`, if the caller has them already.
+
+    Returns:
+        The controller (input ``state``, output ``control`` and the others it has).
+    """
+    params = LbcsParameters.from_scenario(scenario) if params is None else params
+    if getattr(scenario, "controller", "lbcs") == "cbf_qp":
+        from lbcs_drake.cbf_qp import CbfQpController, CbfQpSettings
+
+        return builder.AddNamedSystem(
+            name, CbfQpController(CbfQpSettings.from_scenario(scenario, params))
+        )
+    return add_lbcs_controller(builder, scenario, name, params=params)
+
+
+def controller_outputs(controller) -> list[str]:
+    """The controller's outputs that :func:`build_diagram` logs, in a fixed order."""
+    names = LOGGED_SIGNALS[1:] + OPTIONAL_SIGNALS
+    return [name for name in names if controller.HasOutputPort(name)]
+
+
+def _check_controller(controller, params: LbcsParameters) -> None:
+    """A clear error for a system that cannot close the loop."""
+    index = StateIndex(params.n)
+    for kind, port, size, has, get in (
+        ("input", REQUIRED_INPUT, index.size, controller.HasInputPort, controller.GetInputPort),
+        ("output", REQUIRED_OUTPUT, index.control_size, controller.HasOutputPort,
+         controller.GetOutputPort),
+    ):
+        if not has(port):
+            raise ValueError(
+                f"the controller {controller.get_name() or type(controller).__name__!r} has no "
+                f"{kind} port {port!r}; a controller needs input 'state' and output 'control'"
+            )
+        if get(port).size() != size:
+            raise ValueError(
+                f"the controller's {kind} port {port!r} has size {get(port).size()}, "
+                f"the robot needs {size}"
+            )
+
+
 def make_simulator(diagram: Diagram, scenario) -> Simulator:
     """A Simulator of the diagram, configured as the scenario says.
 
@@ -180,9 +244,10 @@ def build_scene_diagram(scenario, meshcat=None, publish_period: float = 0.1):
 
 
 def build_diagram(
-    scenario, log_period: float | None = None, scene_graph: bool = False, meshcat=None
+    scenario, log_period: float | None = None, scene_graph: bool = False, meshcat=None,
+    controller=None,
 ) -> tuple[Diagram, DiagramHandles]:
-    """Wires system (3) and law (13) in a DiagramBuilder, with a logger on every signal.
+    """Wires system (3) and a controller in a DiagramBuilder, with a logger on every signal.
 
     Args:
         scenario: a ``config.Scenario``.
@@ -190,9 +255,17 @@ def build_diagram(
             ``simulation.log_period``.
         scene_graph: add a SceneGraph with the robot's and the world's geometry.
         meshcat: a ``pydrake.geometry.Meshcat`` for a live view (implies ``scene_graph``).
+        controller: a system not yet in any builder, with an input port ``state`` and an
+            output port ``control`` (a ``LeafSystem`` or a ``Diagram``); None: the one the
+            scenario's ``controller`` key names (:func:`add_controller`). Its outputs among
+            :data:`LOGGED_SIGNALS` and :data:`OPTIONAL_SIGNALS` are logged and exported.
 
     Returns:
         (diagram, handles).
+
+    Raises:
+        ValueError: the controller lacks the ``state`` input or the ``control`` output, or
+            their sizes do not fit the robot.
     """
     params = LbcsParameters.from_scenario(scenario)
     period = scenario.simulation.log_period if log_period is None else log_period
@@ -204,25 +277,32 @@ def build_diagram(
     else:
         # the robot, system (3), starting at the scenario's pose at rest
         plant = add_mobile_manipulator(builder, scenario, params=params)
-    # the Lyapunov-based controller, law (13)
-    controller = add_lbcs_controller(builder, scenario, params=params)
+    if controller is None:
+        # the scenario's controller: the Lyapunov-based law (13), or the CBF-QP baseline
+        controller = add_controller(builder, scenario, params=params)
+    else:
+        _check_controller(controller, params)
+        if not controller.get_name():
+            controller.set_name("controller")
+        builder.AddSystem(controller)
+    outputs = controller_outputs(controller)
     # close the loop: state -> controller -> control -> plant
     builder.Connect(plant.GetOutputPort("state"), controller.GetInputPort("state"))
     builder.Connect(controller.GetOutputPort("control"), plant.GetInputPort("control"))
-    if geometry[3] is not None:
+    if geometry[3] is not None and "phase" in outputs:
         # the live view colours the target by the two-step phase
         builder.Connect(controller.GetOutputPort("phase"), geometry[3].GetInputPort("phase"))
 
     # loggers, at the log period only
     loggers = {"state": LogVectorOutput(plant.GetOutputPort("state"), builder, period)}
-    for name in LOGGED_SIGNALS[1:]:
+    for name in outputs:
         loggers[name] = LogVectorOutput(controller.GetOutputPort(name), builder, period)
     for name, logger in loggers.items():
         logger.set_name(f"{name}_logger")
 
     # the exported ports, for a diagram used inside a larger one
     builder.ExportOutput(plant.GetOutputPort("state"), "state")
-    for name in LOGGED_SIGNALS[1:]:
+    for name in outputs:
         builder.ExportOutput(controller.GetOutputPort(name), name)
 
     diagram = builder.Build()

@@ -32,10 +32,18 @@ from pathlib import Path
 import numpy as np
 from pydrake.systems.framework import EventStatus
 
-from lbcs_drake import diagnosis, potentials
-from lbcs_drake.diagram import build_diagram, make_simulator
+from lbcs_drake import diagnosis, kernel, potentials
+from lbcs_drake.diagram import OPTIONAL_SIGNALS, build_diagram, make_simulator
 from lbcs_drake.escape import STALL_RELATIVE_FALL  # ERRATA E12; the escape's check shares it
 from lbcs_drake.kinematics import StateIndex, end_effector_trajectory
+
+#: The summary's L fields, null for a controller without a ``lyapunov`` output.
+LYAPUNOV_FIELDS = (
+    "lyapunov_initial", "lyapunov_final", "lyapunov_max_rise", "lyapunov_identity_error",
+    "lyapunov_identity_error_by_phase", "lyapunov_identity_error_by_mode",
+)
+#: ``stall_kind`` of a stall detected from the motion (a controller without L).
+STALL_AT_REST = "at_rest"
 
 OUTCOMES = (
     "converged",
@@ -84,6 +92,13 @@ class SimulationResult:
     phase: np.ndarray
     summary: dict
     mode: np.ndarray | None = None  # (T, 3): escaping, escapes started, segment (see controller)
+    #: further logged controller outputs (``qp_status``, ``qp_fallbacks``), each (T, 1)
+    extra: dict = dataclasses.field(default_factory=dict)
+
+    @property
+    def lyapunov_available(self) -> bool:
+        """Whether the run has an L (the LbCS controller, or a ``lyapunov`` output)."""
+        return bool(self.summary.get("lyapunov_available", np.isfinite(self.lyapunov).any()))
 
     @property
     def outcome(self) -> str:
@@ -97,6 +112,7 @@ class SimulationResult:
         arrays = {name: getattr(self, name) for name in names.split()}
         if self.mode is not None:
             arrays["mode"] = self.mode
+        arrays.update(self.extra)
         return arrays
 
     def save(self, output_dir) -> Path:
@@ -111,14 +127,59 @@ class SimulationResult:
         return out
 
 
+def has_lbcs_interface(controller) -> bool:
+    """Whether a controller is the LbCS controller (or has its whole Python interface: the
+    cached evaluation, the latched switch's record, the mode and the escape's status)."""
+    return all(hasattr(controller, name) for name in _LBCS_METHODS)
+
+
+_LBCS_METHODS = ("cached_evaluation", "evaluation", "phase", "mode", "switch_record",
+                 "escape_status", "escape_log")
+
+
+class _StateEvaluator:
+    """The clearances, margins, errors and domain check at a state, for a controller that does
+    not compute them itself: the compiled kernel's ``info`` (:class:`kernel.FastEvaluation`),
+    else the NumPy reference :func:`potentials.evaluate`. The avoidance functions do not depend
+    on the phase, so phase 1 is evaluated."""
+
+    def __init__(self, params):
+        self._params = params
+        self._fast = kernel.FastParameters(params) if kernel.AVAILABLE else None
+
+    def __call__(self, x):
+        if self._fast is not None:
+            return kernel.FastEvaluation(x, self._fast, 1)
+        return potentials.evaluate(x, self._params, 1)
+
+
 class _RunMonitor:
-    """Watches every step: outcome detection, running extrema and the progress line."""
+    """Watches every step: outcome detection, running extrema and the progress line.
+
+    With the LbCS controller (:func:`has_lbcs_interface`) it reads the controller's cached
+    evaluation once per step. With any other controller it evaluates the avoidance functions
+    at the state itself (:class:`_StateEvaluator`); it reads L from a ``lyapunov`` output
+    when the controller has one, and otherwise detects a stall from the motion
+    (:meth:`_stalled_at_rest`).
+    """
 
     def __init__(self, diagram, handles, scenario, progress: bool, max_wall_time=None):
         self._diagram = diagram
         self._plant = handles.plant
         self._controller = handles.controller
         self._params = handles.params
+        self._lbcs = has_lbcs_interface(self._controller)
+        has = self._controller.HasOutputPort
+        self._evaluator = None if self._lbcs else _StateEvaluator(self._params)
+        self._lyapunov_port = (
+            self._controller.GetOutputPort("lyapunov")
+            if not self._lbcs and has("lyapunov") else None
+        )
+        self._phase_port = (
+            self._controller.GetOutputPort("phase") if not self._lbcs and has("phase") else None
+        )
+        #: whether the run has an L: the LbCS controller, or a ``lyapunov`` output
+        self.lyapunov_available = self._lbcs or self._lyapunov_port is not None
         sim = scenario.simulation
         self._duration = sim.duration
         self._tolerance = sim.convergence_tolerance
@@ -127,12 +188,15 @@ class _RunMonitor:
         self._tty = progress and sys.stderr.isatty()
         self._last_print = -math.inf
         self._next_line = 0.0
-        self._window = collections.deque()  # (t, L, ∫ −dissipation dt) within the segment
+        # (t, L, ∫ −dissipation dt) within the segment; without L (t, errors, 0)
+        self._window = collections.deque()
         self._window_phase = None  # (phase, segment) of the window
         self._dissipated = 0.0
         self._last = None  # (t, dissipation) of the previous step
+        self._rest_since = None  # without L: since when every speed is below the tolerance
         self.outcome = None
         self.message = ""
+        self.stall_at_rest = False  # the stall was detected from the motion (no L)
         q = len(self._params.sphere_radii)
         m = len(self._params.rod_radii)
         self.min_clearance = np.full(q + m, np.inf)
@@ -141,6 +205,7 @@ class _RunMonitor:
         self.max_speed_ratio = 0.0
         self.converged_time = None
         self._index = StateIndex(self._params.n)
+        self._omega = self._index.omega
         self._max_wall_time = max_wall_time
         self._deadline = math.inf
 
@@ -161,28 +226,58 @@ class _RunMonitor:
         if not np.all(np.isfinite(x)):
             return self._finish("constraint_violated", f"non-finite state at t = {t:.3f} s")
         controller_context = self._controller.GetMyContextFromRoot(root_context)
-        ev = self._controller.cached_evaluation(controller_context)
+        if not self._lbcs:
+            return self._check_other(t, x, controller_context)
+        ev = self._controller.cached_evaluation(controller_context)  # read once per step
         self._track_extrema(x, ev)
         if not ev.in_domain or not np.isfinite(ev.lyapunov):
             full = self._controller.evaluation(controller_context)
-            name, value = potentials.worst_constraint(full, self._params)
-            return self._finish(
-                "constraint_violated",
-                f"left the domain D at t = {t:.3f} s: {name} = {value:.3g} ≤ 0",
-            )
+            return self._left_domain(t, full)
         if self._converged(x, ev):
-            self.converged_time = t
-            return self._finish(
-                "converged",
-                f"converged at t = {t:.1f} s: platform error "
-                f"{np.linalg.norm(x[:2] - self._params.pseudo_target):.3g} ft, end-effector "
-                f"error {ev.end_effector_error:.3g} ft",
-            )
+            return self._converge(t, x, ev)
         segment = (self._controller.phase(controller_context),
                    float(self._controller.mode(controller_context)[2]))
-        stall = self._stalled(t, ev, segment)
+        stall = self._stalled(t, ev.lyapunov, ev.dissipation, ev, segment)
         if stall:
             return self._finish("stalled", stall + self._escape_note(controller_context))
+        return self._check_wall_time(t)
+
+    def _check_other(self, t, x, controller_context):
+        """A step of a run with a controller other than LbCS."""
+        ev = self._evaluator(x)
+        self._track_extrema(x, ev)
+        if not ev.in_domain:
+            return self._left_domain(t, potentials.evaluate(x, self._params, 1))
+        if self._converged(x, ev):
+            return self._converge(t, x, ev)
+        phase = 1 if self._phase_port is None else int(self._phase_port.Eval(controller_context)[0])
+        if self._lyapunov_port is not None:
+            L, _, dissipation = self._lyapunov_port.Eval(controller_context)
+            stall = self._stalled(t, L, dissipation, ev, (phase, 0.0))
+        else:
+            stall = self._stalled_at_rest(t, x, ev, phase)
+            self.stall_at_rest = bool(stall)
+        if stall:
+            return self._finish("stalled", stall)
+        return self._check_wall_time(t)
+
+    def _left_domain(self, t, full):
+        name, value = potentials.worst_constraint(full, self._params)
+        return self._finish(
+            "constraint_violated",
+            f"left the domain D at t = {t:.3f} s: {name} = {value:.3g} ≤ 0",
+        )
+
+    def _converge(self, t, x, ev):
+        self.converged_time = t
+        return self._finish(
+            "converged",
+            f"converged at t = {t:.1f} s: platform error "
+            f"{np.linalg.norm(x[:2] - self._params.pseudo_target):.3g} ft, end-effector "
+            f"error {ev.end_effector_error:.3g} ft",
+        )
+
+    def _check_wall_time(self, t):
         if time.perf_counter() > self._deadline:
             return self._finish(
                 "wall_time_limit",
@@ -202,51 +297,89 @@ class _RunMonitor:
             return f"; not escaped: {status['refusal']} ({count} escapes so far)"
         return f"; {count} escapes so far"
 
+    def _largest_speed(self, x) -> float:
+        return max(abs(x[3]), abs(x[4]), float(np.abs(x[self._omega]).max()))
+
     def _track_extrema(self, x, ev):
-        self.min_clearance = np.minimum(self.min_clearance, ev.clearance)
+        np.minimum(self.min_clearance, ev.clearance, out=self.min_clearance)
         self.min_workspace_margin = min(self.min_workspace_margin, ev.min_workspace_margin)
         self.min_joint_margin = min(self.min_joint_margin, ev.min_joint_margin)
         p = self._params
-        ratios = np.abs(np.concatenate([[x[3] / p.v_max, x[4] / p.varpi_max],
-                                        x[self._index.omega] / p.u_max]))
-        self.max_speed_ratio = max(self.max_speed_ratio, float(ratios.max()))
+        ratio = max(abs(x[3] / p.v_max), abs(x[4] / p.varpi_max),
+                    float(np.abs(x[self._omega] / p.u_max).max()))
+        self.max_speed_ratio = max(self.max_speed_ratio, ratio)
 
     def _converged(self, x, ev) -> bool:
         tol = self._tolerance
-        speeds = np.concatenate([[x[3], x[4]], x[self._index.omega]])
+        dx = x[0] - self._params.pseudo_target[0]
+        dy = x[1] - self._params.pseudo_target[1]
         return (
-            np.linalg.norm(x[:2] - self._params.pseudo_target) < tol
+            math.sqrt(dx * dx + dy * dy) < tol
             and ev.end_effector_error < tol
-            and np.abs(speeds).max() < tol
+            and self._largest_speed(x) < tol
         )
 
-    def _stalled(self, t, ev, phase) -> str:
-        """ERRATA E12: L has not fallen (nor energy been dissipated) for stall_time seconds
-        within one segment ``phase`` = (phase, segment): the window restarts at a switch."""
+    def _new_segment(self, phase) -> None:
         if phase != self._window_phase:
             self._window.clear()
             self._window_phase = phase
             self._dissipated = 0.0
             self._last = None
-        if self._last is not None:
-            t0, d0 = self._last
-            self._dissipated += -0.5 * (d0 + ev.dissipation) * (t - t0)
-        self._last = (t, ev.dissipation)
-        self._window.append((t, ev.lyapunov, self._dissipated))
+            self._rest_since = None
+
+    def _slide(self, t, value, work) -> tuple:
+        """Appends (t, value, work) and drops the samples older than the newest one at least
+        ``stall_time`` old; returns the window's start."""
+        self._window.append((t, value, work))
         # keep the newest sample at least stall_time old as the window's start
         while len(self._window) >= 2 and self._window[1][0] <= t - self._stall_time:
             self._window.popleft()
-        t_start, L_start, dissipated_start = self._window[0]
+        return self._window[0]
+
+    def _stalled(self, t, lyapunov, dissipation, ev, phase) -> str:
+        """ERRATA E12: L has not fallen (nor energy been dissipated) for stall_time seconds
+        within one segment ``phase`` = (phase, segment): the window restarts at a switch."""
+        self._new_segment(phase)
+        if self._last is not None:
+            t0, d0 = self._last
+            self._dissipated += -0.5 * (d0 + dissipation) * (t - t0)
+        self._last = (t, dissipation)
+        t_start, L_start, dissipated_start = self._slide(t, lyapunov, self._dissipated)
         if t - t_start < self._stall_time or L_start <= 0.0:
             return ""
-        fall = L_start - ev.lyapunov
+        fall = L_start - lyapunov
         work = self._dissipated - dissipated_start
         if max(fall, work) < STALL_RELATIVE_FALL * L_start:
             return (
-                f"stalled at t = {t:.1f} s: L = {ev.lyapunov:.4g} fell by {fall:.3g} "
+                f"stalled at t = {t:.1f} s: L = {lyapunov:.4g} fell by {fall:.3g} "
                 f"({100 * fall / L_start:.3g} %) over the last {t - t_start:.1f} s; platform "
                 f"{ev.pseudo_target_distance:.3g} ft from the pseudo-target, end-effector "
                 f"{ev.end_effector_error:.3g} ft from the target"
+            )
+        return ""
+
+    def _stalled_at_rest(self, t, x, ev, phase) -> str:
+        """The stall of a controller without L: for ``stall_time`` seconds of one phase every
+        speed stayed below ``convergence_tolerance`` and the sum of the platform and
+        end-effector errors fell by less than 0.1 % (the share of ERRATA E12's check)."""
+        self._new_segment((phase, 0.0))
+        if self._largest_speed(x) >= self._tolerance:
+            self._rest_since = None
+            self._window.clear()
+            return ""
+        if self._rest_since is None:
+            self._rest_since = t
+        error = ev.pseudo_target_distance + ev.end_effector_error
+        t_start, error_start, _ = self._slide(t, error, 0.0)
+        if t - t_start < self._stall_time or t - self._rest_since < self._stall_time:
+            return ""
+        fall = error_start - error
+        if fall < STALL_RELATIVE_FALL * error_start:
+            return (
+                f"stalled at t = {t:.1f} s: at rest (every speed below {self._tolerance:g}) "
+                f"for the last {t - self._rest_since:.1f} s, the errors fell by {fall:.3g} ft; "
+                f"platform {ev.pseudo_target_distance:.3g} ft from the pseudo-target, "
+                f"end-effector {ev.end_effector_error:.3g} ft from the target"
             )
         return ""
 
@@ -272,9 +405,9 @@ class _RunMonitor:
 
 def simulate(
     scenario, scenario_name: str = "scenario", progress: bool = False, meshcat=None,
-    crosscheck: bool | str = True, max_wall_time: float | None = None,
+    crosscheck: bool | str = True, max_wall_time: float | None = None, controller=None,
 ) -> SimulationResult:
-    """Runs a scenario to its outcome.
+    """Runs a scenario to its outcome, with the scenario's controller or the caller's.
 
     Args:
         scenario: a ``config.Scenario``.
@@ -288,12 +421,17 @@ def simulate(
             ``"full"``: every logged state; False or ``"off"``: none.
         max_wall_time: end the run with outcome ``wall_time_limit`` after this many seconds
             of wall time [s]; None or 0: no limit.
+        controller: a system with an input port ``state`` and an output port ``control``,
+            not yet in any builder (:func:`lbcs_drake.diagram.build_diagram`); None: the one
+            the scenario's ``controller`` key names (``lbcs`` or ``cbf_qp``). Without a
+            ``lyapunov`` output the L fields of the summary are null (``lyapunov_available``
+            false) and a stall is detected from the motion.
 
     Returns:
         The :class:`SimulationResult`, with the summary of the run.
     """
     mode = _crosscheck_mode(crosscheck)  # a bad mode fails before the run, not after
-    diagram, handles = build_diagram(scenario, meshcat=meshcat)
+    diagram, handles = build_diagram(scenario, meshcat=meshcat, controller=controller)
     simulator = make_simulator(diagram, scenario)  # with the accuracy the witness needs
     root = simulator.get_mutable_context()
     monitor = _RunMonitor(diagram, handles, scenario, progress, max_wall_time)
@@ -325,7 +463,12 @@ def simulate(
 
     result = _collect(diagram, handles, simulator, scenario, scenario_name)
     result.summary = _summarise(result, handles, simulator, monitor, wall)
-    diagnosis.summarise_stall(result, handles.params)  # stall_kind, _forces, _dominant (E16)
+    if monitor.lyapunov_available and has_lbcs_interface(handles.controller):
+        diagnosis.summarise_stall(result, handles.params)  # stall_kind, _forces, _dominant (E16)
+    else:  # the E16 diagnosis is of LbCS's L; a stall without it is a rest of the motion
+        result.summary.update(dict.fromkeys(diagnosis.STALL_FIELDS))
+        if monitor.stall_at_rest:
+            result.summary["stall_kind"] = STALL_AT_REST
     if mode != "off":
         try:
             _add_crosscheck(result, mode)
@@ -362,7 +505,12 @@ def _add_crosscheck(result: SimulationResult, mode: str = "closest") -> None:
 
 
 def _collect(diagram, handles, simulator, scenario, scenario_name) -> SimulationResult:
-    """The logs, with the final instant appended when the last log is older."""
+    """The logs, with the final instant appended when the last log is older.
+
+    A controller without an output the result holds gets it filled in: ``lyapunov`` (and
+    dL/dt, dissipation) NaN, ``phase`` 1, ``mode`` None, ``clearance`` evaluated at every
+    logged state by the minimum-distance technique (:class:`_StateEvaluator`).
+    """
     root = simulator.get_context()
     logs = {name: logger.FindLog(root) for name, logger in handles.loggers.items()}
     times = logs["state"].sample_times()
@@ -372,25 +520,39 @@ def _collect(diagram, handles, simulator, scenario, scenario_name) -> Simulation
         controller_context = handles.controller.GetMyContextFromRoot(root)
         plant_context = handles.plant.GetMyContextFromRoot(root)
         final = {"state": plant_context.get_continuous_state_vector().CopyToVector()}
-        for name in ("control", "lyapunov", "clearance", "phase", "mode"):
-            final[name] = handles.controller.GetOutputPort(name).Eval(controller_context)
+        for name in data:
+            if name != "state":
+                final[name] = handles.controller.GetOutputPort(name).Eval(controller_context)
         times = np.append(times, t_final)
         data = {name: np.vstack([data[name], np.atleast_2d(final[name])]) for name in data}
     robot = handles.plant.robot
+    states = data["state"]
+    samples = len(states)
+    if "lyapunov" not in data:
+        data["lyapunov"] = np.full((samples, 3), np.nan)
+    if "phase" not in data:
+        data["phase"] = np.ones((samples, 1))
+    if "clearance" not in data:
+        evaluate = _StateEvaluator(handles.params)
+        data["clearance"] = np.array(
+            [evaluate(x).clearance for x in states]
+        ).reshape(samples, handles.params.num_obstacles)
+    extra = {name: data[name] for name in OPTIONAL_SIGNALS if name in data}
     return SimulationResult(
         scenario=scenario,
         scenario_name=scenario_name,
         time=np.asarray(times),
-        state=data["state"],
+        state=states,
         control=data["control"],
         lyapunov=data["lyapunov"][:, 0],
         lyapunov_rate=data["lyapunov"][:, 1],
         dissipation=data["lyapunov"][:, 2],
-        end_effector=end_effector_trajectory(data["state"], robot),
+        end_effector=end_effector_trajectory(states, robot),
         clearance=data["clearance"],
         phase=data["phase"][:, 0],
         summary={},
-        mode=data["mode"],
+        mode=data.get("mode"),
+        extra=extra,
     )
 
 
@@ -433,6 +595,25 @@ def _finite_or_none(value):
     return value if math.isfinite(value) else None
 
 
+def path_length(points) -> float:
+    """The length of the polyline through the points (T, k) [ft]."""
+    points = np.asarray(points, float)
+    if len(points) < 2:
+        return 0.0
+    return float(np.linalg.norm(np.diff(points, axis=0), axis=1).sum())
+
+
+def controller_name(controller) -> str:
+    """The summary's ``controller``: ``lbcs``, ``cbf_qp``, or a user system's name."""
+    if has_lbcs_interface(controller):
+        return "lbcs"
+    if all(controller.HasOutputPort(name) for name in OPTIONAL_SIGNALS) and hasattr(
+        controller, "step_counts"
+    ):
+        return "cbf_qp"
+    return controller.get_name() or type(controller).__name__
+
+
 def _summarise(result: SimulationResult, handles, simulator, monitor, wall) -> dict:
     params = handles.params
     root = simulator.get_context()
@@ -441,15 +622,27 @@ def _summarise(result: SimulationResult, handles, simulator, monitor, wall) -> d
         result.clearance.min(axis=0) if result.clearance.size else np.zeros(0)
     )
     by_obstacle = np.minimum(monitor.min_clearance, logged_clearance)
-    controller_context = handles.controller.GetMyContextFromRoot(root)
-    switch_time, before, after = handles.controller.switch_record(controller_context)
-    escape_status = handles.controller.escape_status(controller_context)
-    if params.two_step != "latched" and np.any(result.phase == 2):
-        switch_time = result.time[np.argmax(result.phase == 2)]  # first logged entry into the disc
+    controller = handles.controller
+    controller_context = controller.GetMyContextFromRoot(root)
+    lbcs = has_lbcs_interface(controller)
+    entered = np.any(result.phase == 2)
+    if lbcs:
+        switch_time, before, after = controller.switch_record(controller_context)
+        escape_status = controller.escape_status(controller_context)
+        escape_log = controller.escape_log(controller_context)
+        if params.two_step != "latched" and entered:
+            switch_time = result.time[np.argmax(result.phase == 2)]  # first logged entry into the disc
+    else:
+        switch_time, before, after = math.nan, math.nan, math.nan
+        if hasattr(controller, "switch_time"):  # the CBF-QP baseline latches its phase too
+            switch_time = controller.switch_time(controller_context)
+        if not math.isfinite(switch_time) and entered:
+            switch_time = result.time[np.argmax(result.phase == 2)]  # first logged phase 2
+        escape_status, escape_log = {"escapes": 0}, []
     phases = sorted({int(p) for p in result.phase})
     integrator = simulator.get_integrator()
     converged = monitor.outcome == "converged"
-    return {
+    summary = {
         "scenario": result.scenario_name,
         "two_step": params.two_step,
         "outcome": monitor.outcome,
@@ -463,23 +656,47 @@ def _summarise(result: SimulationResult, handles, simulator, monitor, wall) -> d
         "min_workspace_margin": _finite_or_none(monitor.min_workspace_margin),
         "min_joint_margin": _finite_or_none(monitor.min_joint_margin),
         "max_speed_ratio": float(monitor.max_speed_ratio),
-        "lyapunov_initial": float(result.lyapunov[0]),
-        "lyapunov_final": float(result.lyapunov[-1]),
-        "lyapunov_max_rise": _max_rise_within_phase(result.lyapunov, _segments(result)),
-        "lyapunov_identity_error": _identity_error(result.lyapunov_rate, result.dissipation),
-        "lyapunov_identity_error_by_phase": {
-            str(p): _identity_error(
-                result.lyapunov_rate[result.phase == p], result.dissipation[result.phase == p]
-            )
-            for p in phases
-        },
-        "lyapunov_identity_error_by_mode": _identity_error_by_mode(result),
+    }
+    if monitor.lyapunov_available:
+        summary.update({
+            "lyapunov_initial": float(result.lyapunov[0]),
+            "lyapunov_final": float(result.lyapunov[-1]),
+            "lyapunov_max_rise": _max_rise_within_phase(result.lyapunov, _segments(result)),
+            "lyapunov_identity_error": _identity_error(result.lyapunov_rate, result.dissipation),
+            "lyapunov_identity_error_by_phase": {
+                str(p): _identity_error(
+                    result.lyapunov_rate[result.phase == p], result.dissipation[result.phase == p]
+                )
+                for p in phases
+            },
+            "lyapunov_identity_error_by_mode": _identity_error_by_mode(result),
+        })
+    else:
+        summary.update(dict.fromkeys(LYAPUNOV_FIELDS))
+    evaluations = int(integrator.get_num_derivative_evaluations())
+    summary.update({
         "switch_time": _finite_or_none(switch_time),
         "lyapunov_jump": _finite_or_none(after - before),
         "steps": int(simulator.get_num_steps_taken()),
-        "derivative_evaluations": int(integrator.get_num_derivative_evaluations()),
+        "derivative_evaluations": evaluations,
         "wall_time_s": float(wall),
         "realtime_factor": float(result.time[-1] / wall) if wall > 0 else None,
         "escapes": int(escape_status["escapes"]),
-        "escape_log": handles.controller.escape_log(controller_context),
-    }
+        "escape_log": escape_log,
+        "controller": controller_name(controller),
+        "lyapunov_available": bool(monitor.lyapunov_available),
+        "platform_path_length": path_length(result.state[:, :2]),
+        "end_effector_path_length": path_length(result.end_effector),
+        "wall_us_per_derivative_evaluation": (
+            1e6 * float(wall) / evaluations if evaluations else None
+        ),
+    })
+    if "qp_fallbacks" in result.extra:
+        summary["qp_fallbacks"] = int(result.extra["qp_fallbacks"][-1, 0])
+        summary["qp_failed_samples"] = int(np.count_nonzero(result.extra["qp_status"][:, 0]))
+        stats = getattr(controller, "statistics", None)
+        if stats and stats.get("evaluations"):
+            summary["qp_evaluations"] = int(stats["evaluations"])
+            summary["qp_fallback_evaluations"] = int(stats["fallbacks"])
+            summary["qp_us_per_evaluation"] = 1e6 * stats["seconds"] / stats["evaluations"]
+    return summary
