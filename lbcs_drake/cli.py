@@ -222,7 +222,8 @@ def _write_outputs(
             from lbcs_drake import plotting
 
             plotting.save_figures(result, staging)
-            if result.summary.get("outcome") == "stalled":  # what holds the robot (E16)
+            if result.summary.get("outcome") == "stalled" and plotting.has_lyapunov(result):
+                # what holds the robot (E16); a controller without L has no such forces
                 plotting.save_figure(plotting.plot_stall(result), staging / "stall.png")
         if replay:
             from lbcs_drake import visualization

@@ -297,11 +297,18 @@ def _spans_decades(values, decades: float = 3.0) -> bool:
 def plot_lyapunov(result):
     """L(t) and dL/dt, with the dissipation −(δ1 v² + δ2 ϖ² + Σ δ ωi²) dashed (Figures 6, 10, 13).
 
-    L is on a log scale when it spans more than three decades.
+    L is on a log scale when it spans more than three decades. A run whose controller has no
+    Lyapunov function gets a figure that says so.
 
     Returns:
         The matplotlib Figure.
     """
+    if not has_lyapunov(result):
+        fig = _pyplot().figure(figsize=(8, 3))
+        fig.text(0.5, 0.5, f"{_title(result, 'Lyapunov function')}:\nno Lyapunov function "
+                 f"(controller {result.summary.get('controller', '?')})",
+                 ha="center", va="center")
+        return fig
     fig, (ax_l, ax_rate) = _stacked(
         result, "Lyapunov function", ["(a) L(x) [-]", "(b) dL/dt [1/s]"]
     )
@@ -357,6 +364,19 @@ FIGURES = {
 }
 
 
+#: The figures of :data:`FIGURES` that draw L.
+NEEDS_LYAPUNOV = ("lyapunov",)
+
+
+def has_lyapunov(result) -> bool:
+    """Whether a run has an L to draw (its summary's ``lyapunov_available``; else whether any
+    logged L is finite)."""
+    available = getattr(result, "summary", {}).get("lyapunov_available")
+    if available is None:
+        return bool(np.isfinite(result.lyapunov).any())
+    return bool(available)
+
+
 def save_figures(result, output_dir, dpi: int = 120) -> list[Path]:
     """Draws every figure of :data:`FIGURES` and writes it as ``<name>.png``.
 
@@ -366,13 +386,16 @@ def save_figures(result, output_dir, dpi: int = 120) -> list[Path]:
         dpi: resolution of the PNG files [dots per inch].
 
     Returns:
-        The paths written, in the order of :data:`FIGURES`.
+        The paths written, in the order of :data:`FIGURES`; ``lyapunov.png`` only for a run
+        with an L (a controller without a ``lyapunov`` output has no Lyapunov function).
     """
     plt = _pyplot()
     out = Path(output_dir)
     out.mkdir(parents=True, exist_ok=True)
     paths = []
     for name, plot in FIGURES.items():
+        if name in NEEDS_LYAPUNOV and not has_lyapunov(result):
+            continue
         fig = plot(result)
         path = out / f"{name}.png"
         fig.savefig(path, dpi=dpi, bbox_inches="tight")

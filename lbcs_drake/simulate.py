@@ -42,6 +42,12 @@ LYAPUNOV_FIELDS = (
     "lyapunov_initial", "lyapunov_final", "lyapunov_max_rise", "lyapunov_identity_error",
     "lyapunov_identity_error_by_phase", "lyapunov_identity_error_by_mode",
 )
+#: The summary's fields of a QP controller's fallbacks and cost (null for the others):
+#: the steps that began with a fallback (``qp_fallbacks`` output), the logged samples with
+#: ``qp_status`` ≠ 0, and from the controller's ``statistics`` the evaluations, those that
+#: fell back and the µs per evaluation.
+QP_FIELDS = ("qp_fallbacks", "qp_failed_samples", "qp_evaluations", "qp_fallback_evaluations",
+             "qp_us_per_evaluation")
 #: ``stall_kind`` of a stall detected from the motion (a controller without L).
 STALL_AT_REST = "at_rest"
 
@@ -604,14 +610,14 @@ def path_length(points) -> float:
 
 
 def controller_name(controller) -> str:
-    """The summary's ``controller``: ``lbcs``, ``cbf_qp``, or a user system's name."""
+    """The summary's ``controller``: ``lbcs``, ``cbf_qp``, or a user system's class name."""
     if has_lbcs_interface(controller):
         return "lbcs"
     if all(controller.HasOutputPort(name) for name in OPTIONAL_SIGNALS) and hasattr(
         controller, "step_counts"
     ):
         return "cbf_qp"
-    return controller.get_name() or type(controller).__name__
+    return type(controller).__name__
 
 
 def _summarise(result: SimulationResult, handles, simulator, monitor, wall) -> dict:
@@ -691,6 +697,7 @@ def _summarise(result: SimulationResult, handles, simulator, monitor, wall) -> d
             1e6 * float(wall) / evaluations if evaluations else None
         ),
     })
+    summary.update(dict.fromkeys(QP_FIELDS))  # every summary has the same fields
     if "qp_fallbacks" in result.extra:
         summary["qp_fallbacks"] = int(result.extra["qp_fallbacks"][-1, 0])
         summary["qp_failed_samples"] = int(np.count_nonzero(result.extra["qp_status"][:, 0]))

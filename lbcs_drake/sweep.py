@@ -46,7 +46,8 @@ RESULTS = "results.csv"
 #: The outcome of a run stopped by ``max_wall_time``.
 WALL_TIME_LIMIT = "wall_time_limit"
 #: The columns that differ between two runs of the same scenario (wall-clock timings).
-TIMING_FIELDS = ("wall_time_s", "realtime_factor")
+TIMING_FIELDS = ("wall_time_s", "realtime_factor", "wall_us_per_derivative_evaluation",
+                 "qp_us_per_evaluation")
 _WORKSPACE_COLUMNS = ("seed", "workspace", "spheres", "rods")
 _OUTCOME_COLOURS = {
     "converged": "tab:green",
