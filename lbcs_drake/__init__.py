@@ -17,6 +17,7 @@ __version__ = "0.1.0"
 _EXPORTS = {
     "add_mobile_manipulator": "lbcs_drake.diagram",
     "add_lbcs_controller": "lbcs_drake.diagram",
+    "add_controller": "lbcs_drake.diagram",
     "make_simulator": "lbcs_drake.diagram",
     "build_diagram": "lbcs_drake.diagram",
     "load_scenario": "lbcs_drake.config",
@@ -24,6 +25,7 @@ _EXPORTS = {
 
 __all__ = [
     "__version__",
+    "add_controller",
     "add_lbcs_controller",
     "add_mobile_manipulator",
     "build_diagram",

@@ -110,3 +110,20 @@ def write_diagram(scenario, name: str, output_dir=None, svg: bool = True) -> lis
         render_svg(dot_path, svg_path)
         paths.append(svg_path)
     return paths
+
+
+def svg_text(diagram) -> str:
+    """The diagram drawn as SVG text by Graphviz ``dot``, e.g. for ``IPython.display.SVG``.
+
+    Raises:
+        RuntimeError: ``dot`` is not installed (``apt-get install graphviz``) or failed.
+    """
+    dot = shutil.which("dot")
+    if dot is None:
+        raise RuntimeError("the Graphviz 'dot' program is not installed (apt-get install graphviz)")
+    done = subprocess.run(
+        [dot, "-Tsvg"], input=graphviz_text(diagram), capture_output=True, text=True, check=False
+    )
+    if done.returncode != 0:
+        raise RuntimeError(f"dot failed: {done.stderr.strip()}")
+    return done.stdout

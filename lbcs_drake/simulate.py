@@ -229,7 +229,8 @@ class _RunMonitor:
         plant_context = self._plant.GetMyContextFromRoot(root_context)
         x = plant_context.get_continuous_state_vector().CopyToVector()
         self._print_progress(t)
-        if not np.all(np.isfinite(x)):
+        # the sum is finite when every element is (and, for states this size, only then)
+        if not math.isfinite(x.sum()) and not np.all(np.isfinite(x)):
             return self._finish("constraint_violated", f"non-finite state at t = {t:.3f} s")
         controller_context = self._controller.GetMyContextFromRoot(root_context)
         if not self._lbcs:
@@ -304,16 +305,19 @@ class _RunMonitor:
         return f"; {count} escapes so far"
 
     def _largest_speed(self, x) -> float:
-        return max(abs(x[3]), abs(x[4]), float(np.abs(x[self._omega]).max()))
+        omega = x[self._omega]
+        return max(abs(x[3]), abs(x[4]), omega.max(), -omega.min())
 
     def _track_extrema(self, x, ev):
         np.minimum(self.min_clearance, ev.clearance, out=self.min_clearance)
         self.min_workspace_margin = min(self.min_workspace_margin, ev.min_workspace_margin)
         self.min_joint_margin = min(self.min_joint_margin, ev.min_joint_margin)
         p = self._params
-        ratio = max(abs(x[3] / p.v_max), abs(x[4] / p.varpi_max),
-                    float(np.abs(x[self._omega] / p.u_max).max()))
-        self.max_speed_ratio = max(self.max_speed_ratio, ratio)
+        omega = x[self._omega]
+        ratio = max(abs(x[3]) / p.v_max, abs(x[4]) / p.varpi_max,
+                    max(omega.max(), -omega.min()) / p.u_max)
+        if ratio > self.max_speed_ratio:
+            self.max_speed_ratio = float(ratio)
 
     def _converged(self, x, ev) -> bool:
         tol = self._tolerance

@@ -118,7 +118,7 @@ def test_a_controller_with_a_lyapunov_output_gets_the_l_fields():
     # pushed into motion by a nonzero start speed, the brake's kinetic energy decays
     scenario = _scenario("{simulation: {duration: 2}}")
     P = potentials.LbcsParameters.from_scenario(scenario)
-    diagram, handles = build_diagram(scenario, controller=Brake(P.n, lyapunov=True))
+    _, handles = build_diagram(scenario, controller=Brake(P.n, lyapunov=True))
     assert set(handles.loggers) == {"state", "control", "lyapunov"}
     result = simulate(scenario, "s", controller=Brake(P.n, lyapunov=True), crosscheck="off")
     s = result.summary
@@ -152,7 +152,7 @@ def test_the_lbcs_summary_says_lbcs_and_has_l():
 
 def test_controller_cbf_qp_is_selected_by_the_scenario():
     scenario = _scenario("{controller: cbf_qp, simulation: {duration: 3}}")
-    diagram, handles = build_diagram(scenario)
+    _, handles = build_diagram(scenario)
     assert set(handles.loggers) == {"state", "control", "clearance", "phase", "qp_status",
                                     "qp_fallbacks"}
     result = simulate(scenario, "scenario1", crosscheck="off")
