@@ -8,6 +8,9 @@ A monitor, called by the Simulator after every step, ends the run with one outco
   phase, an escape or the return from one), L has fallen by less than 0.1 % and the motion has
   dissipated less than 0.1 % of L, and the run has not converged; the message says why no
   escape left it (``escape.mode: landmark``), e.g. that the cap was reached;
+  a controller without L (no ``lyapunov`` output, e.g. the CBF-QP baseline) stalls when for
+  ``stall_time`` seconds of one phase every speed stayed below ``convergence_tolerance`` and
+  the platform and end-effector errors fell by less than 0.1 % (``stall_kind`` ``at_rest``);
 - ``constraint_violated`` (ERRATA E13): an avoidance function ≤ 0 (named in the message), or a
   non-finite state;
 - ``time_limit``: ``duration`` reached;

@@ -1,0 +1,266 @@
+"""LbCS, LbCS with the escape, and the CBF-QP baseline head to head (docs/comparison.md).
+
+    python benchmarks/compare_controllers.py [--fields 200] [--seed 1] [--workers W]
+        [--max_wall_time 60] [--duration SECONDS] [--no_paper] [--resume]
+        [--out_dir benchmarks/comparison] [--doc docs/comparison.md]
+
+Three controllers, each on the paper's scenarios (scenario1, scenario2, scenario3, their own
+durations) and on ``--fields`` random obstacle fields of scenario 1 (``--seed``, every platform
+corner bounded: ``workspace: {bound_all_corners: true}``, ERRATA E5):
+
+- ``lbcs``: law (13), no escape;
+- ``lbcs_escape``: law (13) with ``escape: {mode: landmark}`` (ERRATA E16);
+- ``cbf_qp``: the CBF-QP safety filter (``controller: cbf_qp``, docs/cbf_qp.md).
+
+Every run goes through ``lbcs_drake.sweep`` (one ``results.csv`` per controller and group under
+``--out_dir``; ``--resume`` finishes them) and the same monitor, so the outcomes are decided
+alike: ``converged``, ``stalled`` (LbCS: L did not fall, ERRATA E12; CBF-QP, which has no L: at
+rest away from the goal, ``stall_kind`` ``at_rest``), ``constraint_violated``, ... The script
+writes the table and ``docs/figures/comparison.png`` (outcome counts and clearance
+distributions side by side). Timings are wall-clock on whatever machine runs it.
+"""
+
+from __future__ import annotations
+
+import argparse
+import collections
+import math
+import statistics
+import sys
+import time
+from pathlib import Path
+
+import yaml
+
+ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT))
+
+from lbcs_drake import sweep
+
+#: The contenders: name -> YAML merged over every scenario.
+CONTROLLERS = {
+    "lbcs": {"controller": "lbcs"},
+    "lbcs_escape": {"controller": "lbcs", "escape": {"mode": "landmark"}},
+    "cbf_qp": {"controller": "cbf_qp"},
+}
+LABELS = {"lbcs": "LbCS", "lbcs_escape": "LbCS + escape", "cbf_qp": "CBF-QP"}
+PAPER = ("scenario1", "scenario2", "scenario3")
+FIELDS_BASE = "scenario1"
+FIELDS_TEXT = {"workspace": {"bound_all_corners": True}}
+
+
+def _text(*mappings, duration=None) -> str:
+    data = {}
+    for m in mappings:
+        data = sweep._merge(data, m)
+    if duration is not None:
+        data = sweep._merge(data, {"simulation": {"duration": duration}})
+    return yaml.safe_dump(data, default_flow_style=True, width=10**6).strip()
+
+
+def plans(fields: int, seed: int, duration, paper: bool):
+    """{(controller, group): Plan}; group "paper" or "fields"."""
+    out = {}
+    for name, overrides in CONTROLLERS.items():
+        if paper:
+            runs = []
+            for scenario in PAPER:
+                runs += sweep.plan_sweep(
+                    scenario_name=scenario, scenario_text=_text(overrides, duration=duration)
+                ).runs
+            out[name, "paper"] = sweep.Plan("paper", [], 0, runs)
+        if fields:
+            out[name, "fields"] = sweep.plan_sweep(
+                scenario_name=FIELDS_BASE, scenario_text=_text(overrides, FIELDS_TEXT, duration=duration),
+                random_workspaces=fields, seed=seed,
+            )
+    return out
+
+
+def _num(row, key) -> float:
+    return sweep._number(row.get(key, ""))
+
+
+def _finite(values):
+    return [v for v in values if math.isfinite(v)]
+
+
+def _median(values) -> float:
+    values = _finite(values)
+    return statistics.median(values) if values else math.nan
+
+
+def metrics(rows: list[dict]) -> dict:
+    """The table's figures over one controller's runs of one group."""
+    n = len(rows)
+    converged = [r for r in rows if r["outcome"] == "converged"]
+    stalls = collections.Counter(r.get("stall_kind") or "?" for r in rows if r["outcome"] == "stalled")
+    clearances = _finite(_num(r, "min_clearance") for r in rows)
+    qp = _finite(_num(r, "qp_fallbacks") for r in rows)
+    return {
+        "runs": n,
+        "outcomes": collections.Counter(r["outcome"] for r in rows),
+        "success": len(converged) / n if n else math.nan,
+        "time_to_converge": _median(_num(r, "time_to_converge") for r in converged),
+        "platform_path": _median(_num(r, "platform_path_length") for r in converged),
+        "end_effector_path": _median(_num(r, "end_effector_path_length") for r in converged),
+        "min_clearance": min(clearances) if clearances else math.nan,
+        "median_min_clearance": _median(clearances),
+        "max_speed_ratio": max(_finite(_num(r, "max_speed_ratio") for r in rows), default=math.nan),
+        "stalls": stalls,
+        "qp_failures": (int(sum(qp)), sum(1 for q in qp if q > 0)) if qp else None,
+        "us_per_evaluation": _median(_num(r, "wall_us_per_derivative_evaluation") for r in rows),
+        "qp_us": _median(_num(r, "qp_us_per_evaluation") for r in rows),
+        "clearances": clearances,
+    }
+
+
+def _f(value, digits=3) -> str:
+    if value is None or (isinstance(value, float) and not math.isfinite(value)):
+        return "—"
+    return f"{value:.{digits}g}"
+
+
+def table(results: dict, group: str) -> list[str]:
+    lines = [
+        ("| controller | runs | success | time to converge [s] | platform path [ft] | "
+        "end-effector path [ft] | min clearance [ft] (median) | max speed ratio | stalls by kind "
+        "| QP failures (steps / runs) | µs per derivative evaluation (CBF-QP evaluation) |"),
+        "|---|---|---|---|---|---|---|---|---|---|---|",
+    ]
+    for name in CONTROLLERS:
+        m = results.get((name, group))
+        if m is None:
+            continue
+        stalls = ", ".join(f"{k} {v}" for k, v in sorted(m["stalls"].items())) or "none"
+        qp = "—" if m["qp_failures"] is None else f"{m['qp_failures'][0]} / {m['qp_failures'][1]}"
+        per_eval = _f(m["us_per_evaluation"], 4)
+        if math.isfinite(m["qp_us"]):
+            per_eval += f" ({_f(m['qp_us'], 4)})"
+        lines.append(
+            f"| {LABELS[name]} | {m['runs']} | {100 * m['success']:.0f} % | "
+            f"{_f(m['time_to_converge'])} | {_f(m['platform_path'])} | "
+            f"{_f(m['end_effector_path'])} | {_f(m['min_clearance'])} "
+            f"({_f(m['median_min_clearance'])}) | {_f(m['max_speed_ratio'])} | {stalls} | {qp} | "
+            f"{per_eval} |"
+        )
+    return lines
+
+
+def paper_rows(rows_by: dict) -> list[str]:
+    lines = [("| scenario | controller | outcome | t [s] | platform path [ft] | end-effector path [ft] "
+             "| min clearance [ft] | max speed ratio |"), "|---|---|---|---|---|---|---|---|"]
+    for scenario in PAPER:
+        for name in CONTROLLERS:
+            for r in rows_by.get((name, "paper"), []):
+                if r["scenario"] == scenario:
+                    lines.append(
+                        f"| {scenario} | {LABELS[name]} | {r['outcome']}"
+                        f"{' (' + r['stall_kind'] + ')' if r.get('stall_kind') else ''} | "
+                        f"{_f(_num(r, 'final_time'), 4)} | {_f(_num(r, 'platform_path_length'))} | "
+                        f"{_f(_num(r, 'end_effector_path_length'))} | {_f(_num(r, 'min_clearance'))} | "
+                        f"{_f(_num(r, 'max_speed_ratio'))} |"
+                    )
+    return lines
+
+
+def figure(results: dict, path: Path) -> Path:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    group = "fields" if any(g == "fields" for _, g in results) else "paper"
+    names = [n for n in CONTROLLERS if (n, group) in results]
+    outcomes = sorted({o for n in names for o in results[n, group]["outcomes"]})
+    fig, (ax_o, ax_c) = plt.subplots(1, 2, figsize=(13, 4.8))
+    width = 0.8 / max(len(names), 1)
+    for i, name in enumerate(names):
+        counts = [results[name, group]["outcomes"].get(o, 0) for o in outcomes]
+        xs = [k + (i - (len(names) - 1) / 2) * width for k in range(len(outcomes))]
+        ax_o.bar(xs, counts, width, label=LABELS[name])
+    ax_o.set_xticks(range(len(outcomes)), [o.replace("_", " ") for o in outcomes], rotation=20)
+    ax_o.set_ylabel("runs")
+    ax_o.set_title(f"(a) outcomes ({group})")
+    ax_o.legend()
+    data = [results[n, group]["clearances"] or [math.nan] for n in names]
+    ax_c.boxplot(data, tick_labels=[LABELS[n] for n in names])
+    ax_c.set_ylabel("minimum clearance over the run [ft]")
+    ax_c.set_title(f"(b) minimum clearance per run ({group})")
+    ax_c.grid(True, alpha=0.3)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=110, bbox_inches="tight")
+    plt.close(fig)
+    return path
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--fields", type=int, default=200, help="random fields (0: none)")
+    parser.add_argument("--seed", type=int, default=1)
+    parser.add_argument("--workers", type=int, default=None)
+    parser.add_argument("--max_wall_time", type=float, default=60.0, help="per run [s]")
+    parser.add_argument("--duration", type=float, default=None,
+                        help="override every run's simulation.duration [s]")
+    parser.add_argument("--no_paper", action="store_true", help="skip the paper's scenarios")
+    parser.add_argument("--resume", action="store_true")
+    parser.add_argument("--out_dir", type=Path, default=ROOT / "benchmarks" / "comparison")
+    parser.add_argument("--doc", type=Path, default=ROOT / "docs" / "comparison.md")
+    parser.add_argument("--figure", type=Path, default=ROOT / "docs" / "figures" / "comparison.png")
+    args = parser.parse_args(argv)
+
+    rows_by, results, walls = {}, {}, {}
+    for (name, group), plan in plans(args.fields, args.seed, args.duration, not args.no_paper).items():
+        out = args.out_dir / name / group
+        start = time.perf_counter()
+        print(f"{LABELS[name]}, {group}: {len(plan.runs)} runs", file=sys.stderr, flush=True)
+        report = sweep.run_sweep(
+            plan, out, workers=args.workers, resume=args.resume, overwrite=not args.resume,
+            figures=False, max_wall_time=args.max_wall_time, crosscheck="off",
+        )
+        walls[name, group] = time.perf_counter() - start
+        for failure in report.failures:
+            print(f"  failed: {failure}", file=sys.stderr)
+        _, rows = sweep.read_rows(out / sweep.RESULTS)
+        rows_by[name, group] = rows
+        results[name, group] = metrics(rows)
+
+    command = " ".join(["python benchmarks/compare_controllers.py", *(argv or sys.argv[1:])])
+    lines = [
+        "# LbCS and the CBF-QP baseline, head to head",
+        "",
+        (f"Written by `{command}` (`benchmarks/compare_controllers.py`; the runs' rows are in "
+        f"`{args.out_dir.relative_to(ROOT) if args.out_dir.is_relative_to(ROOT) else args.out_dir}"
+        "/<controller>/<group>/results.csv`)."),
+        "",
+        "Contenders: **LbCS** (law (13), no escape), **LbCS + escape** (`escape: {mode: "
+        "landmark}`, ERRATA E16), **CBF-QP** (`controller: cbf_qp`, docs/cbf_qp.md). Every run "
+        "is decided by the same monitor; a CBF-QP run, having no Lyapunov function, stalls when "
+        "it is at rest away from the goal for `stall_time` (`stall_kind` `at_rest`). Times to "
+        "converge and path lengths are medians over the converged runs; the minimum clearance "
+        "is the smallest over all runs (the median of the runs' minima in brackets); the "
+        "compute time is the median over runs of wall time per derivative evaluation (the "
+        "control law, the plant and the run's monitor; for CBF-QP the controller's own evaluation, barriers and QP, in "
+        f"brackets). Runs were stopped after {args.max_wall_time:g} s of wall time"
+        + (f" and {args.duration:g} s simulated" if args.duration else "") + ".",
+        "",
+    ]
+    if not args.no_paper:
+        lines += ["## The paper's scenarios", "", *table(results, "paper"), "", *paper_rows(rows_by), ""]
+    if args.fields:
+        lines += [
+            f"## {args.fields} random obstacle fields (seed {args.seed}, `bound_all_corners: true`)",
+            "", *table(results, "fields"), "",
+        ]
+    lines += ["![outcomes and clearances](figures/comparison.png)", "",
+              "Wall time of each group: " + ", ".join(
+                  f"{LABELS[n]} {g} {w:.0f} s" for (n, g), w in walls.items()) + ".", ""]
+    args.doc.parent.mkdir(parents=True, exist_ok=True)
+    args.doc.write_text("\n".join(lines), encoding="utf-8")
+    figure(results, args.figure)
+    print(f"wrote {args.doc} and {args.figure}", file=sys.stderr)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
