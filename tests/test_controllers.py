@@ -179,3 +179,19 @@ def test_the_command_line_runs_cbf_qp_to_a_summary_and_figures(tmp_path, capsys)
     for name in ("trajectory.png", "controls.png", "angles.png", "clearance.png"):
         assert (out / name).stat().st_size > 0
     assert not (out / "lyapunov.png").exists()  # no Lyapunov function to draw
+
+
+def test_a_sweep_over_the_controller_key_runs_both(tmp_path):
+    from lbcs_drake import sweep
+
+    plan = sweep.plan_sweep(scenario_name="scenario1", scenario_text="{simulation: {duration: 1}}",
+                            grid=["controller=lbcs,cbf_qp"])
+    report = sweep.run_sweep(plan, tmp_path, workers=1, figures=False, progress=False,
+                             crosscheck="off")
+    assert not report.failures
+    _, rows = sweep.read_rows(tmp_path / sweep.RESULTS)
+    by = {row["controller"]: row for row in rows}
+    assert set(by) == {"lbcs", "cbf_qp"}
+    # one schema for both: the QP's columns exist, empty for LbCS, and L's the other way round
+    assert by["lbcs"]["qp_fallbacks"] == "" and by["cbf_qp"]["qp_fallbacks"] == "0"
+    assert by["cbf_qp"]["lyapunov_final"] == "" and float(by["lbcs"]["lyapunov_final"]) > 0
