@@ -1,7 +1,8 @@
 """LbCS, LbCS with the escape, and the CBF-QP baseline head to head (docs/comparison.md).
 
     python benchmarks/compare_controllers.py [--fields 200] [--seed 1] [--workers W]
-        [--max_wall_time 60] [--duration SECONDS] [--no_paper] [--resume]
+        [--max_wall_time 60] [--paper_max_wall_time 600] [--duration SECONDS] [--no_paper]
+        [--resume]
         [--out_dir benchmarks/comparison] [--doc docs/comparison.md]
 
 Three controllers, each on the paper's scenarios (scenario1, scenario2, scenario3, their own
@@ -199,7 +200,10 @@ def main(argv=None) -> int:
     parser.add_argument("--fields", type=int, default=200, help="random fields (0: none)")
     parser.add_argument("--seed", type=int, default=1)
     parser.add_argument("--workers", type=int, default=None)
-    parser.add_argument("--max_wall_time", type=float, default=60.0, help="per run [s]")
+    parser.add_argument("--max_wall_time", type=float, default=60.0,
+                        help="per random-field run [s]")
+    parser.add_argument("--paper_max_wall_time", type=float, default=600.0,
+                        help="per paper-scenario run [s] (CBF-QP takes ms per evaluation)")
     parser.add_argument("--duration", type=float, default=None,
                         help="override every run's simulation.duration [s]")
     parser.add_argument("--no_paper", action="store_true", help="skip the paper's scenarios")
@@ -216,7 +220,8 @@ def main(argv=None) -> int:
         print(f"{LABELS[name]}, {group}: {len(plan.runs)} runs", file=sys.stderr, flush=True)
         report = sweep.run_sweep(
             plan, out, workers=args.workers, resume=args.resume, overwrite=not args.resume,
-            figures=False, max_wall_time=args.max_wall_time, crosscheck="off",
+            figures=False, crosscheck="off",
+            max_wall_time=args.paper_max_wall_time if group == "paper" else args.max_wall_time,
         )
         walls[name, group] = time.perf_counter() - start
         for failure in report.failures:
@@ -241,7 +246,8 @@ def main(argv=None) -> int:
         "is the smallest over all runs (the median of the runs' minima in brackets); the "
         "compute time is the median over runs of wall time per derivative evaluation (the "
         "control law, the plant and the run's monitor; for CBF-QP the controller's own evaluation, barriers and QP, in "
-        f"brackets). Runs were stopped after {args.max_wall_time:g} s of wall time"
+        f"brackets). Runs were stopped after {args.paper_max_wall_time:g} s (paper scenarios) "
+        f"and {args.max_wall_time:g} s (random fields) of wall time"
         + (f" and {args.duration:g} s simulated" if args.duration else "") + ".",
         "",
     ]
