@@ -11,6 +11,15 @@ Its hybrid states live in the Context and switch by Drake events only, so a user
   family of avoidance functions, a witness on its smallest member minus r times its mark cuts
   every integrator step that would more than divide the margin by 1/r; the event moves the
   mark. A step can then never jump from a positive margin across zero.
+
+The controller is a Drake system template (:class:`pydrake.systems.scalar_conversion.TemplateSystem`,
+like the plant): ``LbcsController_[T]`` for T in float and AutoDiffXd, with
+``LbcsController = LbcsController_[None]`` the double one, so ``ToAutoDiffXd()`` and ``Clone()``
+work on it and on the closed loop. The double controller evaluates with the compiled kernel
+when available; the AutoDiffXd one with the NumPy law :func:`potentials.control_law`, whose
+derivatives are exact. With ``fixed_phase`` (latched mode, no escape) the phase is a
+constant and the controller has no discrete state, so the closed loop can be linearized in
+each phase (:mod:`lbcs_drake.stability`).
 """
 
 from __future__ import annotations
@@ -18,14 +27,17 @@ from __future__ import annotations
 import math
 
 import numpy as np
+from pydrake.autodiffutils import AutoDiffXd, ExtractValue
 from pydrake.common.value import AbstractValue
 from pydrake.systems.framework import (
     EventStatus,
     LeafSystem,
-    UnrestrictedUpdateEvent,
+    LeafSystem_,
+    UnrestrictedUpdateEvent_,
     ValueProducer,
     WitnessFunctionDirection,
 )
+from pydrake.systems.scalar_conversion import TemplateSystem
 
 from lbcs_drake import escape, kernel, potentials
 from lbcs_drake.escape import EscapeSettings
@@ -42,7 +54,7 @@ MARK_TIME, MARK_LYAPUNOV, ESCAPE_COUNT, SEGMENT, REFUSAL, RECORD_COUNT, RECORDS 
 RECORD_FIELDS = ("time", "kind", "lyapunov_before", "lyapunov_after", "landmark_x",
                  "landmark_y")
 
-class LbcsController(LeafSystem):
+class _LbcsControllerBase:
     """The Lyapunov-based control scheme: law (13) from the total potential L (12).
 
     Input ``state`` (2n+7): the plant's state in the paper's order.
@@ -84,41 +96,52 @@ class LbcsController(LeafSystem):
         - mode
     """
 
-    def __init__(self, params: LbcsParameters, compiled: bool | None = None,
-                 escape_settings: EscapeSettings | None = None, barrier_ratchet: float = 0.0):
+    def _declare(self, params: LbcsParameters, compiled: bool | None = None,
+                 escape_settings: EscapeSettings | None = None, barrier_ratchet: float = 0.0,
+                 fixed_phase: int | None = None, converter=None):
         """
         Args:
             params: the scheme's parameters.
             compiled: evaluate with the compiled kernel (:mod:`kernel`, numba) rather than the
                 NumPy reference :func:`potentials.evaluate`; default: when numba is available.
+                Double only: the AutoDiffXd controller always runs the NumPy law.
             escape_settings: the escape (``config.Escape``); None or mode ``none``: none.
             barrier_ratchet: the ratchet's ratio r in [0, 1); 0: no ratchet.
+            fixed_phase: latched mode only: 1 or 2, the phase held for good (no discrete
+                state, no switch), e.g. to linearize the closed loop in one phase; None (the
+                default): the latched switch. Not with an escape or a ratchet.
+            converter: Drake's scalar converter (passed by the template machinery).
         """
-        super().__init__()
+        super().__init__(converter=converter)
         self._params = params
-        self._compiled = kernel.AVAILABLE if compiled is None else compiled
+        self._compiled_option = compiled
+        self._double = isinstance(self, LeafSystem)
+        self._compiled = (kernel.AVAILABLE if compiled is None else compiled) and self._double
         self._fast = kernel.FastParameters(params) if self._compiled else None
         self._escape = escape_settings if escape_settings is not None else EscapeSettings()
         self._escaping_on = self._escape.enabled
         self._ratchet = float(barrier_ratchet)
+        self._fixed_phase = _check_fixed_phase(fixed_phase, params, self._escape, self._ratchet)
         self._escape_fast = {}  # landmark -> kernel arguments: a memo, not state
         index = StateIndex(params.n)
         self._index = index
         self._state_port = self.DeclareVectorInputPort("state", index.size)
         prerequisites = {self.input_port_ticket(self._state_port.get_index())}
-        self._latched = params.two_step == "latched"
+        self._latched = params.two_step == "latched" and self._fixed_phase is None
+        discrete = set()  # the discrete groups the phase and the mode read
         if self._latched:
             self._discrete_index = self.DeclareDiscreteState(np.array([1.0, np.nan, np.nan, np.nan]))
             prerequisites.add(self.discrete_state_ticket(self._discrete_index))
+            discrete.add(self.discrete_state_ticket(self._discrete_index))
             self._switch_witness = self.MakeWitnessFunction(
                 "platform reaches the switch disc (d - c)",
                 WitnessFunctionDirection.kPositiveThenNonPositive,
                 self._switch_guard,
-                UnrestrictedUpdateEvent(self._switch),
+                UnrestrictedUpdateEvent_[self._T](self._switch),
             )
             self.DeclareInitializationUnrestrictedUpdateEvent(self._initialize_phase)
         nominal_prerequisites = set(prerequisites)
-        mode_prerequisites = set(prerequisites)
+        mode_prerequisites = set(discrete)  # the mode reads discrete state only
         if self._escaping_on:
             self._declare_escape(prerequisites)
             mode_prerequisites.add(self.discrete_state_ticket(self._book_index))
@@ -151,11 +174,17 @@ class LbcsController(LeafSystem):
         self.DeclareVectorOutputPort(
             "clearance", params.num_obstacles, self._calc_clearance, prerequisites_of_calc=ticket
         )
-        phase_prerequisites = prerequisites if self._latched else ticket
+        # the latched phase is the discrete state alone; the geometric one reads the state
+        if self._fixed_phase is not None:
+            phase_prerequisites = {self.nothing_ticket()}
+        elif self._latched:
+            phase_prerequisites = discrete
+        else:
+            phase_prerequisites = {self.input_port_ticket(self._state_port.get_index())}
         self.DeclareVectorOutputPort(
             "phase", 1, self._calc_phase, prerequisites_of_calc=phase_prerequisites
         )
-        if not self._latched and not self._escaping_on:
+        if not mode_prerequisites:
             mode_prerequisites = {self.nothing_ticket()}
         self.DeclareVectorOutputPort(
             "mode", 3, self._calc_mode, prerequisites_of_calc=mode_prerequisites
@@ -174,11 +203,11 @@ class LbcsController(LeafSystem):
         direction = WitnessFunctionDirection.kPositiveThenNonPositive
         self._descended_witness = self.MakeWitnessFunction(
             "escape: nominal L down to the return level", direction, self._descended_guard,
-            UnrestrictedUpdateEvent(self._return_descended),
+            UnrestrictedUpdateEvent_[self._T](self._return_descended),
         )
         self._arrived_witness = self.MakeWitnessFunction(
             "escape: platform at the landmark", direction, self._arrived_guard,
-            UnrestrictedUpdateEvent(self._return_arrived),
+            UnrestrictedUpdateEvent_[self._T](self._return_arrived),
         )
 
     def _declare_ratchet(self):
@@ -191,7 +220,7 @@ class LbcsController(LeafSystem):
                 f"barrier ratchet: min {name} - r mark",
                 WitnessFunctionDirection.kPositiveThenNonPositive,
                 lambda context, k=k: self._ratchet_guard(context, k),
-                UnrestrictedUpdateEvent(
+                UnrestrictedUpdateEvent_[self._T](
                     lambda context, event, state, k=k: self._ratchet_step(context, state, k)
                 ),
             )
@@ -206,12 +235,19 @@ class LbcsController(LeafSystem):
     def escape_settings(self) -> EscapeSettings:
         return self._escape
 
+    @property
+    def fixed_phase(self) -> int | None:
+        """The phase held for good (latched mode, see the constructor), else None."""
+        return self._fixed_phase
+
     # ---- the evaluation, once per context ----
 
     def phase(self, context) -> int:
         """The two-step phase in force in this context (1 or 2)."""
+        if self._fixed_phase is not None:
+            return self._fixed_phase
         if self._latched:
-            return int(context.get_discrete_state(self._discrete_index).GetAtIndex(PHASE))
+            return int(_value(context.get_discrete_state(self._discrete_index).GetAtIndex(PHASE)))
         x = self._state_port.Eval(context)
         return potentials.phase_of(x, self._params)
 
@@ -279,8 +315,8 @@ class LbcsController(LeafSystem):
         """The cache entry's value: L, dL/dt, the control, the clearances and the domain check
         of the L in force.
 
-        A :class:`kernel.FastEvaluation` with the compiled kernel, else a full
-        :class:`potentials.Evaluation`; both have the attributes the outputs read.
+        A :class:`potentials.LawEvaluation`, with or without the compiled kernel and for
+        every scalar type; :meth:`evaluation` gives the full NumPy details.
         """
         return self._evaluation.Eval(context)
 
@@ -298,16 +334,15 @@ class LbcsController(LeafSystem):
 
     def evaluation(self, context) -> potentials.Evaluation:
         """The full :class:`potentials.Evaluation` (gradient, closest points, every avoidance
-        function) of the L in force for this context, from the NumPy reference."""
-        if self._fast is None:
-            return self._evaluation.Eval(context)
+        function) of the L in force for this context, from the NumPy reference (at the
+        state's values, for AutoDiffXd)."""
         return potentials.evaluate(
-            self._state_port.Eval(context), self.params_in_force(context),
+            _values(self._state_port.Eval(context)), self.params_in_force(context),
             self._phase_in_force(context),
         )
 
     def _phase_index(self, context) -> int:
-        return self.phase(context) if self._latched else 1
+        return self.phase(context) if self._latched or self._fixed_phase else 1
 
     def _phase_in_force(self, context) -> int:
         return 1 if self.escaping(context) else self._phase_index(context)
@@ -315,7 +350,7 @@ class LbcsController(LeafSystem):
     def _evaluate(self, x, params, phase, fast):
         if fast is not None:
             return kernel.FastEvaluation(x, fast, phase)
-        return potentials.evaluate(x, params, phase)
+        return potentials.law_evaluation(x, params, phase)
 
     def _calc_nominal(self, context, abstract_value):
         x = self._state_port.Eval(context)
@@ -538,3 +573,64 @@ class LbcsController(LeafSystem):
         margins = self.cached_evaluation(context).barrier_margins
         state.get_mutable_discrete_state(self._ratchet_index).SetFromVector(margins)
         return EventStatus.Succeeded()
+
+
+def _value(a) -> float:
+    return float(a.value()) if isinstance(a, AutoDiffXd) else float(a)
+
+
+def _values(x) -> np.ndarray:
+    """The values of a state: itself for floats, the values of AutoDiffXd."""
+    x = np.asarray(x)
+    return ExtractValue(x).ravel() if x.dtype == object else x
+
+
+def _check_fixed_phase(fixed_phase, params, escape_settings, ratchet):
+    if fixed_phase is None:
+        return None
+    if params.two_step != "latched":
+        raise ValueError(
+            f"fixed_phase applies to the latched mode only, not to {params.two_step!r}"
+        )
+    if fixed_phase not in (1, 2):
+        raise ValueError(f"fixed_phase must be 1 or 2, got {fixed_phase!r}")
+    if escape_settings.enabled or ratchet > 0.0:
+        raise ValueError("fixed_phase: the escape and the barrier ratchet must be off")
+    return int(fixed_phase)
+
+
+@TemplateSystem.define("LbcsController_", T_list=[float, AutoDiffXd])
+def LbcsController_(T):
+    """The controller for the scalar type T (float or AutoDiffXd)."""
+
+    class Impl(_LbcsControllerBase, LeafSystem_[T]):
+        __doc__ = _LbcsControllerBase.__doc__
+        _T = T
+
+        def _construct(self, params: LbcsParameters, compiled: bool | None = None,
+                       escape_settings: EscapeSettings | None = None,
+                       barrier_ratchet: float = 0.0, fixed_phase: int | None = None,
+                       converter=None):
+            self._declare(params, compiled, escape_settings, barrier_ratchet, fixed_phase,
+                          converter)
+
+        _construct.__doc__ = _LbcsControllerBase._declare.__doc__
+
+        def _construct_copy(self, other, converter=None):
+            """The same controller for another scalar type (Drake's scalar conversion)."""
+            self._declare(other._params, other._compiled_option, other._escape, other._ratchet,
+                          other._fixed_phase, converter)
+
+        def Clone(self):
+            """A copy of this controller: same scalar type, name and settings (Drake's own
+            ``Clone`` would hand a Python system back wrapped)."""
+            clone = Impl(self)
+            clone.set_name(self.get_name())
+            return clone
+
+    return Impl
+
+
+#: The double controller, ``LbcsController(params, compiled=None, escape_settings=None,
+#: barrier_ratchet=0.0, fixed_phase=None)``.
+LbcsController = LbcsController_[None]

@@ -21,6 +21,8 @@ import os
 
 import numpy as np
 
+from lbcs_drake.potentials import LawEvaluation
+
 #: Compiled functions by name, with their numba options; compiled by :func:`_jit`.
 _COMPILED: dict[str, dict] = {}
 
@@ -578,25 +580,21 @@ def evaluate_fast(x, fast: FastParameters, phase: int = 1):
     return out[:c], out[c : c + 3], out[c + 3 : k], out[k:]
 
 
-class FastEvaluation:
-    """The kernel's results under the names of :class:`potentials.Evaluation` that the
-    controller's outputs and the run's monitor read."""
-
-    __slots__ = ("barrier_margins", "clearance", "control", "dissipation", "end_effector_error", "in_domain",
-                 "lyapunov", "lyapunov_rate", "min_joint_margin", "min_workspace_margin",
-                 "pseudo_target_distance")
-
-    def __init__(self, x, fast: FastParameters, phase: int = 1):
-        control, lyap, clearance, info = evaluate_fast(x, fast, phase)
-        self.control = control
-        self.lyapunov, self.lyapunov_rate, self.dissipation = lyap[0], lyap[1], lyap[2]
-        self.clearance = clearance
-        self.pseudo_target_distance = info[0]
-        self.end_effector_error = info[1]
-        self.in_domain = bool(info[10]) and math.isfinite(lyap[0])
-        self.min_joint_margin = info[5]
-        self.min_workspace_margin = min(info[8], info[9])
-        self.barrier_margins = info[_BARRIER_INFO]
+def FastEvaluation(x, fast: FastParameters, phase: int = 1):
+    """The kernel's results at x as a :class:`potentials.LawEvaluation`, the type the
+    controller's outputs and the run's monitor read, with or without the kernel."""
+    control, lyap, clearance, info = evaluate_fast(x, fast, phase)
+    return LawEvaluation(
+        control=control,
+        lyapunov=lyap[0], lyapunov_rate=lyap[1], dissipation=lyap[2],
+        clearance=clearance,
+        pseudo_target_distance=info[0],
+        end_effector_error=info[1],
+        in_domain=bool(info[10]) and math.isfinite(lyap[0]),
+        min_joint_margin=info[5],
+        min_workspace_margin=min(info[8], info[9]),
+        barrier_margins=info[_BARRIER_INFO],
+    )
 
 
 # ---- the compiled entry point: ahead-of-time module, numba's JIT, or none -------------------

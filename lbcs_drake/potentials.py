@@ -270,7 +270,7 @@ def _point_gradient(x, P, joints, u_prime, plat_p, plat_g, link_p, link_g, link_
         (n+4,) gradient wrt (x0, y0, ϑ, θ0, ..., θn).
     """
     n = P.n
-    out = np.zeros(n + 4)
+    out = np.zeros(n + 4, dtype=np.result_type(x, plat_g))
     # the centre of rotation of ϑ and θ0 is the vertical axis through (x0, y0)
     torque_p = (plat_p[:, 1] - x[1]) * plat_g[:, 0] - (plat_p[:, 0] - x[0]) * plat_g[:, 1]
     link_f = link_g.sum(axis=1)  # (n, 3)
@@ -399,25 +399,24 @@ def lyapunov(x, P: LbcsParameters, phase: int = 1):
     return _terms(x, P, phase).L
 
 
-def evaluate(x, P: LbcsParameters, phase: int = 1) -> Evaluation:
-    """L (12), ∇L, law (13) and the bookkeeping at state x.
+def _law(x, P: LbcsParameters, t: _Terms):
+    """∇L, the law's gradient, law (13), dL/dt and the dissipation from the terms at x.
 
-    Args:
-        x: the state (2n+7,) in the paper's order.
-        P: the parameters.
-        phase: the latched mode's discrete phase (1 before the switch, 2 after); ignored by
-            the other modes.
+    Generic in the scalar type: NumPy operations only, arrays of x's dtype (float, or object
+    for AutoDiffXd), no casts to float, so :func:`control_law` differentiates through it.
+
+    Returns:
+        (gradient, law_gradient, control, lyapunov_rate, dissipation).
     """
-    x = np.asarray(x, dtype=float)
     n = P.n
     idx = StateIndex(n)
     robot = P.robot
+    dtype = x.dtype
     v, varpi = x[3], x[4]
     theta, omega = x[idx.theta], x[idx.omega]
     yaw = x[2] + theta[0]
-    t = _terms(x, P, phase)
     joints, corners, dxy, e_E = t.joints, t.corners, t.dxy, t.e_E
-    d2, E2, h, k3, G, A = t.d2, t.E2, t.h, t.k3, t.G, t.A
+    E2, h, k3, G, A = t.E2, t.h, t.k3, t.G, t.A
     dh_dd2, dk3_dd2, dtheta, sum_dtheta2 = t.dh_dd2, t.dk3_dd2, t.dtheta, t.sum_dtheta2
     U, S, rel, W, R, B, H, n_corners = t.U, t.S, t.rel, t.W, t.R, t.B, t.H, t.n_corners
     sph, rod = t.spheres, t.rods
@@ -427,7 +426,7 @@ def evaluate(x, P: LbcsParameters, phase: int = 1) -> Evaluation:
     kappa = P.angle_restoring
 
     # ---- the gradient ----
-    grad = np.zeros(idx.size)
+    grad = np.zeros(idx.size, dtype=dtype)
     # velocities: ∂L/∂v = v (1 + G α/U1²), likewise ϖ and ωi (ERRATA E1)
     denominators = 1.0 + G * alpha / U**2
     grad[3] = v * denominators[0]
@@ -441,9 +440,9 @@ def evaluate(x, P: LbcsParameters, phase: int = 1) -> Evaluation:
     end_g = -vsig * G * (inv_B2[:, 0::2] - inv_B2[:, 1::2])
     end_g[-1] += (1.0 + A) * h * e_E
     inv_H2 = 1.0 / H[:n_corners] ** 2
-    corner_g = np.zeros((n_corners, 3))
+    corner_g = np.zeros((n_corners, 3), dtype=dtype)
     corner_g[:, :2] = -mu * G * (inv_H2[:, 0::2] - inv_H2[:, 1::2])
-    corner_p = np.zeros((n_corners, 3))
+    corner_p = np.zeros((n_corners, 3), dtype=dtype)
     corner_p[:, :2] = corners[:n_corners]
 
     plat_p = np.concatenate([sph.body_points[:4].reshape(-1, 3), rod.body_points[:4].reshape(-1, 3), corner_p])
@@ -484,49 +483,156 @@ def evaluate(x, P: LbcsParameters, phase: int = 1) -> Evaluation:
 
     # ---- law (13) ----
     delta = P.convergence
-    c, s = math.cos(x[2]), math.sin(x[2])
+    c, s = np.cos(x[2]), np.sin(x[2])
     half = 0.5 * robot.axle_distance
-    control = np.empty(idx.control_size)
+    control = np.empty(idx.control_size, dtype=dtype)
     control[0] = -(delta * v + law_grad[0] * c + law_grad[1] * s) / denominators[0]
     control[1] = -(
         delta * varpi - law_grad[0] * half * s + law_grad[1] * half * c + law_grad[2]
     ) / denominators[1]
     control[2:] = -(delta * omega + law_grad[idx.theta]) / denominators[2:]
 
-    rate = float(grad @ dynamics(x, control, robot))
-    dissipation = -delta * (v * v + varpi * varpi + float(omega @ omega))
+    rate = grad @ dynamics(x, control, robot)
+    dissipation = -delta * (v * v + varpi * varpi + omega @ omega)
+    return grad, law_grad, control, rate, dissipation
 
-    clearance = np.concatenate(
+
+def _as_state(x) -> np.ndarray:
+    """x as an array: float, or object (AutoDiffXd, Expression) as given."""
+    x = np.asarray(x)
+    return x if x.dtype == object else x.astype(float)
+
+
+def _clearance(t: _Terms, P: LbcsParameters) -> np.ndarray:
+    """(q+m,) per obstacle, the minimum over bodies of distance − radius [ft]."""
+    return np.concatenate(
         [
-            (sph.distance - P.sphere_radii).min(axis=0, initial=np.inf),
-            (rod.distance - P.rod_radii).min(axis=0, initial=np.inf),
+            (t.spheres.distance - P.sphere_radii).min(axis=0, initial=np.inf),
+            (t.rods.distance - P.rod_radii).min(axis=0, initial=np.inf),
         ]
     )
+
+
+def control_law(x, P: LbcsParameters, phase: int = 1):
+    """Law (13) for any scalar type: (control, L, dL/dt, dissipation) at state x.
+
+    The same code as :func:`evaluate` (:func:`_terms` and :func:`_law`), without the
+    bookkeeping; on an array of AutoDiffXd every result carries the derivatives.
+
+    Args:
+        x: the state (2n+7,): floats, or an object array of AutoDiffXd.
+        P: the parameters.
+        phase: the latched mode's phase; ignored by the other modes.
+
+    Returns:
+        (control (n+3,), L, dL/dt = ∇L·f(x, u), dissipation), of x's scalar type.
+    """
+    x = _as_state(x)
+    t = _terms(x, P, phase)
+    _, _, control, rate, dissipation = _law(x, P, t)
+    return control, t.L, rate, dissipation
+
+
+def evaluate(x, P: LbcsParameters, phase: int = 1) -> Evaluation:
+    """L (12), ∇L, law (13) and the bookkeeping at state x.
+
+    Args:
+        x: the state (2n+7,) in the paper's order.
+        P: the parameters.
+        phase: the latched mode's discrete phase (1 before the switch, 2 after); ignored by
+            the other modes.
+    """
+    x = np.asarray(x, dtype=float)
+    t = _terms(x, P, phase)
+    grad, law_grad, control, rate, dissipation = _law(x, P, t)
     return Evaluation(
         lyapunov=float(t.L),
         gradient=grad,
         law_gradient=law_grad,
         control=control,
-        lyapunov_rate=rate,
-        dissipation=dissipation,
-        auxiliary=float(G),
-        h=float(h),
-        pseudo_target_distance=math.sqrt(d2),
-        end_effector=joints[-1],
-        end_effector_error=math.sqrt(E2),
-        joints=joints,
-        avoidance=AvoidanceFunctions(U=U, S=S, W=W, R=R, B=B, H=H),
-        spheres=sph,
-        rods=rod,
-        clearance=clearance,
-        bounded_corners=n_corners,
+        lyapunov_rate=float(rate),
+        dissipation=float(dissipation),
+        auxiliary=float(t.G),
+        h=float(t.h),
+        pseudo_target_distance=math.sqrt(t.d2),
+        end_effector=t.joints[-1],
+        end_effector_error=math.sqrt(t.E2),
+        joints=t.joints,
+        avoidance=AvoidanceFunctions(U=t.U, S=t.S, W=t.W, R=t.R, B=t.B, H=t.H),
+        spheres=t.spheres,
+        rods=t.rods,
+        clearance=_clearance(t, P),
+        bounded_corners=t.n_corners,
     )
+
+
+class LawEvaluation:
+    """What the controller's outputs and the run's monitor read at one state: the one type
+    of ``LbcsController.cached_evaluation``, from the compiled kernel
+    (:func:`kernel.FastEvaluation`), from :func:`evaluate` or, for AutoDiffXd, from
+    :func:`law_evaluation`.
+
+    ``control``, ``lyapunov``, ``lyapunov_rate``, ``dissipation`` and ``clearance`` have the
+    state's scalar type; the diagnostics (``pseudo_target_distance``, ``end_effector_error``,
+    ``in_domain``, ``min_joint_margin``, ``min_workspace_margin``, ``barrier_margins``) are
+    floats, of the state's values.
+    """
+
+    __slots__ = ("barrier_margins", "clearance", "control", "dissipation", "end_effector_error",
+                 "in_domain", "lyapunov", "lyapunov_rate", "min_joint_margin",
+                 "min_workspace_margin", "pseudo_target_distance")
+
+    def __init__(self, **fields):
+        for name in self.__slots__:
+            setattr(self, name, fields.pop(name))
+        if fields:
+            raise TypeError(f"LawEvaluation: unknown fields {sorted(fields)}")
+
+    @classmethod
+    def from_evaluation(cls, ev: Evaluation, **outputs) -> LawEvaluation:
+        """The fields of a full :class:`Evaluation`; ``outputs`` replace its control, L, dL/dt,
+        dissipation or clearance."""
+        fields = {
+            "control": ev.control, "lyapunov": ev.lyapunov, "lyapunov_rate": ev.lyapunov_rate,
+            "dissipation": ev.dissipation, "clearance": ev.clearance,
+            "pseudo_target_distance": ev.pseudo_target_distance,
+            "end_effector_error": ev.end_effector_error,
+            "in_domain": bool(ev.in_domain and math.isfinite(ev.lyapunov)),
+            "min_joint_margin": ev.min_joint_margin, "min_workspace_margin": ev.min_workspace_margin,
+            "barrier_margins": ev.barrier_margins,
+        }
+        fields.update(outputs)
+        return cls(**fields)
+
+
+def law_evaluation(x, P: LbcsParameters, phase: int = 1) -> LawEvaluation:
+    """The :class:`LawEvaluation` at x for any scalar type, from the NumPy reference.
+
+    On floats, the fields of :func:`evaluate`. On an object array (AutoDiffXd) the outputs
+    come from :func:`control_law` with their derivatives, the diagnostics from
+    :func:`evaluate` at the values.
+    """
+    x = _as_state(x)
+    if x.dtype != object:
+        return LawEvaluation.from_evaluation(evaluate(x, P, phase))
+    values = np.array([_value(a) for a in x])
+    t = _terms(x, P, phase)
+    _, _, control, rate, dissipation = _law(x, P, t)
+    return LawEvaluation.from_evaluation(
+        evaluate(values, P, phase), control=control, lyapunov=t.L, lyapunov_rate=rate,
+        dissipation=dissipation, clearance=_clearance(t, P),
+    )
+
+
+def _value(a) -> float:
+    """The value of a scalar: a float, or an AutoDiffXd's value."""
+    return float(a.value()) if hasattr(a, "value") else float(a)
 
 
 def phase_of(x, P: LbcsParameters) -> int:
     """The geometric phase: 2 inside the switch disc d ≤ c, else 1 (exact, gain_scheduled)."""
-    d2 = float((x[0] - P.pseudo_target[0]) ** 2 + (x[1] - P.pseudo_target[1]) ** 2)
-    return 2 if d2 <= P.switch_distance**2 else 1
+    d2 = (x[0] - P.pseudo_target[0]) ** 2 + (x[1] - P.pseudo_target[1]) ** 2
+    return 2 if d2 <= P.switch_distance**2 else 1  # any scalar type: compares its value
 
 
 # ---- the domain D (section 6.1) and its margins, by name ----
