@@ -76,7 +76,17 @@ def _parser() -> argparse.ArgumentParser:
     )
     _add_diagram_and_gallery(commands)
     _add_sweep(commands)
+    _add_stability(commands)
     return parser
+
+
+def _add_stability(commands) -> None:
+    stability = commands.add_parser(
+        "stability",
+        help="run a scenario and linearize the closed loop at the goal it reaches: "
+        "eigenvalues, the equilibrium set's directions, the slowest decay rate",
+    )
+    _add_scenario_arguments(stability)
 
 
 def _add_sweep(commands) -> None:
@@ -350,6 +360,14 @@ def _sweep(args) -> int:
     return report.exit_code
 
 
+def _stability(args) -> int:
+    from lbcs_drake.stability import stability
+
+    scenario = config.load_scenario(args.scenario_file, args.scenario_name, args.scenario_text)
+    print(f"{args.scenario_name}: " + stability(scenario).table())
+    return 0
+
+
 def main(argv=None) -> int:
     """Entry point of the ``lbcs-drake`` console script."""
     parser = _parser()
@@ -367,6 +385,8 @@ def main(argv=None) -> int:
                 return _gallery(args)
             if args.command == "sweep":
                 return _sweep(args)
+            if args.command == "stability":
+                return _stability(args)
         except config.ScenarioError as error:
             _error(error)
             return 2
