@@ -18,7 +18,8 @@ from jupyter_client.manager import KernelManager
 
 NOTEBOOK_DIR = Path(__file__).resolve().parent.parent / "notebooks"
 NOTEBOOKS = sorted(NOTEBOOK_DIR.glob("*.ipynb"))
-EXPECTED = {"lyapunov_function", "scenario1", "scenario2", "scenario3", "two_step_modes"}
+EXPECTED = {"lyapunov_function", "scenario1", "scenario2", "scenario3", "stability",
+            "two_step_modes"}
 KERNEL = "lbcs_drake_test"
 
 
