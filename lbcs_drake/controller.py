@@ -27,7 +27,7 @@ from pydrake.systems.framework import (
     WitnessFunctionDirection,
 )
 
-from lbcs_drake import escape, kernel, potentials
+from lbcs_drake import diagnosis, escape, kernel, potentials
 from lbcs_drake.escape import EscapeSettings
 from lbcs_drake.kinematics import StateIndex
 from lbcs_drake.potentials import LbcsParameters
@@ -447,10 +447,11 @@ class LbcsController(LeafSystem):
             refusal = escape.REFUSED_CAP
         else:
             gradient = potentials.evaluate(x, self._params, self._phase_index(context)).gradient
-            kind = escape.stall_kind(gradient, x, self._params)
+            forces = diagnosis.rest_forces(gradient, x, self._params.robot.axle_distance)
+            kind = diagnosis.stall_kind(forces)  # about the platform; the arm may creep (E7)
             if kind == "critical_point":
                 refusal = escape.REFUSED_CRITICAL
-            elif kind != "nonholonomic":
+            elif kind != "nonholonomic" or not escape.platform_at_rest(x, self._params):
                 refusal = escape.REFUSED_UNRESOLVED
         landmark = None
         if not refusal:

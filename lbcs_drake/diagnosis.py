@@ -94,14 +94,15 @@ def rest_forces(gradient, x, axle_distance: float) -> RestForces:
 
 
 def stall_kind(forces: RestForces) -> str:
-    """The kind of a stall from its rest forces: one of :data:`STALL_KINDS`.
+    """The kind of a stall from its rest forces: one of :data:`STALL_KINDS`. The kind is about
+    the platform; what the arm does is said in the message (:meth:`StallDiagnosis.message`).
 
     - ``critical_point``: every configuration component of ∇L is below
       :data:`CRITICAL_GRADIENT` (a minimum or saddle of L; e.g. the ring trap, ERRATA E11);
     - ``nonholonomic``: ∇_(x0,y0) L is larger, normal to the heading and balanced by ∂L/∂ϑ
-      (each within :data:`BALANCE_FRACTION`), and the joints are balanced (ERRATA E16);
-    - ``unresolved``: neither — the robot is not at an equilibrium of law (13) (still
-      creeping, or chattering across a kink of the minimum distance, ERRATA E7).
+      (each within :data:`BALANCE_FRACTION`), whatever the joints' components: the platform
+      is held (ERRATA E16) while the arm may still creep or rest on a kink (ERRATA E7);
+    - ``unresolved``: neither — the platform is not at an equilibrium of law (13).
     """
     position = float(np.linalg.norm(forces.position))
     largest = max(position, abs(forces.heading_derivative),
@@ -110,15 +111,27 @@ def stall_kind(forces: RestForces) -> str:
         return "critical_point"
     if position <= CRITICAL_GRADIENT:
         return "unresolved"
+    return "nonholonomic" if platform_balanced(forces) else "unresolved"
+
+
+def platform_balanced(forces: RestForces) -> bool:
+    """g_h and the steering balance (ℓ0/2) g_n + ∂L/∂ϑ each within :data:`BALANCE_FRACTION`
+    of their scales (|∇_(x0,y0) L|, the larger of the steering balance's two terms)."""
+    position = float(np.linalg.norm(forces.position))
     steering_scale = max(abs(forces.steering - forces.heading_derivative),
                          abs(forces.heading_derivative))
-    balanced = (
+    return bool(
         abs(forces.heading) <= BALANCE_FRACTION * position
         and abs(forces.steering) <= BALANCE_FRACTION * steering_scale
-        and float(np.abs(forces.joints).max(initial=0.0))
-        <= BALANCE_FRACTION * max(position, CRITICAL_GRADIENT / BALANCE_FRACTION)
     )
-    return "nonholonomic" if balanced else "unresolved"
+
+
+def joints_unbalanced(forces: RestForces) -> list[int]:
+    """The joints whose ∂L/∂θi exceeds :data:`BALANCE_FRACTION` of |∇_(x0,y0) L| (at least
+    :data:`CRITICAL_GRADIENT`): the arm is not at rest under law (13) there."""
+    scale = BALANCE_FRACTION * max(float(np.linalg.norm(forces.position)),
+                                   CRITICAL_GRADIENT / BALANCE_FRACTION)
+    return [i for i, g in enumerate(forces.joints) if abs(g) > scale]
 
 
 # ---- which term of L holds the robot: ∇L split by family ----
@@ -304,10 +317,16 @@ class StallDiagnosis:
         f = self.forces
         position = float(np.linalg.norm(f.position))
         if self.kind == "nonholonomic":
-            return (
+            text = (
                 f"nonholonomic stall (E16): the position gradient {position:.3g} is normal to "
                 f"the heading; {self.dominant} holds the platform"
             )
+            creeping = [i for i in joints_unbalanced(f)
+                        if i not in {kink[0] for kink in self.kinks}]
+            if creeping:
+                i = max(creeping, key=lambda i: abs(f.joints[i]))
+                text += f"; the arm still creeps (∂L/∂θ{i} = {f.joints[i]:.3g})"
+            return text + _kinks_text(self.kinks)
         if self.kind == "critical_point":
             largest = float(np.abs(np.concatenate([f.position, [f.heading_derivative],
                                                    f.joints])).max())
@@ -316,10 +335,16 @@ class StallDiagnosis:
                 f"largest share: {self.dominant}"
             )
         text = f"unresolved stall: not at rest under law (13), {_unbalanced(f)}"
-        for i, left, right in self.kinks:
-            text += (f"; θ{i} rests on a kink of the minimum distance (E7), one-sided slopes "
-                     f"{left:.3g} and {right:.3g}")
-        return f"{text}; largest share: {self.dominant}"
+        return f"{text}{_kinks_text(self.kinks)}; largest share: {self.dominant}"
+
+
+def _kinks_text(kinks) -> str:
+    """The clauses naming the joints that rest on a kink (ERRATA E7), "" if none."""
+    return "".join(
+        f"; θ{i} rests on a kink of the minimum distance (E7), one-sided slopes "
+        f"{left:.3g} and {right:.3g}"
+        for i, left, right in kinks
+    )
 
 
 def _unbalanced(forces: RestForces) -> str:
@@ -327,12 +352,7 @@ def _unbalanced(forces: RestForces) -> str:
     acted = _acted_on(forces)
     names = ["g_h", "the steering balance"] + [f"∂L/∂θ{i}" for i in range(len(forces.joints))]
     k = int(np.argmax(np.abs(acted)))
-    platform_at_rest = max(abs(forces.heading), abs(forces.steering)) <= BALANCE_FRACTION * max(
-        float(np.linalg.norm(forces.position)), CRITICAL_GRADIENT)
     text = f"{names[k]} = {acted[k]:.3g}"
-    if platform_at_rest and k >= 2:
-        text += (f" (the platform is balanced, its position gradient "
-                 f"{float(np.linalg.norm(forces.position)):.3g} normal to the heading)")
     return text
 
 
@@ -368,7 +388,7 @@ def diagnose(x, P: potentials.LbcsParameters, phase: int = 1) -> StallDiagnosis:
                                                                          shares.gradients)}
     forces = rest_forces(shares.total, x, ell0)
     kind = stall_kind(forces)
-    kinks = _joint_kinks(x, P, phase, forces) if kind == "unresolved" else ()
+    kinks = _joint_kinks(x, P, phase, forces) if kind != "critical_point" else ()
     return StallDiagnosis(kind, forces, family_forces, dominant_family(kind, family_forces),
                           kinks)
 

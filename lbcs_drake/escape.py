@@ -34,7 +34,7 @@ import math
 
 import numpy as np
 
-from lbcs_drake import diagnosis, kernel, potentials
+from lbcs_drake import kernel, potentials
 from lbcs_drake.potentials import LbcsParameters
 
 #: Landmark directions around the platform, evenly spaced.
@@ -186,17 +186,3 @@ def platform_at_rest(x, params: LbcsParameters) -> bool:
     platform held at a nonholonomic stall while the arm creeps or chatters across a kink
     (ERRATA E7; scenario 3 with Table 2's gains) makes no progress either."""
     return bool(max(abs(x[3]) / params.v_max, abs(x[4]) / params.varpi_max) < REST_SPEED_RATIO)
-
-
-def stall_kind(gradient, x, params: LbcsParameters) -> str:
-    """The kind of a stall for the escape: ``critical_point`` when the whole configuration
-    gradient vanishes (:func:`diagnosis.stall_kind`); else ``nonholonomic`` when the platform
-    is at rest and its part of the gradient is a nonholonomic balance (the joints' part, which
-    the arm's own inputs act on, left out); else ``unresolved``."""
-    forces = diagnosis.rest_forces(gradient, x, params.robot.axle_distance)
-    if diagnosis.stall_kind(forces) == "critical_point":
-        return "critical_point"
-    platform = dataclasses.replace(forces, joints=np.zeros_like(forces.joints))
-    if platform_at_rest(x, params) and diagnosis.stall_kind(platform) == "nonholonomic":
-        return "nonholonomic"
-    return "unresolved"

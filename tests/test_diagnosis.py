@@ -64,12 +64,27 @@ def test_flat_gradient_is_a_critical_point():
     [
         ([5.0, 0.0], 0.0, None),  # along the heading: ρ1 would act, not at rest
         ([0.0, 5.0], 0.0, None),  # sideways but unbalanced: ρ2 would act
-        ([0.0, 5.0], -12.5, [0, 3.0, 0]),  # balanced platform, a joint pulled
     ],
 )
 def test_states_law_13_would_leave_are_unresolved(g_xy, d_heading, joints):
     forces = diagnosis.rest_forces(_gradient(2, g_xy, d_heading, joints), np.zeros(11), ELL0)
     assert diagnosis.stall_kind(forces) == "unresolved"
+
+
+def test_a_balanced_platform_with_a_joint_pulled_is_nonholonomic_and_the_arm_named():
+    """The kind is about the platform: held by a sideways gradient it is nonholonomic
+    whatever the arm does; the creeping joint is named in the message only."""
+    g_n = 5.0
+    forces = diagnosis.rest_forces(_gradient(2, [0.0, g_n], -0.5 * ELL0 * g_n, [0, 3.0, 0]),
+                                   np.zeros(11), ELL0)
+    assert forces.steering == pytest.approx(0.0, abs=1e-12)
+    assert diagnosis.stall_kind(forces) == "nonholonomic"
+    assert diagnosis.joints_unbalanced(forces) == [1]
+    found = diagnosis.StallDiagnosis("nonholonomic", forces, {"sphere 1": forces}, "sphere 1")
+    assert "the arm still creeps (∂L/∂θ1 = 3)" in found.message()
+    # the same platform with its joints balanced: no clause about the arm
+    balanced = dataclasses.replace(forces, joints=np.zeros(3))
+    assert "arm" not in diagnosis.StallDiagnosis("nonholonomic", balanced, {}, "x").message()
 
 
 # ---- the family decomposition of ∇L ----
