@@ -453,24 +453,30 @@ class LbcsController(LeafSystem):
                 refusal = escape.REFUSED_CRITICAL
             elif kind != "nonholonomic" or not escape.platform_at_rest(x, self._params):
                 refusal = escape.REFUSED_UNRESOLVED
-        landmark = None
+        landmark, kind = None, "start"
         if not refusal:
-            landmark, landmark_L = escape.choose_landmark(
-                x, self._params, self._phase_index(context), self._escape, L
-            )
+            phase = self._phase_index(context)
+            landmark, landmark_L = escape.choose_landmark(x, self._params, phase,
+                                                          self._escape, L)
+            if landmark is None:  # near the goal: park, accepting a bounded rise of L
+                landmark, landmark_L = escape.choose_parking(x, self._params, phase,
+                                                             self._escape, L)
+                kind = "park"
             if landmark is None:
                 refusal = escape.REFUSED_NO_LANDMARK
         book.SetAtIndex(REFUSAL, float(refusal))
         if landmark is not None:
-            self._start_escape(context, state, x, L, landmark, landmark_L)
+            self._start_escape(context, state, x, L, landmark, landmark_L, kind)
         return EventStatus.Succeeded()
 
-    def _start_escape(self, context, state, x, lyapunov_star, landmark, landmark_L):
+    def _start_escape(self, context, state, x, lyapunov_star, landmark, landmark_L,
+                      kind="start"):
         t = context.get_time()
         after = float(self._escape_evaluation(x, landmark).lyapunov)
+        level = (escape.return_level(lyapunov_star, landmark_L) if kind == "start"
+                 else (1.0 - escape.DESCENT_FRACTION) * lyapunov_star)
         state.get_mutable_discrete_state(self._mode_index).SetFromVector(
-            [1.0, landmark[0], landmark[1], lyapunov_star, t,
-             escape.return_level(lyapunov_star, landmark_L),
+            [1.0, landmark[0], landmark[1], lyapunov_star, t, level,
              escape.arrival_radius(x, landmark, self._escape)]
         )
         book = state.get_mutable_discrete_state(self._book_index)
@@ -478,7 +484,7 @@ class LbcsController(LeafSystem):
         book.SetAtIndex(SEGMENT, book.GetAtIndex(SEGMENT) + 1.0)
         book.SetAtIndex(MARK_TIME, t)
         book.SetAtIndex(MARK_LYAPUNOV, after)
-        self._record(book, t, "start", lyapunov_star, after, landmark)
+        self._record(book, t, kind, lyapunov_star, after, landmark)
 
     def _end_escape(self, context, state, kind):
         t = context.get_time()

@@ -55,7 +55,7 @@ REST_SPEED_RATIO = 0.02
 
 #: Kinds of the recorded switches, by code (the code is what the Context holds).
 SWITCH_KINDS = ("start", "return_descended", "return_arrived", "return_timeout",
-                "return_stalled")
+                "return_stalled", "park")
 #: Why a stall was not escaped, by code (0: it was, or no stall yet).
 REFUSALS = (
     "",
@@ -186,3 +186,65 @@ def platform_at_rest(x, params: LbcsParameters) -> bool:
     platform held at a nonholonomic stall while the arm creeps or chatters across a kink
     (ERRATA E7; scenario 3 with Table 2's gains) makes no progress either."""
     return bool(max(abs(x[3]) / params.v_max, abs(x[4]) / params.varpi_max) < REST_SPEED_RATIO)
+
+
+#: Parking (a stall near the goal with no lower pose): the landmark is this far behind the
+#: pseudo-target along the heading, in units of ``escape.distance``, first that fits.
+PARK_BACK = (0.75, 1.0, 0.5, 1.25)
+#: Lateral shifts of a parking landmark from the line through the pseudo-target along the
+#: heading, in units of the residual sideways error b: on the line first, then past it
+#: (the reverse ends on the far side), then short of it.
+PARK_SHIFT = (0.0, 0.5, -0.5)
+#: A stall is "near the goal" for parking when the platform is within this many
+#: ``escape.distance`` of the pseudo-target.
+PARK_RANGE = 1.0
+
+
+def choose_parking(x, params: LbcsParameters, phase: int, settings: EscapeSettings,
+                   lyapunov_star: float):
+    """The landmark of a parking manoeuvre from a stall at x near the goal, or None.
+
+    Near the pseudo-target e0 a nonholonomic stall (ERRATA E16) leaves the platform a fraction
+    of a foot beside e0 with the end-effector on its target: no pose has a lower L, so
+    :func:`choose_landmark` finds nothing. A car reaches such a point by backing up and coming
+    in straight: the parking landmark is p_k = e0 − D h + s b n (h, n the heading and its
+    normal, b = (e0 − p)·n the sideways error, D from :data:`PARK_BACK`, s from
+    :data:`PARK_SHIFT`), the first that keeps ``margin`` from every barrier with a straight
+    path inside D. The escape LbCS reverses there; the nominal law then approaches e0 along the
+    heading. This accepts a rise of the nominal L, bounded by L at the landmark (at most
+    ½ (D + |e0 − p|)² above the stall's attraction, plus the barriers at the landmark), and
+    recorded (switch kind ``park``); the cap ``max_escapes`` counts it.
+
+    Returns:
+        (landmark (2,) or None, the nominal L at rest there, or nan).
+    """
+    x = np.asarray(x, dtype=float)
+    e0 = np.asarray(params.pseudo_target, dtype=float)
+    error = e0 - x[:2]
+    if math.hypot(*error) > PARK_RANGE * settings.distance:
+        return None, math.nan
+    h = np.array([math.cos(x[2]), math.sin(x[2])])
+    n = np.array([-h[1], h[0]])
+    b = float(error @ n)
+    evaluate = _Evaluator(params, phase)
+    rest = x.copy()
+    rest[3:5] = 0.0
+    rest[6 + params.n:] = 0.0
+    for back in PARK_BACK:
+        for shift in PARK_SHIFT:
+            point = e0 - back * settings.distance * h + shift * b * n
+            y = rest.copy()
+            y[0:2] = point
+            L, inside, clearance, workspace = evaluate(y)
+            if not (inside and clearance >= settings.margin and workspace >= settings.margin
+                    and math.isfinite(L)):
+                continue
+            path_clear = True
+            for s in np.arange(1, PATH_SAMPLES + 1) / (PATH_SAMPLES + 1):
+                y[0:2] = (1.0 - s) * rest[0:2] + s * point
+                if not evaluate(y)[1]:
+                    path_clear = False
+                    break
+            if path_clear:
+                return point, L
+    return None, math.nan
