@@ -459,8 +459,9 @@ class LbcsController(LeafSystem):
             landmark, landmark_L = escape.choose_landmark(x, self._params, phase,
                                                           self._escape, L)
             if landmark is None:  # near the goal: park, accepting a bounded rise of L
+                parks = sum(r["kind"] == "park" for r in self.escape_log(context))
                 landmark, landmark_L = escape.choose_parking(x, self._params, phase,
-                                                             self._escape, L)
+                                                             self._escape, parks)
                 kind = "park"
             if landmark is None:
                 refusal = escape.REFUSED_NO_LANDMARK

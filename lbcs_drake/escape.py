@@ -189,19 +189,22 @@ def platform_at_rest(x, params: LbcsParameters) -> bool:
 
 
 #: Parking (a stall near the goal with no lower pose): the landmark is this far behind the
-#: pseudo-target along the heading, in units of ``escape.distance``, first that fits.
-PARK_BACK = (0.75, 1.0, 0.5, 1.25)
+#: pseudo-target along the heading, in units of ``escape.distance``, first that fits; the
+#: negative ones are ahead of it (the nominal law then comes in reversing).
+PARK_BACK = (0.75, 1.0, 0.5, 1.25, -0.75, -1.0, -0.5, -1.25)
 #: Lateral shifts of a parking landmark from the line through the pseudo-target along the
-#: heading, in units of the residual sideways error b: on the line first, then past it
-#: (the reverse ends on the far side), then short of it.
-PARK_SHIFT = (0.0, 0.5, -0.5)
+#: heading, in units of the residual sideways error b: on the line, then past it (the
+#: approach drifts back towards the side it came from), then short of it. The k-th parking of
+#: a run starts at the k-th shift, so a parking that led back to the same stall is not
+#: repeated as it was.
+PARK_SHIFT = (0.0, 1.0, 2.0, -1.0)
 #: A stall is "near the goal" for parking when the platform is within this many
 #: ``escape.distance`` of the pseudo-target.
 PARK_RANGE = 1.0
 
 
 def choose_parking(x, params: LbcsParameters, phase: int, settings: EscapeSettings,
-                   lyapunov_star: float):
+                   attempt: int = 0):
     """The landmark of a parking manoeuvre from a stall at x near the goal, or None.
 
     Near the pseudo-target e0 a nonholonomic stall (ERRATA E16) leaves the platform a fraction
@@ -209,7 +212,7 @@ def choose_parking(x, params: LbcsParameters, phase: int, settings: EscapeSettin
     :func:`choose_landmark` finds nothing. A car reaches such a point by backing up and coming
     in straight: the parking landmark is p_k = e0 − D h + s b n (h, n the heading and its
     normal, b = (e0 − p)·n the sideways error, D from :data:`PARK_BACK`, s from
-    :data:`PARK_SHIFT`), the first that keeps ``margin`` from every barrier with a straight
+    :data:`PARK_SHIFT` from the ``attempt``-th on), the first that keeps ``margin`` from every barrier with a straight
     path inside D. The escape LbCS reverses there; the nominal law then approaches e0 along the
     heading. This accepts a rise of the nominal L, bounded by L at the landmark (at most
     ½ (D + |e0 − p|)² above the stall's attraction, plus the barriers at the landmark), and
@@ -230,8 +233,10 @@ def choose_parking(x, params: LbcsParameters, phase: int, settings: EscapeSettin
     rest = x.copy()
     rest[3:5] = 0.0
     rest[6 + params.n:] = 0.0
+    k = attempt % len(PARK_SHIFT)
+    shifts = PARK_SHIFT[k:] + PARK_SHIFT[:k]
     for back in PARK_BACK:
-        for shift in PARK_SHIFT:
+        for shift in shifts:
             point = e0 - back * settings.distance * h + shift * b * n
             y = rest.copy()
             y[0:2] = point

@@ -8,8 +8,9 @@ A monitor, called by the Simulator after every step, ends the run with one outco
   phase, an escape or the return from one), L has fallen by less than 0.1 % and the motion has
   dissipated less than 0.1 % of L, and the run has not converged; the message says why no
   escape left it (``escape.mode: landmark``), e.g. that the cap was reached;
-- ``constraint_violated`` (ERRATA E13): an avoidance function ≤ 0 (named in the message), or a
-  non-finite state;
+- ``constraint_violated`` (ERRATA E13): an avoidance function ≤ 0 (named in the message; a
+  left corner's H with ``bound_all_corners: false`` is said to carry no barrier in L, ERRATA
+  E5), or a non-finite state;
 - ``time_limit``: ``duration`` reached;
 - ``integrator_failure``: the integrator gave up (Drake's own message says why; any other
   exception, in a step or in ``Simulator.Initialize``, propagates with its own message);
@@ -35,7 +36,7 @@ from pydrake.systems.framework import EventStatus
 from lbcs_drake import diagnosis, potentials
 from lbcs_drake.diagram import build_diagram, make_simulator
 from lbcs_drake.escape import STALL_RELATIVE_FALL  # ERRATA E12; the escape's check shares it
-from lbcs_drake.kinematics import StateIndex, end_effector_trajectory
+from lbcs_drake.kinematics import CORNER_NAMES, StateIndex, end_effector_trajectory
 
 OUTCOMES = (
     "converged",
@@ -111,6 +112,16 @@ class SimulationResult:
         return out
 
 
+def unbounded_note(name: str, params) -> str:
+    """For a violated avoidance function that L carries no barrier for — a left corner's H
+    with ``bound_all_corners: false`` (ERRATA E5) — a clause saying so; else ""."""
+    unbounded = tuple(f"H ({corner} corner" for corner in CORNER_NAMES[2:])
+    if not params.bound_all_corners and name.startswith(unbounded):
+        return ("; L carries no barrier for it (workspace.bound_all_corners: false, ERRATA E5), "
+                "so law (13) does not keep it positive")
+    return ""
+
+
 class _RunMonitor:
     """Watches every step: outcome detection, running extrema and the progress line."""
 
@@ -168,7 +179,8 @@ class _RunMonitor:
             name, value = potentials.worst_constraint(full, self._params)
             return self._finish(
                 "constraint_violated",
-                f"left the domain D at t = {t:.3f} s: {name} = {value:.3g} ≤ 0",
+                f"left the domain D at t = {t:.3f} s: {name} = {value:.3g} ≤ 0"
+                + unbounded_note(name, self._params),
             )
         if self._converged(x, ev):
             self.converged_time = t

@@ -22,7 +22,7 @@ from lbcs_drake.controller import (
 )
 from lbcs_drake.diagram import build_diagram
 from lbcs_drake.kinematics import dynamics
-from lbcs_drake.simulate import simulate
+from lbcs_drake.simulate import simulate, unbounded_note
 
 PAPER = config.DEFAULT_SCENARIO_FILE
 
@@ -268,3 +268,60 @@ def test_scenario3_escape_converges_where_scenario3_stalls():
     assert s["escapes"] >= 1 and s["min_clearance"] > 0 and s["min_workspace_margin"] > 0
     assert max(s["lyapunov_identity_error_by_mode"].values()) <= 1e-9
     assert s["lyapunov_max_rise"] <= 1e-9 * s["lyapunov_initial"]
+
+
+# ---- the parking manoeuvre near the goal ----------------------------------------------------
+
+
+def test_parking_landmark_is_behind_the_pseudo_target_on_the_heading_line():
+    """A platform stalled beside e0 (sideways error b, heading along x): the parking landmark
+    lies D behind e0 along the heading, shifted by s·b sideways, inside D with margin; the
+    nominal L there is higher than at the stall (the accepted rise) and finite."""
+    scenario = config.load_scenario(PAPER, "scenario1", "{spheres: [], rods: []}")
+    params = potentials.LbcsParameters.from_scenario(scenario)
+    settings = escape.EscapeSettings(mode="landmark")
+    e0 = np.asarray(params.pseudo_target, dtype=float)
+    x = params.initial_state(scenario)
+    x[2] = 0.3
+    h = np.array([math.cos(0.3), math.sin(0.3)])
+    n = np.array([-h[1], h[0]])
+    x[:2] = e0 - 0.05 * h - 0.4 * n  # b = (e0 − p)·n = 0.4 ft
+    star = potentials.lyapunov(x, params, 2)
+    for attempt in range(len(escape.PARK_SHIFT)):
+        landmark, landmark_L = escape.choose_parking(x, params, 2, settings, attempt)
+        offset = np.asarray(landmark) - e0
+        back = escape.PARK_BACK[0] * settings.distance
+        assert offset @ h == pytest.approx(-back, abs=1e-12)
+        assert offset @ n == pytest.approx(escape.PARK_SHIFT[attempt] * 0.4, abs=1e-12)
+        y = x.copy()
+        y[:2] = landmark
+        y[3:5] = 0.0
+        y[6 + params.n:] = 0.0
+        ev = potentials.evaluate(y, params, 2)
+        assert ev.in_domain and ev.min_workspace_margin >= settings.margin
+        assert ev.lyapunov == pytest.approx(landmark_L, rel=1e-9)
+        assert star < landmark_L < math.inf
+    # far from the goal there is no parking
+    x[:2] = e0 - 2 * settings.distance * h
+    assert escape.choose_parking(x, params, 2, settings)[0] is None
+
+
+def test_an_unbounded_corner_is_named_as_such_in_a_violation():
+    """ERRATA E5: with bound_all_corners false, L (12) has H terms for the two right corners
+    only; the message of a left corner's violation says L has no barrier for it."""
+    for bound in (False, True):
+        scenario = config.load_scenario(
+            PAPER, "scenario1", f"{{workspace: {{bound_all_corners: {str(bound).lower()}}}}}")
+        params = potentials.LbcsParameters.from_scenario(scenario)
+        x = params.initial_state(scenario)
+        ev = potentials.evaluate(x, params, 1)
+        (names,) = [names for family, names, _ in potentials.constraint_families(ev, params)
+                    if family == "platform workspace"]
+        noted = [bool(unbounded_note(name, params)) for name in names]  # ERRATA E5: the
+        # printed H (11) bound the two right corners; the left ones only when all are bounded
+        per_corner = len(names) // 4
+        for k, corner in enumerate(("front-right", "rear-right", "front-left", "rear-left")):
+            block = noted[k * per_corner:(k + 1) * per_corner]
+            assert all(name.startswith(f"H ({corner} corner") for name in
+                       names[k * per_corner:(k + 1) * per_corner])
+            assert block == [not bound and k >= 2] * per_corner
