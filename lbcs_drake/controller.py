@@ -456,10 +456,11 @@ class LbcsController(LeafSystem):
         landmark, kind = None, "start"
         if not refusal:
             phase = self._phase_index(context)
-            landmark, landmark_L = escape.choose_landmark(x, self._params, phase,
-                                                          self._escape, L)
+            log = self.escape_log(context)
+            landmark, landmark_L = escape.choose_landmark(
+                x, self._params, phase, self._escape, L, escape.failed_landmarks(log))
             if landmark is None:  # near the goal: park, accepting a bounded rise of L
-                parks = sum(r["kind"] == "park" for r in self.escape_log(context))
+                parks = sum(r["kind"] == "park" for r in log)
                 landmark, landmark_L = escape.choose_parking(x, self._params, phase,
                                                              self._escape, parks)
                 kind = "park"

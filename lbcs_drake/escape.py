@@ -30,6 +30,7 @@ Pure NumPy (and the compiled kernel when available); no Drake systems.
 from __future__ import annotations
 
 import dataclasses
+import itertools
 import math
 
 import numpy as np
@@ -47,6 +48,8 @@ RADII = (0.25, 0.5, 1.0, 1.5, 2.0)
 DESCENT_FRACTION = 0.01
 #: Poses checked along the straight line to a landmark (besides the landmark itself).
 PATH_SAMPLES = 4
+#: Candidates this near (× ``distance``) a landmark whose escape failed are skipped.
+AVOID_RADIUS = 0.5
 #: Relative fall of L below which a window of ``stall_time`` counts as a stall (ERRATA E12),
 #: for the run's monitor and the escape's own check alike.
 STALL_RELATIVE_FALL = 1e-3
@@ -125,7 +128,7 @@ class _Evaluator:
 
 
 def choose_landmark(x, params: LbcsParameters, phase: int, settings: EscapeSettings,
-                    lyapunov_star: float):
+                    lyapunov_star: float, avoid=()):
     """The landmark of an escape from a stall at x, or None when no candidate is feasible.
 
     Args:
@@ -134,6 +137,9 @@ def choose_landmark(x, params: LbcsParameters, phase: int, settings: EscapeSetti
         phase: the nominal phase in force (latched mode), else 1.
         settings: the escape's settings.
         lyapunov_star: L*, the nominal L at the stall.
+        avoid: landmarks (2,) of earlier escapes that failed (:func:`failed_landmarks`):
+            candidates within :data:`AVOID_RADIUS` × ``distance`` of one are
+            skipped, so a failed escape is not repeated as it was.
 
     Returns:
         (landmark (2,) or None, L_k: the nominal L at rest there, or nan).
@@ -150,7 +156,10 @@ def choose_landmark(x, params: LbcsParameters, phase: int, settings: EscapeSetti
 
     best, best_key = None, (True, math.inf)
     limit = (1.0 - 2.0 * DESCENT_FRACTION) * lyapunov_star
+    avoid = [np.asarray(a, dtype=float) for a in avoid]
     for point in candidates(x, settings):
+        if any(math.hypot(*(point - a)) < AVOID_RADIUS * settings.distance for a in avoid):
+            continue
         y = rest.copy()
         y[0:2] = point
         L, ok = feasible(y)
@@ -253,3 +262,11 @@ def choose_parking(x, params: LbcsParameters, phase: int, settings: EscapeSettin
             if path_clear:
                 return point, L
     return None, math.nan
+
+
+def failed_landmarks(log) -> list:
+    """The landmarks of the escapes of a switch log (:meth:`LbcsController.escape_log`) that
+    failed: they returned (stalled, timed out, or even arrived) with the nominal L not below
+    its value L* at their start."""
+    return [start["landmark"] for start, end in itertools.pairwise(log)
+            if start["kind"] == "start" and end["lyapunov_after"] >= start["lyapunov_before"]]

@@ -325,3 +325,30 @@ def test_an_unbounded_corner_is_named_as_such_in_a_violation():
             assert all(name.startswith(f"H ({corner} corner") for name in
                        names[k * per_corner:(k + 1) * per_corner])
             assert block == [not bound and k >= 2] * per_corner
+
+
+def test_a_failed_escape_is_not_repeated_as_it_was():
+    """An escape that returned with the nominal L not below L* marks its landmark; the next
+    choice keeps AVOID_RADIUS × distance away from it, and is still lower than L*."""
+    log = [
+        {"kind": "start", "lyapunov_before": 50.0, "lyapunov_after": 40.0, "landmark": [1, 2]},
+        {"kind": "return_arrived", "lyapunov_before": 1.0, "lyapunov_after": 55.0,
+         "landmark": [1, 2]},
+        {"kind": "start", "lyapunov_before": 50.0, "lyapunov_after": 40.0, "landmark": [3, 4]},
+        {"kind": "return_stalled", "lyapunov_before": 30.0, "lyapunov_after": 20.0,
+         "landmark": [3, 4]},
+        {"kind": "park", "lyapunov_before": 0.5, "lyapunov_after": 9.0, "landmark": [5, 6]},
+        {"kind": "return_arrived", "lyapunov_before": 0.2, "lyapunov_after": 9.0,
+         "landmark": [5, 6]},
+    ]
+    assert escape.failed_landmarks(log) == [[1, 2]]  # the second one lowered L; a park rises
+    scenario = _field()
+    params = potentials.LbcsParameters.from_scenario(scenario)
+    x = params.initial_state(scenario)
+    star = potentials.lyapunov(x, params, 1)
+    settings = escape.EscapeSettings(mode="landmark")
+    first, _ = escape.choose_landmark(x, params, 1, settings, star)
+    second, second_L = escape.choose_landmark(x, params, 1, settings, star, [first])
+    assert second is not None
+    assert math.hypot(*(second - first)) >= escape.AVOID_RADIUS * settings.distance
+    assert second_L < (1 - 2 * escape.DESCENT_FRACTION) * star
