@@ -22,7 +22,12 @@ gradient of L points sideways, where the car cannot move, and no such feedback c
   ``max_duration``; the escape mode itself stalling. After a return by descent any later
   nominal stall has an L below L_r < L* (the nominal L never rises within a mode), so the same
   stall is not revisited; ``max_escapes`` bounds the rest: the switching is finite by
-  construction.
+  construction. A landmark whose escape returned without lowering the nominal L
+  (:func:`failed_landmarks`) is not chosen again.
+- **Parking** (:func:`choose_parking`): near the goal, where no pose has a lower L, a landmark
+  behind (or ahead of) the pseudo-target on the heading line; the car backs up and comes in
+  straight. The rise of L it accepts is bounded and recorded (switch kind ``park``) and
+  counted by ``max_escapes``.
 
 Pure NumPy (and the compiled kernel when available); no Drake systems.
 """
