@@ -352,3 +352,39 @@ def test_a_failed_escape_is_not_repeated_as_it_was():
     assert second is not None
     assert math.hypot(*(second - first)) >= escape.AVOID_RADIUS * settings.distance
     assert second_L < (1 - 2 * escape.DESCENT_FRACTION) * star
+
+
+#: Field 124 of the 200-field study (seed 1): law (13) with the round-1 escape stalls there
+#: 0.35 ft beside the pseudo-target with the end-effector on target (no lower pose exists).
+FIELD_124 = (
+    "{workspace: {bound_all_corners: true}, escape: {mode: landmark}, spheres: [{center: "
+    "[1.84, -11.66, 2.62], radius: 1.38}, {center: [0.26, -13.76, 2.32], radius: 1.7}], rods: "
+    "[{start: [13.97, -14.62, 1.53], end: [14.19, -8.95, 1.53], radius: 0.58}, {start: "
+    "[-2.43, -15.05, 0.0], end: [-2.43, -15.05, 2.2], radius: 0.25}]}"
+)
+
+
+def test_a_stall_beside_the_goal_is_left_by_parking_and_converges():
+    result = simulate(config.load_scenario(PAPER, "scenario1", FIELD_124), crosscheck=False,
+                      max_wall_time=120)
+    s = result.summary
+    assert s["outcome"] == "converged", s["message"]
+    log = s["escape_log"]
+    (k,) = [i for i, e in enumerate(log) if e["kind"] == "park"][:1]
+    park, back = log[k], log[k + 1]
+    params = potentials.LbcsParameters.from_scenario(result.scenario)
+    # the stall it left: platform beside e0 within `distance`, the landmark on the far side
+    i = int(np.searchsorted(result.time, park["time"]))
+    x = result.state[i]
+    e0 = np.asarray(params.pseudo_target)
+    assert np.linalg.norm(x[:2] - e0) < 1.0
+    h = np.array([math.cos(x[2]), math.sin(x[2])])
+    along = (np.asarray(park["landmark"]) - e0) @ h  # D behind (or ahead of) e0
+    distance = result.scenario.escape.distance
+    assert min(abs(along + b * distance) for b in escape.PARK_BACK) < 0.05
+    # the accepted rise of the nominal L is recorded: higher at the return than at the stall
+    assert back["lyapunov_after"] > park["lyapunov_before"]
+    # within every mode the identity holds and L never rises; D is kept
+    assert max(s["lyapunov_identity_error_by_mode"].values()) <= 1e-9
+    assert s["lyapunov_max_rise"] <= 1e-9 * s["lyapunov_initial"]
+    assert s["min_clearance"] > 0 and s["min_workspace_margin"] > 0
