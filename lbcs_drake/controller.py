@@ -39,7 +39,7 @@ from pydrake.systems.framework import (
 )
 from pydrake.systems.scalar_conversion import TemplateSystem
 
-from lbcs_drake import escape, kernel, potentials
+from lbcs_drake import diagnosis, escape, kernel, potentials
 from lbcs_drake.escape import EscapeSettings
 from lbcs_drake.kinematics import StateIndex
 from lbcs_drake.potentials import LbcsParameters
@@ -482,29 +482,38 @@ class _LbcsControllerBase:
             refusal = escape.REFUSED_CAP
         else:
             gradient = potentials.evaluate(x, self._params, self._phase_index(context)).gradient
-            kind = escape.stall_kind(gradient, x, self._params)
+            forces = diagnosis.rest_forces(gradient, x, self._params.robot.axle_distance)
+            kind = diagnosis.stall_kind(forces)  # about the platform; the arm may creep (E7)
             if kind == "critical_point":
                 refusal = escape.REFUSED_CRITICAL
-            elif kind != "nonholonomic":
+            elif kind != "nonholonomic" or not escape.platform_at_rest(x, self._params):
                 refusal = escape.REFUSED_UNRESOLVED
-        landmark = None
+        landmark, kind = None, "start"
         if not refusal:
+            phase = self._phase_index(context)
+            log = self.escape_log(context)
             landmark, landmark_L = escape.choose_landmark(
-                x, self._params, self._phase_index(context), self._escape, L
-            )
+                x, self._params, phase, self._escape, L, escape.failed_landmarks(log))
+            if landmark is None:  # near the goal: park, accepting a bounded rise of L
+                parks = sum(r["kind"] == "park" for r in log)
+                landmark, landmark_L = escape.choose_parking(x, self._params, phase,
+                                                             self._escape, parks)
+                kind = "park"
             if landmark is None:
                 refusal = escape.REFUSED_NO_LANDMARK
         book.SetAtIndex(REFUSAL, float(refusal))
         if landmark is not None:
-            self._start_escape(context, state, x, L, landmark, landmark_L)
+            self._start_escape(context, state, x, L, landmark, landmark_L, kind)
         return EventStatus.Succeeded()
 
-    def _start_escape(self, context, state, x, lyapunov_star, landmark, landmark_L):
+    def _start_escape(self, context, state, x, lyapunov_star, landmark, landmark_L,
+                      kind="start"):
         t = context.get_time()
         after = float(self._escape_evaluation(x, landmark).lyapunov)
+        level = (escape.return_level(lyapunov_star, landmark_L) if kind == "start"
+                 else (1.0 - escape.DESCENT_FRACTION) * lyapunov_star)
         state.get_mutable_discrete_state(self._mode_index).SetFromVector(
-            [1.0, landmark[0], landmark[1], lyapunov_star, t,
-             escape.return_level(lyapunov_star, landmark_L),
+            [1.0, landmark[0], landmark[1], lyapunov_star, t, level,
              escape.arrival_radius(x, landmark, self._escape)]
         )
         book = state.get_mutable_discrete_state(self._book_index)
@@ -512,7 +521,7 @@ class _LbcsControllerBase:
         book.SetAtIndex(SEGMENT, book.GetAtIndex(SEGMENT) + 1.0)
         book.SetAtIndex(MARK_TIME, t)
         book.SetAtIndex(MARK_LYAPUNOV, after)
-        self._record(book, t, "start", lyapunov_star, after, landmark)
+        self._record(book, t, kind, lyapunov_star, after, landmark)
 
     def _end_escape(self, context, state, kind):
         t = context.get_time()

@@ -22,7 +22,12 @@ gradient of L points sideways, where the car cannot move, and no such feedback c
   ``max_duration``; the escape mode itself stalling. After a return by descent any later
   nominal stall has an L below L_r < L* (the nominal L never rises within a mode), so the same
   stall is not revisited; ``max_escapes`` bounds the rest: the switching is finite by
-  construction.
+  construction. A landmark whose escape returned without lowering the nominal L
+  (:func:`failed_landmarks`) is not chosen again.
+- **Parking** (:func:`choose_parking`): near the goal, where no pose has a lower L, a landmark
+  behind (or ahead of) the pseudo-target on the heading line; the car backs up and comes in
+  straight. The rise of L it accepts is bounded and recorded (switch kind ``park``) and
+  counted by ``max_escapes``.
 
 Pure NumPy (and the compiled kernel when available); no Drake systems.
 """
@@ -30,11 +35,12 @@ Pure NumPy (and the compiled kernel when available); no Drake systems.
 from __future__ import annotations
 
 import dataclasses
+import itertools
 import math
 
 import numpy as np
 
-from lbcs_drake import diagnosis, kernel, potentials
+from lbcs_drake import kernel, potentials
 from lbcs_drake.potentials import LbcsParameters
 
 #: Landmark directions around the platform, evenly spaced.
@@ -47,6 +53,8 @@ RADII = (0.25, 0.5, 1.0, 1.5, 2.0)
 DESCENT_FRACTION = 0.01
 #: Poses checked along the straight line to a landmark (besides the landmark itself).
 PATH_SAMPLES = 4
+#: Candidates this near (× ``distance``) a landmark whose escape failed are skipped.
+AVOID_RADIUS = 0.5
 #: Relative fall of L below which a window of ``stall_time`` counts as a stall (ERRATA E12),
 #: for the run's monitor and the escape's own check alike.
 STALL_RELATIVE_FALL = 1e-3
@@ -55,7 +63,7 @@ REST_SPEED_RATIO = 0.02
 
 #: Kinds of the recorded switches, by code (the code is what the Context holds).
 SWITCH_KINDS = ("start", "return_descended", "return_arrived", "return_timeout",
-                "return_stalled")
+                "return_stalled", "park")
 #: Why a stall was not escaped, by code (0: it was, or no stall yet).
 REFUSALS = (
     "",
@@ -125,7 +133,7 @@ class _Evaluator:
 
 
 def choose_landmark(x, params: LbcsParameters, phase: int, settings: EscapeSettings,
-                    lyapunov_star: float):
+                    lyapunov_star: float, avoid=()):
     """The landmark of an escape from a stall at x, or None when no candidate is feasible.
 
     Args:
@@ -134,6 +142,9 @@ def choose_landmark(x, params: LbcsParameters, phase: int, settings: EscapeSetti
         phase: the nominal phase in force (latched mode), else 1.
         settings: the escape's settings.
         lyapunov_star: L*, the nominal L at the stall.
+        avoid: landmarks (2,) of earlier escapes that failed (:func:`failed_landmarks`):
+            candidates within :data:`AVOID_RADIUS` × ``distance`` of one are
+            skipped, so a failed escape is not repeated as it was.
 
     Returns:
         (landmark (2,) or None, L_k: the nominal L at rest there, or nan).
@@ -150,7 +161,10 @@ def choose_landmark(x, params: LbcsParameters, phase: int, settings: EscapeSetti
 
     best, best_key = None, (True, math.inf)
     limit = (1.0 - 2.0 * DESCENT_FRACTION) * lyapunov_star
+    avoid = [np.asarray(a, dtype=float) for a in avoid]
     for point in candidates(x, settings):
+        if any(math.hypot(*(point - a)) < AVOID_RADIUS * settings.distance for a in avoid):
+            continue
         y = rest.copy()
         y[0:2] = point
         L, ok = feasible(y)
@@ -188,15 +202,76 @@ def platform_at_rest(x, params: LbcsParameters) -> bool:
     return bool(max(abs(x[3]) / params.v_max, abs(x[4]) / params.varpi_max) < REST_SPEED_RATIO)
 
 
-def stall_kind(gradient, x, params: LbcsParameters) -> str:
-    """The kind of a stall for the escape: ``critical_point`` when the whole configuration
-    gradient vanishes (:func:`diagnosis.stall_kind`); else ``nonholonomic`` when the platform
-    is at rest and its part of the gradient is a nonholonomic balance (the joints' part, which
-    the arm's own inputs act on, left out); else ``unresolved``."""
-    forces = diagnosis.rest_forces(gradient, x, params.robot.axle_distance)
-    if diagnosis.stall_kind(forces) == "critical_point":
-        return "critical_point"
-    platform = dataclasses.replace(forces, joints=np.zeros_like(forces.joints))
-    if platform_at_rest(x, params) and diagnosis.stall_kind(platform) == "nonholonomic":
-        return "nonholonomic"
-    return "unresolved"
+#: Parking (a stall near the goal with no lower pose): the landmark is this far behind the
+#: pseudo-target along the heading, in units of ``escape.distance``, first that fits; the
+#: negative ones are ahead of it (the nominal law then comes in reversing).
+PARK_BACK = (0.75, 1.0, 0.5, 1.25, -0.75, -1.0, -0.5, -1.25)
+#: Lateral shifts of a parking landmark from the line through the pseudo-target along the
+#: heading, in units of the residual sideways error b: on the line, then past it (the
+#: approach drifts back towards the side it came from), then short of it. The k-th parking of
+#: a run starts at the k-th shift, so a parking that led back to the same stall is not
+#: repeated as it was.
+PARK_SHIFT = (0.0, 1.0, 2.0, -1.0)
+#: A stall is "near the goal" for parking when the platform is within this many
+#: ``escape.distance`` of the pseudo-target.
+PARK_RANGE = 1.0
+
+
+def choose_parking(x, params: LbcsParameters, phase: int, settings: EscapeSettings,
+                   attempt: int = 0):
+    """The landmark of a parking manoeuvre from a stall at x near the goal, or None.
+
+    Near the pseudo-target e0 a nonholonomic stall (ERRATA E16) leaves the platform a fraction
+    of a foot beside e0 with the end-effector on its target: no pose has a lower L, so
+    :func:`choose_landmark` finds nothing. A car reaches such a point by backing up and coming
+    in straight: the parking landmark is p_k = e0 − D h + s b n (h, n the heading and its
+    normal, b = (e0 − p)·n the sideways error, D from :data:`PARK_BACK`, s from
+    :data:`PARK_SHIFT` from the ``attempt``-th on), the first that keeps ``margin`` from every barrier with a straight
+    path inside D. The escape LbCS reverses there; the nominal law then approaches e0 along the
+    heading. This accepts a rise of the nominal L, bounded by L at the landmark (at most
+    ½ (D + |e0 − p|)² above the stall's attraction, plus the barriers at the landmark), and
+    recorded (switch kind ``park``); the cap ``max_escapes`` counts it.
+
+    Returns:
+        (landmark (2,) or None, the nominal L at rest there, or nan).
+    """
+    x = np.asarray(x, dtype=float)
+    e0 = np.asarray(params.pseudo_target, dtype=float)
+    error = e0 - x[:2]
+    if math.hypot(*error) > PARK_RANGE * settings.distance:
+        return None, math.nan
+    h = np.array([math.cos(x[2]), math.sin(x[2])])
+    n = np.array([-h[1], h[0]])
+    b = float(error @ n)
+    evaluate = _Evaluator(params, phase)
+    rest = x.copy()
+    rest[3:5] = 0.0
+    rest[6 + params.n:] = 0.0
+    k = attempt % len(PARK_SHIFT)
+    shifts = PARK_SHIFT[k:] + PARK_SHIFT[:k]
+    for back in PARK_BACK:
+        for shift in shifts:
+            point = e0 - back * settings.distance * h + shift * b * n
+            y = rest.copy()
+            y[0:2] = point
+            L, inside, clearance, workspace = evaluate(y)
+            if not (inside and clearance >= settings.margin and workspace >= settings.margin
+                    and math.isfinite(L)):
+                continue
+            path_clear = True
+            for s in np.arange(1, PATH_SAMPLES + 1) / (PATH_SAMPLES + 1):
+                y[0:2] = (1.0 - s) * rest[0:2] + s * point
+                if not evaluate(y)[1]:
+                    path_clear = False
+                    break
+            if path_clear:
+                return point, L
+    return None, math.nan
+
+
+def failed_landmarks(log) -> list:
+    """The landmarks of the escapes of a switch log (:meth:`LbcsController.escape_log`) that
+    failed: they returned (stalled, timed out, or even arrived) with the nominal L not below
+    its value L* at their start."""
+    return [start["landmark"] for start, end in itertools.pairwise(log)
+            if start["kind"] == "start" and end["lyapunov_after"] >= start["lyapunov_before"]]

@@ -11,8 +11,9 @@ A monitor, called by the Simulator after every step, ends the run with one outco
   a controller without L (no ``lyapunov`` output, e.g. the CBF-QP baseline) stalls when for
   ``stall_time`` seconds of one phase every speed stayed below ``convergence_tolerance`` and
   the platform and end-effector errors fell by less than 0.1 % (``stall_kind`` ``at_rest``);
-- ``constraint_violated`` (ERRATA E13): an avoidance function ≤ 0 (named in the message), or a
-  non-finite state;
+- ``constraint_violated`` (ERRATA E13): an avoidance function ≤ 0 (named in the message; a
+  left corner's H with ``bound_all_corners: false`` is said to carry no barrier in L, ERRATA
+  E5), or a non-finite state;
 - ``time_limit``: ``duration`` reached;
 - ``integrator_failure``: the integrator gave up (Drake's own message says why; any other
   exception, in a step or in ``Simulator.Initialize``, propagates with its own message);
@@ -38,7 +39,7 @@ from pydrake.systems.framework import EventStatus
 from lbcs_drake import diagnosis, kernel, potentials
 from lbcs_drake.diagram import OPTIONAL_SIGNALS, build_diagram, make_simulator
 from lbcs_drake.escape import STALL_RELATIVE_FALL  # ERRATA E12; the escape's check shares it
-from lbcs_drake.kinematics import StateIndex, end_effector_trajectory
+from lbcs_drake.kinematics import CORNER_NAMES, StateIndex, end_effector_trajectory
 
 #: The summary's L fields, null for a controller without a ``lyapunov`` output.
 LYAPUNOV_FIELDS = (
@@ -134,6 +135,16 @@ class SimulationResult:
         np.savez_compressed(out / "trajectory.npz", **self.arrays())
         save_scenario(self.scenario, out / "scenario.yaml", self.scenario_name)
         return out
+
+
+def unbounded_note(name: str, params) -> str:
+    """For a violated avoidance function that L carries no barrier for — a left corner's H
+    with ``bound_all_corners: false`` (ERRATA E5) — a clause saying so; else ""."""
+    unbounded = tuple(f"H ({corner} corner" for corner in CORNER_NAMES[2:])
+    if not params.bound_all_corners and name.startswith(unbounded):
+        return ("; L carries no barrier for it (workspace.bound_all_corners: false, ERRATA E5), "
+                "so law (13) does not keep it positive")
+    return ""
 
 
 def has_lbcs_interface(controller) -> bool:
@@ -275,7 +286,8 @@ class _RunMonitor:
         name, value = potentials.worst_constraint(full, self._params)
         return self._finish(
             "constraint_violated",
-            f"left the domain D at t = {t:.3f} s: {name} = {value:.3g} ≤ 0",
+            f"left the domain D at t = {t:.3f} s: {name} = {value:.3g} ≤ 0"
+            + unbounded_note(name, self._params),
         )
 
     def _converge(self, t, x, ev):
