@@ -150,10 +150,7 @@ def choose_landmark(x, params: LbcsParameters, phase: int, settings: EscapeSetti
         (landmark (2,) or None, L_k: the nominal L at rest there, or nan).
     """
     evaluate = _Evaluator(params, phase)
-    n = params.n
-    rest = np.asarray(x, dtype=float).copy()
-    rest[3:5] = 0.0
-    rest[6 + n:] = 0.0
+    rest = _at_rest(x, params.n)
 
     def feasible(y):
         L, inside, clearance, workspace = evaluate(y)
@@ -170,15 +167,29 @@ def choose_landmark(x, params: LbcsParameters, phase: int, settings: EscapeSetti
         L, ok = feasible(y)
         if not (ok and L < limit and (False, L) < best_key):
             continue
-        blocked = False
-        for s in np.arange(1, PATH_SAMPLES + 1) / (PATH_SAMPLES + 1):
-            y[0:2] = (1.0 - s) * rest[0:2] + s * point
-            if not evaluate(y)[1]:
-                blocked = True
-                break
+        blocked = not _path_clear(evaluate, rest, point)
         if (blocked, L) < best_key:
             best, best_key = point, (blocked, L)
     return best, (best_key[1] if best is not None else math.nan)
+
+
+def _at_rest(x, n: int) -> np.ndarray:
+    """The state x with every speed zero (v, ϖ and ω0..ωn)."""
+    rest = np.asarray(x, dtype=float).copy()
+    rest[3:5] = 0.0
+    rest[6 + n:] = 0.0
+    return rest
+
+
+def _path_clear(evaluate, rest, point) -> bool:
+    """Whether the platform stays in D at :data:`PATH_SAMPLES` poses on the straight line
+    from the rest state's position to ``point`` (heading and arm as at rest)."""
+    y = rest.copy()
+    for s in np.arange(1, PATH_SAMPLES + 1) / (PATH_SAMPLES + 1):
+        y[0:2] = (1.0 - s) * rest[0:2] + s * point
+        if not evaluate(y)[1]:
+            return False
+    return True
 
 
 def return_level(lyapunov_star: float, lyapunov_landmark: float) -> float:
@@ -244,9 +255,7 @@ def choose_parking(x, params: LbcsParameters, phase: int, settings: EscapeSettin
     n = np.array([-h[1], h[0]])
     b = float(error @ n)
     evaluate = _Evaluator(params, phase)
-    rest = x.copy()
-    rest[3:5] = 0.0
-    rest[6 + params.n:] = 0.0
+    rest = _at_rest(x, params.n)
     k = attempt % len(PARK_SHIFT)
     shifts = PARK_SHIFT[k:] + PARK_SHIFT[:k]
     for back in PARK_BACK:
@@ -258,13 +267,7 @@ def choose_parking(x, params: LbcsParameters, phase: int, settings: EscapeSettin
             if not (inside and clearance >= settings.margin and workspace >= settings.margin
                     and math.isfinite(L)):
                 continue
-            path_clear = True
-            for s in np.arange(1, PATH_SAMPLES + 1) / (PATH_SAMPLES + 1):
-                y[0:2] = (1.0 - s) * rest[0:2] + s * point
-                if not evaluate(y)[1]:
-                    path_clear = False
-                    break
-            if path_clear:
+            if _path_clear(evaluate, rest, point):
                 return point, L
     return None, math.nan
 

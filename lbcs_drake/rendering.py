@@ -69,15 +69,21 @@ def scenario_graphviz(scenario) -> str:
     return graphviz_text(diagram)
 
 
+def _dot() -> str:
+    """The path of Graphviz's ``dot`` program; RuntimeError if it is not installed."""
+    dot = shutil.which("dot")
+    if dot is None:
+        raise RuntimeError("the Graphviz 'dot' program is not installed (apt-get install graphviz)")
+    return dot
+
+
 def render_svg(dot_path: Path, svg_path: Path) -> None:
     """Renders a .dot file to SVG with the Graphviz ``dot`` program.
 
     Raises:
         RuntimeError: ``dot`` is not installed (``apt-get install graphviz``) or failed.
     """
-    dot = shutil.which("dot")
-    if dot is None:
-        raise RuntimeError("the Graphviz 'dot' program is not installed (apt-get install graphviz)")
+    dot = _dot()
     done = subprocess.run(
         [dot, "-Tsvg", str(dot_path), "-o", str(svg_path)],
         capture_output=True,
@@ -118,9 +124,7 @@ def svg_text(diagram) -> str:
     Raises:
         RuntimeError: ``dot`` is not installed (``apt-get install graphviz``) or failed.
     """
-    dot = shutil.which("dot")
-    if dot is None:
-        raise RuntimeError("the Graphviz 'dot' program is not installed (apt-get install graphviz)")
+    dot = _dot()
     done = subprocess.run(
         [dot, "-Tsvg"], input=graphviz_text(diagram), capture_output=True, text=True, check=False
     )
