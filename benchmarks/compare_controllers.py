@@ -2,7 +2,7 @@
 
     python benchmarks/compare_controllers.py [--fields 200] [--seed 1] [--workers W]
         [--max_wall_time 60] [--paper_max_wall_time 600] [--duration SECONDS] [--no_paper]
-        [--resume]
+        [--resume] [--crosscheck closest|full|off]
         [--out_dir benchmarks/comparison] [--doc docs/comparison.md]
 
 Three controllers, each on the paper's scenarios (scenario1, scenario2, scenario3, their own
@@ -18,7 +18,10 @@ Every run goes through ``lbcs_drake.sweep`` (one ``results.csv`` per controller 
 alike: ``converged``, ``stalled`` (LbCS: L did not fall, ERRATA E12; CBF-QP, which has no L: at
 rest away from the goal, ``stall_kind`` ``at_rest``), ``constraint_violated``, ... The script
 writes the table and ``docs/figures/comparison.png`` (outcome counts and clearance
-distributions side by side). Timings are wall-clock on whatever machine runs it.
+distributions side by side). Then it picks one random field where LbCS with the escape wins
+and one where CBF-QP wins (:func:`pick_wins`), runs both controllers on each again and draws
+their paths (``docs/figures/comparison_<winner>_wins.png``). Timings are wall-clock on
+whatever machine runs it.
 """
 
 from __future__ import annotations
@@ -165,6 +168,66 @@ def paper_rows(rows_by: dict) -> list[str]:
     return lines
 
 
+def _won(row_a, row_b) -> float | None:
+    """How clearly run a beat run b of the same field: None if it did not (a must converge);
+    then b's failure ranks first, else how much sooner a converged [s]."""
+    if row_a["outcome"] != "converged":
+        return None
+    if row_b["outcome"] != "converged":
+        return math.inf
+    margin = _num(row_b, "time_to_converge") - _num(row_a, "time_to_converge")
+    return margin if margin > 0 else None
+
+
+def pick_wins(rows_by: dict, a: str, b: str) -> dict:
+    """{winner: workspace index}: for each of a and b, the field it wins most clearly.
+
+    A win is a field the winner converges in and the other does not (the first such field by
+    index); where there is none, the field where both converge and the winner is sooner by the
+    most. A controller that wins nowhere is left out.
+    """
+    by_field = {name: {int(_num(r, "workspace")): r for r in rows_by.get((name, "fields"), [])}
+                for name in (a, b)}
+    common = sorted(set(by_field[a]) & set(by_field[b]))
+    out = {}
+    for winner, loser in ((a, b), (b, a)):
+        scored = [(k, _won(by_field[winner][k], by_field[loser][k])) for k in common]
+        scored = [(k, s) for k, s in scored if s is not None]
+        if scored:
+            out[winner] = max(scored, key=lambda ks: (ks[1], -ks[0]))[0]
+    return out
+
+
+#: The two contenders of "where each wins".
+RIVALS = ("lbcs_escape", "cbf_qp")
+
+
+def rerun_wins(plans_by: dict, wins: dict, max_wall_time: float, figures_dir: Path) -> list[str]:
+    """Runs both rivals again on each picked field, draws their paths; the doc's lines."""
+    from lbcs_drake import config, plotting
+    from lbcs_drake.simulate import simulate
+
+    lines = []
+    for winner, workspace in wins.items():
+        results = {}
+        for name in RIVALS:
+            (run,) = [r for r in plans_by[name, "fields"].runs
+                      if r.parameters.get("workspace") == workspace]
+            scenario = config.load_scenario(run.scenario_file, run.scenario_name, run.scenario_text)
+            results[LABELS[name]] = simulate(scenario, f"field {workspace}", crosscheck=False,
+                                             max_wall_time=max_wall_time)
+        path = figures_dir / f"comparison_{winner}_wins.png"
+        plotting.save_figure(plotting.plot_controller_paths(
+            results, title=f"random field {workspace}: {LABELS[winner]} wins"), path)
+        said = "; ".join(
+            f"{label} {r.summary['outcome'].replace('_', ' ')} at t = {r.time[-1]:.1f} s "
+            f"(minimum clearance {r.summary['min_clearance']:.2f} ft)"
+            for label, r in results.items())
+        lines += [f"**Field {workspace}, where {LABELS[winner]} wins:** {said}.", "",
+                  f"![field {workspace}](figures/{path.name})", ""]
+    return lines
+
+
 def figure(results: dict, path: Path) -> Path:
     import matplotlib
 
@@ -208,19 +271,22 @@ def main(argv=None) -> int:
                         help="override every run's simulation.duration [s]")
     parser.add_argument("--no_paper", action="store_true", help="skip the paper's scenarios")
     parser.add_argument("--resume", action="store_true")
+    parser.add_argument("--crosscheck", choices=("closest", "full", "off"), default="closest",
+                        help="every run's distance cross-check against Drake's")
     parser.add_argument("--out_dir", type=Path, default=ROOT / "benchmarks" / "comparison")
     parser.add_argument("--doc", type=Path, default=ROOT / "docs" / "comparison.md")
     parser.add_argument("--figure", type=Path, default=ROOT / "docs" / "figures" / "comparison.png")
     args = parser.parse_args(argv)
 
     rows_by, results, walls = {}, {}, {}
-    for (name, group), plan in plans(args.fields, args.seed, args.duration, not args.no_paper).items():
+    plans_by = plans(args.fields, args.seed, args.duration, not args.no_paper)
+    for (name, group), plan in plans_by.items():
         out = args.out_dir / name / group
         start = time.perf_counter()
         print(f"{LABELS[name]}, {group}: {len(plan.runs)} runs", file=sys.stderr, flush=True)
         report = sweep.run_sweep(
             plan, out, workers=args.workers, resume=args.resume, overwrite=not args.resume,
-            figures=False, crosscheck="off",
+            figures=False, crosscheck=args.crosscheck,
             max_wall_time=args.paper_max_wall_time if group == "paper" else args.max_wall_time,
         )
         walls[name, group] = time.perf_counter() - start
@@ -258,7 +324,15 @@ def main(argv=None) -> int:
             f"## {args.fields} random obstacle fields (seed {args.seed}, `bound_all_corners: true`)",
             "", *table(results, "fields"), "",
         ]
-    lines += ["![outcomes and clearances](figures/comparison.png)", "",
+    lines += ["![outcomes and clearances](figures/comparison.png)", ""]
+    if args.fields:
+        wins = pick_wins(rows_by, *RIVALS)
+        lines += ["## Where each wins", "",
+                  ("One field each controller wins (it converges and the other does not, or, "
+                  "failing that, it converges soonest ahead), both runs repeated and drawn "
+                  "from above:"), "",
+                  *rerun_wins(plans_by, wins, args.max_wall_time, args.figure.parent)]
+    lines += [
               "Wall time of each group: " + ", ".join(
                   f"{LABELS[n]} {g} {w:.0f} s" for (n, g), w in walls.items()) + ".", ""]
     args.doc.parent.mkdir(parents=True, exist_ok=True)

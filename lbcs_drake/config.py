@@ -503,11 +503,18 @@ def _warn_reach(s: Scenario) -> Iterator[tuple[str, str]]:
     yield from validation.reach_problems(s)
 
 
+def _warn_energy(s: Scenario) -> Iterator[tuple[str, str]]:
+    """A start whose L(0) takes long to shed at the speed limits (ERRATA E19, validation)."""
+    from lbcs_drake import validation
+
+    yield from validation.energy_problems(s)
+
+
 # The checks `validate` runs, in order; append a function to add one. Each check may assume
 # that the checks before it passed (the domain checks need the right sizes and finite numbers).
 CHECKS: list[_Check] = [_check_sizes, _check_numbers, _check_choices, _check_start, _check_goal]
 # The checks whose problems are warnings (ScenarioWarning), run when every check passed.
-WARNINGS: list[_Check] = [_warn_reach]
+WARNINGS: list[_Check] = [_warn_reach, _warn_energy]
 
 
 def validate(scenario: Scenario, where: str = "") -> None:

@@ -852,3 +852,55 @@ def plot_stall(result, families: int = 4, radius: float | None = None):
         f"|∇_(x₀,y₀) L| = {np.linalg.norm(total):.3g}; held by {found.dominant}"
     )
     return fig
+
+
+# --- controllers side by side on one workspace (docs/comparison.md) ------------------------
+
+#: Colours of the controllers of :func:`plot_controller_paths`, in the order given.
+_CONTROLLER_COLOURS = ("tab:blue", "tab:red", "tab:green", "tab:purple")
+
+
+def plot_controller_paths(results: dict, title: str = ""):
+    """Runs of one workspace by different controllers, seen from above.
+
+    The walls, obstacles, pseudo-target and target of the first run's scenario; for each run
+    the platform-centre path (solid), the end-effector path (dashed, its xy projection), the
+    platform where the run ended, and the outcome in the legend.
+
+    Args:
+        results: SimulationResults of one workspace, keyed by the controller's label.
+        title: the figure's title.
+
+    Returns:
+        The matplotlib Figure.
+    """
+    from matplotlib.patches import Polygon
+
+    from lbcs_drake.potentials import LbcsParameters
+
+    fig, ax = _pyplot().subplots(figsize=(8.5, 8.0))
+    first = next(iter(results.values()))
+    params = LbcsParameters.from_scenario(first.scenario)
+    _draw_top_view(ax, first, first.state[0], params, context=False)
+    for k, (label, result) in enumerate(results.items()):
+        colour = _CONTROLLER_COLOURS[k % len(_CONTROLLER_COLOURS)]
+        summary = result.summary
+        ended = f"{summary['outcome'].replace('_', ' ')} at t = {result.time[-1]:.1f} s"
+        ax.plot(result.state[:, 0], result.state[:, 1], color=colour, linewidth=1.8,
+                label=f"{label}: platform centre ({ended})")
+        ax.plot(result.end_effector[:, 0], result.end_effector[:, 1], color=colour,
+                linestyle="--", linewidth=1.0, label=f"{label}: end-effector (xy)")
+        footprint = platform_corners(result.state[-1], params.robot)[[0, 1, 3, 2]]
+        ax.add_patch(Polygon(footprint, closed=True, fill=False, edgecolor=colour,
+                             linewidth=1.5))
+    eta = params.eta
+    margin = 0.05 * max(eta[0], eta[1])
+    ax.set_xlim(-eta[0] - margin, eta[0] + margin)
+    ax.set_ylim(-eta[1] - margin, eta[1] + margin)
+    ax.set_aspect("equal")
+    ax.set_xlabel("z₁ [ft]")
+    ax.set_ylabel("z₂ [ft]")
+    ax.grid(True, alpha=0.3)
+    ax.legend(loc="upper center", bbox_to_anchor=(0.5, -0.08), ncols=1, fontsize="small")
+    ax.set_title(title or "controllers side by side")
+    return fig

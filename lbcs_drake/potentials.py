@@ -92,6 +92,23 @@ class LbcsParameters:
     def num_obstacles(self) -> int:
         return len(self.sphere_radii) + len(self.rod_radii)
 
+    @property
+    def max_dissipation(self) -> float:
+        """The dissipation's least upper bound in D, δ (v_max² + ϖ_max² + (n+1) u_max²).
+
+        Inside D every speed is below its limit, so within one mode L falls by less than
+        ``max_dissipation`` per second and shedding L takes at least L / max_dissipation
+        seconds (ERRATA E19).
+        """
+        return self.convergence * (
+            self.v_max**2 + self.varpi_max**2 + (self.n + 1) * self.u_max**2
+        )
+
+    def drain_time(self, lyapunov: float) -> float:
+        """The least time law (13) needs to bring L from ``lyapunov`` to 0 in one mode [s]
+        (ERRATA E19)."""
+        return float(lyapunov) / self.max_dissipation
+
     @classmethod
     def from_scenario(cls, scenario) -> LbcsParameters:
         """Builds the parameters of a ``config.Scenario``."""

@@ -40,11 +40,13 @@ from lbcs_drake import diagnosis, kernel, potentials
 from lbcs_drake.diagram import OPTIONAL_SIGNALS, build_diagram, make_simulator
 from lbcs_drake.escape import STALL_RELATIVE_FALL  # ERRATA E12; the escape's check shares it
 from lbcs_drake.kinematics import CORNER_NAMES, StateIndex, end_effector_trajectory
+from lbcs_drake.validation import ENERGETIC_START_TIME  # ERRATA E19
 
 #: The summary's L fields, null for a controller without a ``lyapunov`` output.
 LYAPUNOV_FIELDS = (
     "lyapunov_initial", "lyapunov_final", "lyapunov_max_rise", "lyapunov_identity_error",
     "lyapunov_identity_error_by_phase", "lyapunov_identity_error_by_mode",
+    "lyapunov_drain_time",
 )
 #: The summary's fields of a QP controller's fallbacks and cost (null for the others):
 #: the steps that began with a fallback (``qp_fallbacks`` output), the logged samples with
@@ -52,6 +54,8 @@ LYAPUNOV_FIELDS = (
 #: fell back and the µs per evaluation.
 QP_FIELDS = ("qp_fallbacks", "qp_failed_samples", "qp_evaluations", "qp_fallback_evaluations",
              "qp_us_per_evaluation")
+#: The outcomes of a run cut short by a limit of time, not decided by the scheme.
+LIMIT_OUTCOMES = ("time_limit", "wall_time_limit")
 #: ``stall_kind`` of a stall detected from the motion (a controller without L).
 STALL_AT_REST = "at_rest"
 
@@ -695,7 +699,18 @@ def _summarise(result: SimulationResult, handles, simulator, monitor, wall) -> d
                 for p in phases
             },
             "lyapunov_identity_error_by_mode": _identity_error_by_mode(result),
+            # the least time law (13) needs to shed L(0) in one mode (ERRATA E19)
+            "lyapunov_drain_time": (
+                params.drain_time(result.lyapunov[0]) if lbcs else None
+            ),
         })
+        drain = summary["lyapunov_drain_time"]
+        if (drain is not None and monitor.outcome in LIMIT_OUTCOMES
+                and drain > ENERGETIC_START_TIME):  # the start's warning, repeated
+            summary["message"] += (
+                f"; L(0) = {result.lyapunov[0]:.4g} takes at least {drain:.3g} s to shed: law "
+                f"(13) dissipates at most {params.max_dissipation:.4g} per second (ERRATA E19)"
+            )
     else:
         summary.update(dict.fromkeys(LYAPUNOV_FIELDS))
     evaluations = int(integrator.get_num_derivative_evaluations())

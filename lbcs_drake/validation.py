@@ -139,6 +139,40 @@ def start_problems(scenario) -> Iterator[tuple[str, str]]:
     yield from _speed_problems(ev)
 
 
+#: A start whose L(0) takes longer than this to shed at the speed limits is warned about [s]
+#: (ERRATA E19).
+ENERGETIC_START_TIME = 10.0
+
+
+def energy_problems(scenario) -> Iterator[tuple[str, str]]:
+    """A warning when L(0) is so large that law (13) needs a long time at the speed limits to
+    shed it (ERRATA E19): L falls by at most ``max_dissipation`` per second.
+
+    Args:
+        scenario: a ``config.Scenario`` whose start is in D.
+
+    Yields:
+        ``("start", problem)`` at most once.
+    """
+    if scenario.controller != "lbcs":
+        return  # the bound is law (13)'s
+    P = potentials.LbcsParameters.from_scenario(scenario)
+    with np.errstate(all="ignore"):  # on the boundary of D, L divides by zero
+        ev = potentials.evaluate(P.initial_state(scenario), P)
+    drain = P.drain_time(ev.lyapunov)
+    if not drain > ENERGETIC_START_TIME or not math.isfinite(drain):
+        return  # short, or L(0) undefined on the boundary of D: the errors say so
+    near = ""
+    if ev.clearance.size:
+        k = int(np.argmin(ev.clearance))
+        near = f"; the start is {_ft(ev.clearance[k])} from {_obstacle_names(P)[k]}"
+    yield "start", (
+        f"L(0) = {ev.lyapunov:.4g} takes at least {drain:.3g} s to shed, since law (13) "
+        f"dissipates at most {P.max_dissipation:.4g} per second (ERRATA E19): expect a long "
+        f"transient with the speeds near their limits{near}"
+    )
+
+
 # ---- a reachable goal -------------------------------------------------------------------
 
 

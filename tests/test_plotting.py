@@ -354,3 +354,37 @@ def test_stall_view_draws_the_gradient_and_its_largest_shares(n):
     platform = [p for p in zoom.patches if isinstance(p, Polygon)
                 and len(p.get_xy()) == 5]  # four corners, closed
     assert len(platform) == 1
+
+
+def test_controller_paths_draw_each_run_in_its_own_colour():
+    """One workspace, two runs: each run's platform path and end-effector path are the run's
+    own data, in one colour per run, the outcome in the legend, the platform drawn where each
+    run ended."""
+    from matplotlib.patches import Polygon
+
+    from lbcs_drake.kinematics import platform_corners
+
+    first, second = make_result(2), make_result(2)
+    second.state[:, 1] += 1.5  # another path
+    first.summary = {"outcome": "converged"}
+    second.summary = {"outcome": "stalled"}
+    fig = plotting.plot_controller_paths({"LbCS": first, "CBF-QP": second}, title="field 7")
+    (ax,) = fig.axes
+    lines = {line.get_label(): line for line in ax.get_lines()}
+    for label, result, outcome in (("LbCS", first, "converged"), ("CBF-QP", second, "stalled")):
+        (path,) = [ln for name, ln in lines.items()
+                   if name.startswith(f"{label}: platform") and outcome in name]
+        np.testing.assert_allclose(path.get_xydata(), result.state[:, :2])
+        (effector,) = [ln for name, ln in lines.items() if name == f"{label}: end-effector (xy)"]
+        np.testing.assert_allclose(effector.get_xydata(), result.end_effector[:, :2])
+        assert to_rgba(effector.get_color()) == to_rgba(path.get_color())
+        assert effector.get_linestyle() == "--"
+    assert to_rgba(lines[next(k for k in lines if k.startswith("LbCS: platform"))].get_color()) != \
+        to_rgba(lines[next(k for k in lines if k.startswith("CBF-QP: platform"))].get_color())
+    robot = RobotGeometry.from_config(first.scenario.robot)
+    outlines = [p.get_xy()[:4] for p in ax.patches if isinstance(p, Polygon) and not p.get_fill()]
+    for result in (first, second):
+        end = platform_corners(result.state[-1], robot)[[0, 1, 3, 2]]
+        assert any(np.allclose(o, end) for o in outlines)
+    assert ax.get_title() == "field 7"
+    plt.close(fig)

@@ -185,3 +185,22 @@ def test_worst_constraint_names_the_function():
     x[5] = math.pi  # the arm points backwards, away from the rod
     name, value = potentials.worst_constraint(evaluate(x, params), params)
     assert name == "R (platform side 'front' / rod 1)" and value < 0
+
+
+@pytest.mark.parametrize("n", [1, 2, 4])
+def test_max_dissipation_bounds_the_dissipation_inside_D(rng, n):
+    """ERRATA E19: −dissipation = δ (v² + ϖ² + Σ ωi²) < δ (v_max² + ϖ_max² + (n+1) u_max²)
+    at states inside D, and the bound is reached as every speed approaches its limit."""
+    scenario = random_scenario(rng, n)
+    P = LbcsParameters.from_scenario(scenario)
+    for _ in range(20):
+        x = random_state(rng, P, scenario)
+        assert -evaluate(x, P).dissipation < P.max_dissipation
+    x = random_state(rng, P, scenario)
+    scale = 1.0 - 1e-9
+    x[3], x[4] = scale * P.v_max, -scale * P.varpi_max
+    x[6 + n :] = scale * P.u_max * np.where(np.arange(n + 1) % 2, 1.0, -1.0)
+    speeds = np.r_[x[3], x[4], x[6 + n :]]
+    assert -evaluate(x, P).dissipation == pytest.approx(P.convergence * speeds @ speeds, rel=1e-12)
+    assert -evaluate(x, P).dissipation == pytest.approx(P.max_dissipation, rel=1e-8)
+    assert P.drain_time(2.0 * P.max_dissipation) == pytest.approx(2.0)

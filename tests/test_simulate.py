@@ -196,3 +196,48 @@ def test_max_wall_time_ends_the_run_and_keeps_it():
     assert s["message"].startswith("wall-time limit 0.3 s reached at t = ")
     assert 0.0 < s["final_time"] < 500.0 and s["wall_time_s"] < 5.0
     assert result.time[-1] == pytest.approx(s["final_time"])
+
+
+def test_l_falls_no_faster_than_the_dissipation_bound():
+    """ERRATA E19: within each phase L(t1) − L(t2) ≤ max_dissipation · (t2 − t1) along a run;
+    the summary's drain time is L(0) / max_dissipation, a lower bound on the time to converge."""
+    result = _run("scenario1")
+    s = result.summary
+    P = potentials.LbcsParameters.from_scenario(result.scenario)
+    assert s["lyapunov_drain_time"] == pytest.approx(result.lyapunov[0] / P.max_dissipation)
+    for phase in (1, 2):
+        k = result.phase == phase
+        t, lyap = result.time[k], result.lyapunov[k]
+        # the steepest fall over any interval of the phase: max over pairs of (L1 − L2)/Δt
+        fall = (lyap[:, None] - lyap[None, :]) / np.maximum(t[None, :] - t[:, None], 1e-12)
+        assert fall[np.triu_indices(len(t), 1)].max() < P.max_dissipation  # t2 > t1 only
+    phase1 = result.phase == 1
+    assert s["time_to_converge"] >= (result.lyapunov[0] - result.lyapunov[phase1][-1]) / P.max_dissipation
+
+
+def test_a_wall_time_limited_energetic_start_says_how_long_l_takes_to_shed():
+    """A start 0.03 ft from a sphere: L(0) is large, the load warns (ERRATA E19) and the cut run's
+    message repeats the least time law (13) needs."""
+    import warnings
+
+    from lbcs_drake import validation
+
+    base = config.load_scenario(PAPER, "scenario1")
+    P = potentials.LbcsParameters.from_scenario(base)
+    joints = potentials.evaluate(P.initial_state(base), P).joints
+    tip = joints[-1]
+    sphere = f"{{center: [{tip[0] + 1.03:.6f}, {tip[1]:.6f}, {tip[2]:.6f}], radius: 1.0}}"
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        scenario = config.load_scenario(PAPER, "scenario1", f"{{spheres: [{sphere}]}}")
+    messages = [str(w.message) for w in caught if "ERRATA E19" in str(w.message)]
+    assert len(messages) == 1 and "sphere 1" in messages[0], messages
+    P = potentials.LbcsParameters.from_scenario(scenario)
+    drain = P.drain_time(potentials.evaluate(P.initial_state(scenario), P).lyapunov)
+    assert drain > validation.ENERGETIC_START_TIME
+    assert f"{drain:.3g} s" in messages[0]
+    result = simulate(scenario, "near", max_wall_time=0.5, crosscheck=False)
+    s = result.summary
+    assert s["outcome"] == "wall_time_limit"
+    assert s["lyapunov_drain_time"] == pytest.approx(drain)
+    assert f"takes at least {drain:.3g} s to shed" in s["message"]
