@@ -33,6 +33,11 @@ class ScenarioWarning(UserWarning):
     """A scenario that can run but probably not succeed; the message is one line."""
 
 
+class EnergeticStartWarning(ScenarioWarning):
+    """A start whose L(0) takes long to shed at the speed limits (ERRATA E19): the run can
+    succeed, slowly. Random fields do not reject it (``random_workspace.is_feasible``)."""
+
+
 @dataclasses.dataclass
 class Robot:
     axle_distance: float = 5.0  # ℓ0, distance between the axles [ft]
@@ -510,10 +515,14 @@ def _warn_energy(s: Scenario) -> Iterator[tuple[str, str]]:
     yield from validation.energy_problems(s)
 
 
+_warn_energy.category = EnergeticStartWarning
+
+
 # The checks `validate` runs, in order; append a function to add one. Each check may assume
 # that the checks before it passed (the domain checks need the right sizes and finite numbers).
 CHECKS: list[_Check] = [_check_sizes, _check_numbers, _check_choices, _check_start, _check_goal]
-# The checks whose problems are warnings (ScenarioWarning), run when every check passed.
+# The checks whose problems are warnings (ScenarioWarning, or the check's ``category``), run
+# when every check passed.
 WARNINGS: list[_Check] = [_warn_reach, _warn_energy]
 
 
@@ -540,8 +549,9 @@ def validate(scenario: Scenario, where: str = "") -> None:
             more = f" (and {len(problems) - 1} more)" if len(problems) > 1 else ""
             raise ScenarioError(line(*problems[0]) + more)
     for check in WARNINGS:
+        category = getattr(check, "category", ScenarioWarning)
         for path, problem in check(scenario):
-            warnings.warn(line(path, problem), ScenarioWarning, stacklevel=2)
+            warnings.warn(line(path, problem), category, stacklevel=2)
 
 
 def _check_cbf_qp(s: Scenario) -> Iterator[tuple[str, str]]:

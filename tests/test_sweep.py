@@ -111,6 +111,26 @@ def test_same_seed_same_workspaces():
         assert (loaded.start, loaded.goal) == (base.start, base.goal)
 
 
+def test_the_published_study_fields_are_drawn_again():
+    """Seed 1's fields are those of the studies in docs/sweeps: among them the energetic starts
+    53 and 165 (a warning of their own, ERRATA E19, that the generator does not reject) and
+    field 0."""
+    import csv
+    import warnings
+
+    path = config.DEFAULT_SCENARIO_FILE.parent.parent / "docs/sweeps/escape200_all_corners/results.csv"
+    rows = {int(r["workspace"]): r for r in csv.DictReader(path.open(encoding="utf-8"))}
+    base = config.load_scenario(None, "scenario1")
+    for index in (0, 53, 165):
+        field = random_workspace.draw_field(base, 1, index)
+        published = config.load_scenario(None, "scenario1", rows[index]["scenario_text"])
+        assert (field.spheres, field.rods) == (published.spheres, published.rods), index
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        config.validate(random_workspace.draw_field(base, 1, 53))
+    assert [w.category for w in caught] == [config.EnergeticStartWarning]
+
+
 def test_workspace_obstacles_stay_inside_the_walls():
     base = config.load_scenario(None, "scenario1")
     w = base.workspace
