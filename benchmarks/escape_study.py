@@ -3,6 +3,8 @@ same fields without it.
 
     python benchmarks/escape_study.py [--write docs/sweeps/escape200.md]
 
+``--write`` replaces what follows the document's ``## Tables`` heading and keeps its prose.
+
 Reads the ``results.csv`` of four sweeps (``lbcs-drake sweep --random_workspaces 200 --seed 1``
 around scenario 1; the commands are in ``docs/sweeps.md``):
 
@@ -12,7 +14,9 @@ around scenario 1; the commands are in ``docs/sweeps.md``):
 
 Prints, per sweep with the escape, the counts by outcome and by stall kind, the time to
 converge, the minimum clearance, the escapes per run and the worst identity error within a
-mode; then what each run that stalled without the escape became with it.
+mode, and what the runs that neither converged nor stalled have in common (an energetic start,
+ERRATA E19; a left corner E5 leaves unbounded); then what each run that stalled without the
+escape became with it.
 """
 
 from __future__ import annotations
@@ -27,6 +31,46 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
 SWEEPS = ROOT / "docs" / "sweeps"
+#: The heading after which ``--write`` puts the tables (the prose above it is kept).
+TABLES = "## Tables\n"
+#: ERRATA E19: the validation's threshold on L(0) / D_max [s]
+ENERGETIC_START_TIME = 10.0
+
+
+def _max_dissipation() -> float:
+    """D_max of scenario 1's gains, the base of every field (ERRATA E19)."""
+    import sys
+
+    sys.path.insert(0, str(ROOT))
+    from lbcs_drake import config, potentials
+
+    return potentials.LbcsParameters.from_scenario(config.load_scenario(None, "scenario1")).max_dissipation
+
+
+def _drain_time(row, max_dissipation: float) -> float:
+    """L(0) / D_max of a row: its own field, or from L(0) for rows written before it."""
+    drain = _float(row.get("lyapunov_drain_time"))
+    return drain if math.isfinite(drain) else _float(row.get("lyapunov_initial")) / max_dissipation
+
+
+def left_over(after: dict, max_dissipation: float) -> list[str]:
+    """The runs that neither converged nor stalled, by what they have in common."""
+    groups = collections.defaultdict(list)
+    for field, row in sorted(after.items(), key=lambda kv: int(kv[0])):
+        if row["outcome"] in ("converged", "stalled"):
+            continue
+        drain = _drain_time(row, max_dissipation)
+        if drain > ENERGETIC_START_TIME:
+            cause = "energetic start (L(0)/D_max > 10 s, ERRATA E19)"
+        elif "carries no barrier" in row["message"]:
+            cause = "a left corner, unbounded as printed (ERRATA E5)"
+        elif row["outcome"] == "constraint_violated":
+            cause = "a bounded barrier stepped across (ERRATA E13)"
+        else:
+            cause = "cut by the wall-time limit (small steps or a long run)"
+        groups[cause].append(f"{field} ({row['outcome']}, {drain:.0f} s)"
+                             if "E19" in cause else f"{field} ({row['outcome']})")
+    return [f"- {cause}: {len(runs)} — " + ", ".join(runs) for cause, runs in groups.items()]
 PAIRS = (
     ("E5 as printed (right corners)", "random200", "escape200"),
     ("all four corners bounded", "random200_all_corners", "escape200_all_corners"),
@@ -62,7 +106,7 @@ def _quantiles(values) -> str:
     return f"{values[0]:.3g} / {q[0]:.3g} / {q[1]:.3g} / {q[2]:.3g} / {values[-1]:.3g}"
 
 
-def study_table(label: str, before: dict, after: dict) -> list[str]:
+def study_table(label: str, before: dict, after: dict, max_dissipation: float) -> list[str]:
     """The markdown lines of one pair of sweeps."""
     outcomes = sorted({r["outcome"] for r in (*before.values(), *after.values())})
     count_b = collections.Counter(r["outcome"] for r in before.values())
@@ -85,6 +129,10 @@ def study_table(label: str, before: dict, after: dict) -> list[str]:
         + f"{max((_identity_by_mode(r) for r in after.values()), default=math.nan):.2g}",
         "- runs that touched an obstacle: "
         + f"{sum(_float(r['min_clearance']) <= 0 for r in after.values())}",
+        "",
+        "The runs with the escape that neither converged nor stalled:",
+        "",
+        *left_over(after, max_dissipation),
     ]
     return lines
 
@@ -106,19 +154,21 @@ def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--write", type=Path, default=None, help="also write the markdown here")
     args = parser.parse_args(argv)
-    lines = []
+    lines, max_dissipation = [], _max_dissipation()
     for label, off, on in PAIRS:
         if not (SWEEPS / on / "results.csv").exists():
             lines += [f"### {label}", "", f"(no {on}/results.csv yet)", ""]
             continue
         before, after = _rows(off), _rows(on)
-        lines += study_table(label, before, after) + [""]
+        lines += study_table(label, before, after, max_dissipation) + [""]
         lines += [f"What the stalled runs of `{off}` became with the escape:", ""]
         lines += became(before, after) + [""]
     text = "\n".join(lines)
     print(text)
-    if args.write:
-        args.write.write_text(text + "\n")
+    if args.write:  # the tables replace what follows the document's "## Tables" heading
+        old = args.write.read_text() if args.write.exists() else ""
+        head = old[: old.index(TABLES) + len(TABLES)] if TABLES in old else TABLES
+        args.write.write_text(head + "\n" + text + "\n")
     return 0
 
 
