@@ -389,19 +389,12 @@ def save_figures(result, output_dir, dpi: int = 120) -> list[Path]:
         The paths written, in the order of :data:`FIGURES`; ``lyapunov.png`` only for a run
         with an L (a controller without a ``lyapunov`` output has no Lyapunov function).
     """
-    plt = _pyplot()
     out = Path(output_dir)
-    out.mkdir(parents=True, exist_ok=True)
-    paths = []
-    for name, plot in FIGURES.items():
-        if name in NEEDS_LYAPUNOV and not has_lyapunov(result):
-            continue
-        fig = plot(result)
-        path = out / f"{name}.png"
-        fig.savefig(path, dpi=dpi, bbox_inches="tight")
-        plt.close(fig)
-        paths.append(path)
-    return paths
+    return [
+        save_figure(plot(result), out / f"{name}.png", dpi)
+        for name, plot in FIGURES.items()
+        if name not in NEEDS_LYAPUNOV or has_lyapunov(result)
+    ]
 
 
 def save_figure(fig, path, dpi: int = 120) -> Path:
