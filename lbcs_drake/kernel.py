@@ -538,6 +538,25 @@ def _kernel_packed(x, phase, packed):
     return out
 
 
+@_compiled()
+def _dynamics(x, u, half):
+    """ẋ = f(x, u), system (3), for the double plant: :func:`kinematics.dynamics` (the
+    reference, for every scalar type) in scalar code. ``half`` is ℓ0/2 [ft]."""
+    size = x.shape[0]
+    n = (size - 7) // 2
+    xdot = np.empty(size)
+    c, s = math.cos(x[2]), math.sin(x[2])
+    xdot[0] = x[3] * c - half * x[4] * s
+    xdot[1] = x[3] * s + half * x[4] * c
+    xdot[2] = x[4]
+    xdot[3] = u[0]
+    xdot[4] = u[1]
+    for i in range(n + 1):
+        xdot[5 + i] = x[6 + n + i]
+        xdot[6 + n + i] = u[2 + i]
+    return xdot
+
+
 class FastParameters:
     """The arrays the kernel takes, built once from :class:`potentials.LbcsParameters`."""
 
@@ -580,21 +599,74 @@ def evaluate_fast(x, fast: FastParameters, phase: int = 1):
     return out[:c], out[c : c + 3], out[c + 3 : k], out[k:]
 
 
-def FastEvaluation(x, fast: FastParameters, phase: int = 1):
-    """The kernel's results at x as a :class:`potentials.LawEvaluation`, the type the
-    controller's outputs and the run's monitor read, with or without the kernel."""
-    control, lyap, clearance, info = evaluate_fast(x, fast, phase)
-    return LawEvaluation(
-        control=control,
-        lyapunov=lyap[0], lyapunov_rate=lyap[1], dissipation=lyap[2],
-        clearance=clearance,
-        pseudo_target_distance=info[0],
-        end_effector_error=info[1],
-        in_domain=bool(info[10]) and math.isfinite(lyap[0]),
-        min_joint_margin=info[5],
-        min_workspace_margin=min(info[8], info[9]),
-        barrier_margins=info[_BARRIER_INFO],
-    )
+class KernelEvaluation(LawEvaluation):
+    """A :class:`potentials.LawEvaluation` over the kernel's packed result (control | L,
+    dL/dt, dissipation | clearance | :data:`INFO`): ``control`` a view of it, every other
+    field decoded when read. The plant's derivative reads the control only, the run's monitor
+    a few fields once per step."""
+
+    __slots__ = ("_c", "_k", "_out")
+
+    def __init__(self, out, sizes):
+        self._c, self._k = sizes
+        self._out = out
+        self.control = out[: self._c]
+
+    @property
+    def lyapunov(self):
+        return self._out[self._c]
+
+    @property
+    def lyapunov_rate(self):
+        return self._out[self._c + 1]
+
+    @property
+    def dissipation(self):
+        return self._out[self._c + 2]
+
+    @property
+    def clearance(self):
+        return self._out[self._c + 3 : self._k]
+
+    @property
+    def pseudo_target_distance(self):
+        return self._out[self._k]
+
+    @property
+    def end_effector_error(self):
+        return self._out[self._k + 1]
+
+    @property
+    def in_domain(self):
+        return bool(self._out[self._k + 10]) and math.isfinite(self._out[self._c])
+
+    @property
+    def min_joint_margin(self):
+        return self._out[self._k + 5]
+
+    @property
+    def min_workspace_margin(self):
+        return min(self._out[self._k + 8], self._out[self._k + 9])
+
+    @property
+    def barrier_margins(self):
+        return self._out[self._k + _BARRIER_INFO]
+
+
+def FastEvaluation(x, fast: FastParameters, phase: int = 1) -> KernelEvaluation:
+    """The kernel's results at x as a :class:`potentials.LawEvaluation` (a
+    :class:`KernelEvaluation`), the type the controller's outputs and the run's monitor read,
+    with or without the kernel."""
+    out = (_entry or _resolve())(np.ascontiguousarray(x, dtype=float), int(phase), fast.packed)
+    return KernelEvaluation(out, fast.sizes)
+
+
+def dynamics_function():
+    """The compiled ẋ = f(x, u) of system (3), ``f(x, u, ℓ0/2)`` on contiguous float arrays:
+    :func:`kinematics.dynamics` (the reference) in scalar code, from the kernel's module."""
+    if _dynamics_entry is None:
+        _resolve()
+    return _dynamics_entry
 
 
 # ---- the compiled entry point: ahead-of-time module, numba's JIT, or none -------------------
@@ -612,8 +684,10 @@ def FastEvaluation(x, fast: FastParameters, phase: int = 1):
 KERNEL_ENV = "LBCS_KERNEL"
 
 _SIGNATURE = "f8[::1](f8[::1], i8, f8[::1])"
+_DYNAMICS_SIGNATURE = "f8[::1](f8[::1], f8[::1], f8)"
 
 _entry = None  # the resolved compiled function
+_dynamics_entry = None  # the compiled system (3), from the same module
 BACKEND = None  # "aot" or "jit" once resolved
 
 
@@ -672,7 +746,7 @@ def _import_aot(path, name):
     spec = importlib.util.spec_from_file_location(name, path)
     module = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(module)
-    return module.kernel
+    return module.kernel, module.dynamics
 
 
 def _build_aot_locked(folder, name):
@@ -729,6 +803,7 @@ def build_aot(folder, name) -> None:
             cc.output_dir = str(staging)
             cc.verbose = False
             cc.export("kernel", _SIGNATURE)(_kernel_packed.py_func)
+            cc.export("dynamics", _DYNAMICS_SIGNATURE)(_dynamics.py_func)
             cc.compile()
             (built,) = [p for p in staging.iterdir() if p.name.startswith(name)]
             os.replace(built, folder / built.name)
@@ -737,19 +812,20 @@ def build_aot(folder, name) -> None:
 
 
 def _jit():
-    """Replaces the marked functions by numba dispatchers (``cache=True``); returns the entry."""
+    """Replaces the marked functions by numba dispatchers (``cache=True``); returns the two
+    entries (the packed kernel, the dynamics)."""
     from numba import njit
 
     namespace = globals()
     for fname, options in _COMPILED.items():
         if not hasattr(namespace[fname], "py_func"):
             namespace[fname] = njit(cache=True, **options)(namespace[fname])
-    return namespace["_kernel_packed"]
+    return namespace["_kernel_packed"], namespace["_dynamics"]
 
 
 def _resolve():
     """The compiled entry point, chosen once per process (:data:`KERNEL_ENV`)."""
-    global _entry, BACKEND
+    global _entry, _dynamics_entry, BACKEND
     choice = _choice()
     if choice == "reference" or _numba_spec() is None and choice == "jit":
         raise RuntimeError(f"the compiled kernel is off ({KERNEL_ENV}={choice}) or numba is "
@@ -760,9 +836,9 @@ def _resolve():
         if path is None and _numba_spec() is not None:
             path = _build_aot_locked(folder, name)
         if path is not None:
-            _entry, BACKEND = _import_aot(path, name), "aot"
+            (_entry, _dynamics_entry), BACKEND = _import_aot(path, name), "aot"
             return _entry
-    _entry, BACKEND = _jit(), "jit"
+    (_entry, _dynamics_entry), BACKEND = _jit(), "jit"
     return _entry
 
 

@@ -6,6 +6,11 @@ The plant is a Drake system template (:class:`pydrake.systems.scalar_conversion.
 ``MobileManipulatorPlant(robot, x0)`` is the double plant as always, and ``ToAutoDiffXd()``,
 ``ToSymbolic()`` and ``Clone()`` work. The ``geometry_pose`` output exists only for double (the
 SceneGraph here is double-only): a plant built with a ``scene_graph`` converts only to double.
+
+The double plant evaluates f(x, u) with the compiled dynamics of :mod:`lbcs_drake.kernel` when
+it is available (the ahead-of-time module that holds the controller's kernel); the NumPy
+:func:`kinematics.dynamics` is the reference the tests hold it to, and the one AutoDiffXd and
+Expression run. The ``state`` output is Drake's own state output port (no Python per call).
 """
 
 from __future__ import annotations
@@ -16,7 +21,7 @@ from pydrake.geometry import FramePoseVector
 from pydrake.systems.framework import BasicVector_, LeafSystem_
 from pydrake.systems.scalar_conversion import TemplateSystem
 
-from lbcs_drake import scene
+from lbcs_drake import kernel, scene
 from lbcs_drake.kinematics import RobotGeometry, StateIndex, dynamics
 
 
@@ -52,7 +57,8 @@ def MobileManipulatorPlant_(T):
         """
 
         def _construct(self, robot: RobotGeometry, initial_state=None, scene_graph=None,
-                       link_radius: float = scene.LINK_RADIUS, converter=None):
+                       link_radius: float = scene.LINK_RADIUS, converter=None,
+                       compiled: bool | None = None):
             """
             Args:
                 robot: the robot's dimensions.
@@ -61,24 +67,34 @@ def MobileManipulatorPlant_(T):
                     it and the ``geometry_pose`` output is declared.
                 link_radius: the radius of the link capsules [ft] (with ``scene_graph``).
                 converter: Drake's scalar converter (passed by the template machinery).
+                compiled: evaluate f(x, u) with the compiled dynamics (:mod:`kernel`) rather
+                    than the NumPy reference :func:`kinematics.dynamics`; default: when the
+                    compiled kernel is available. Double only.
             """
             if scene_graph is not None and T is not float:
                 raise _geometry_error()
             geometry = None
             if scene_graph is not None:
                 geometry = scene.register_robot(scene_graph, robot, link_radius)
-            Impl._declare(self, robot, initial_state, geometry, link_radius, converter)
+            Impl._declare(self, robot, initial_state, geometry, link_radius, converter,
+                          compiled)
 
         def _construct_copy(self, other, converter=None):
             """The same plant for another scalar type (Drake's scalar conversion, Clone)."""
             if other._geometry is not None and T is not float:
                 raise _geometry_error()
             Impl._declare(self, other._robot, other._initial, other._geometry,
-                          other._link_radius, converter)
+                          other._link_radius, converter, other._compiled_option)
 
-        def _declare(self, robot, initial_state, geometry, link_radius, converter):
+        def _declare(self, robot, initial_state, geometry, link_radius, converter, compiled):
             LeafSystem_[T].__init__(self, converter=converter)
             self._robot = robot
+            self._compiled_option = compiled
+            use = kernel.AVAILABLE if compiled is None else compiled
+            # the compiled f(x, u, ℓ0/2), resolved on the first derivative (None: NumPy)
+            self._compiled = bool(use) and T is float
+            self._f = None
+            self._half_axle = 0.5 * robot.axle_distance
             self._index = StateIndex(robot.n)
             size = self._index.size
             initial = (np.zeros(size) if initial_state is None
@@ -90,10 +106,9 @@ def MobileManipulatorPlant_(T):
             self._control_port = self.DeclareVectorInputPort("control", self._index.control_size)
             # The paper's order interleaves positions and velocities, so Drake sees it all as
             # "miscellaneous" continuous state z (q and v must be contiguous blocks).
-            self.DeclareContinuousState(BasicVector_[T](initial))
-            self._state_port = self.DeclareVectorOutputPort(
-                "state", size, self._calc_state, prerequisites_of_calc={self.xc_ticket()}
-            )
+            xc = self.DeclareContinuousState(BasicVector_[T](initial))
+            # Drake's own port: its value is the state, with no Python call per evaluation
+            self._state_port = self.DeclareStateOutputPort("state", xc)
             # the SceneGraph identifiers are shared by every copy (Clone keeps the port)
             self._geometry = geometry
             if geometry is not None:
@@ -132,9 +147,6 @@ def MobileManipulatorPlant_(T):
             x = np.asarray(x, dtype=float) if T is float else np.asarray(x)
             context.SetContinuousState(x)
 
-        def _calc_state(self, context, output):
-            output.SetFromVector(context.get_continuous_state_vector().CopyToVector())
-
         def _calc_geometry_pose(self, context, output):
             x = context.get_continuous_state_vector().CopyToVector()
             poses = output.get_mutable_value()
@@ -144,9 +156,18 @@ def MobileManipulatorPlant_(T):
                 poses.set_value(frame, X_WF)
 
         def DoCalcTimeDerivatives(self, context, derivatives):
+            if self._compiled:  # the double plant: the state port's cached copy, compiled f
+                f = self._f or self._resolve_dynamics()
+                derivatives.SetFromVector(f(self._state_port.Eval(context),
+                                            self._control_port.Eval(context), self._half_axle))
+                return
             x = context.get_continuous_state_vector().CopyToVector()
             u = self._control_port.Eval(context)
             derivatives.get_mutable_vector().SetFromVector(dynamics(x, u, self._robot))
+
+        def _resolve_dynamics(self):
+            self._f = kernel.dynamics_function()
+            return self._f
 
     return Impl
 

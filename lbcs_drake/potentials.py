@@ -569,8 +569,9 @@ def evaluate(x, P: LbcsParameters, phase: int = 1) -> Evaluation:
 class LawEvaluation:
     """What the controller's outputs and the run's monitor read at one state: the one type
     of ``LbcsController.cached_evaluation``, from the compiled kernel
-    (:func:`kernel.FastEvaluation`), from :func:`evaluate` or, for AutoDiffXd, from
-    :func:`law_evaluation`.
+    (:func:`kernel.FastEvaluation`: its subclass :class:`kernel.KernelEvaluation` decodes the
+    fields from the kernel's packed result when they are read), from :func:`evaluate` or, for
+    AutoDiffXd, from :func:`law_evaluation`.
 
     ``control``, ``lyapunov``, ``lyapunov_rate``, ``dissipation`` and ``clearance`` have the
     state's scalar type; the diagnostics (``pseudo_target_distance``, ``end_effector_error``,

@@ -66,7 +66,7 @@ def test_kernel_domain_check_agrees(where):
 def _both_entries():
     """The entry point in use and numba's JIT of the same source."""
     entry = kernel._entry or kernel._resolve()
-    return entry, kernel._jit()
+    return entry, kernel._jit()[0]
 
 
 @pytest.mark.parametrize("trial", range(12))
@@ -110,3 +110,22 @@ def test_the_first_call_in_a_fresh_process_needs_no_numba():
     # what the first call costs is a figure of benchmarks/run.py, not a test; here the cause
     # of the cost numba's JIT has (importing numba and its CPU target) must be absent
     assert out.stdout.split() == ["aot", "False"]
+
+
+@pytest.mark.parametrize("n", [1, 2, 3, 4])
+def test_compiled_dynamics_match_the_reference(n):
+    """System (3) compiled (the double plant's) against the NumPy kinematics.dynamics."""
+    from lbcs_drake.kinematics import RobotGeometry, dynamics
+
+    rng = np.random.default_rng(3000 + n)
+    f = kernel.dynamics_function()
+    for _ in range(20):
+        robot = RobotGeometry(float(rng.uniform(2, 8)), 4.3, 1.0, 1.0,
+                              tuple(rng.uniform(1.0, 6.0, n)))
+        x = rng.uniform(-10.0, 10.0, 2 * n + 7)
+        x[2] = rng.uniform(-4 * np.pi, 4 * np.pi)
+        u = rng.uniform(-3.0, 3.0, n + 3)
+        got = f(x, u, 0.5 * robot.axle_distance)
+        np.testing.assert_allclose(got, dynamics(x, u, robot), rtol=1e-12, atol=1e-12)
+        _, jit = kernel._jit()  # numba's JIT of the same source, bit for bit
+        np.testing.assert_array_equal(jit(x, u, 0.5 * robot.axle_distance), got)

@@ -45,6 +45,20 @@ def test_plant_derivatives_are_system_3():
     )
 
 
+@pytest.mark.skipif(not kernel.AVAILABLE, reason="the compiled kernel is not available")
+@pytest.mark.parametrize("n", [1, 2, 3, 4])
+def test_compiled_plant_derivatives_are_the_numpy_ones(rng, n):
+    """The double plant's compiled f(x, u) against the plant on the NumPy reference."""
+    robot, _, _ = _random_plant_point(rng, n)
+    compiled = MobileManipulatorPlant(robot, compiled=True)
+    reference = MobileManipulatorPlant(robot, compiled=False)
+    for _ in range(5):
+        _, x, u = _random_plant_point(rng, n)
+        np.testing.assert_allclose(_double_derivatives(compiled, x, u),
+                                   _double_derivatives(reference, x, u), rtol=1e-12, atol=1e-12)
+    assert compiled.Clone()._compiled and not reference.Clone()._compiled
+
+
 def _double_derivatives(plant, x, u):
     context = plant.CreateDefaultContext()
     context.SetContinuousState(x)
@@ -164,7 +178,7 @@ def test_controller_evaluates_once_per_context(monkeypatch, compiled):
     params = LbcsParameters.from_scenario(scenario)
     controller = LbcsController(params, compiled=compiled)
     calls = []
-    module, name = (kernel, "evaluate_fast") if compiled else (potentials, "evaluate")
+    module, name = (kernel, "FastEvaluation") if compiled else (potentials, "evaluate")
     original = getattr(module, name)
     monkeypatch.setattr(module, name, lambda *a: calls.append(1) or original(*a))
     context = controller.CreateDefaultContext()
