@@ -50,6 +50,8 @@ PHASE, SWITCH_TIME, LYAPUNOV_BEFORE, LYAPUNOV_AFTER = range(4)
 ESCAPING, LANDMARK_X, LANDMARK_Y, LYAPUNOV_STAR, ESCAPE_START, RETURN_LEVEL, ARRIVAL = range(7)
 #: Elements of the escape's bookkeeping group, then the switch records from RECORDS on.
 MARK_TIME, MARK_LYAPUNOV, ESCAPE_COUNT, SEGMENT, REFUSAL, RECORD_COUNT, RECORDS = range(7)
+#: How many kernel evaluations the controller remembers (:meth:`_evaluate`).
+_MEMO_SIZE = 8
 #: Fields of one switch record.
 RECORD_FIELDS = ("time", "kind", "lyapunov_before", "lyapunov_after", "landmark_x",
                  "landmark_y")
@@ -123,6 +125,13 @@ class _LbcsControllerBase:
         self._ratchet = float(barrier_ratchet)
         self._fixed_phase = _check_fixed_phase(fixed_phase, params, self._escape, self._ratchet)
         self._escape_fast = {}  # landmark -> kernel arguments: a memo, not state
+        # (state bytes, phase, kernel arguments) -> the kernel's evaluation: a memo of a pure
+        # function, not state. The integrator asks again for states it has evaluated: every
+        # error-controlled step starts by marking the state changed (the monitor's evaluation
+        # at the end of a step is the next step's first), a rejected step restarts at x0.
+        self._memo = {}
+        self._e0 = (float(params.pseudo_target[0]), float(params.pseudo_target[1]))
+        self._switch_distance = float(params.switch_distance)
         index = StateIndex(params.n)
         self._index = index
         self._state_port = self.DeclareVectorInputPort("state", index.size)
@@ -247,7 +256,8 @@ class _LbcsControllerBase:
         if self._fixed_phase is not None:
             return self._fixed_phase
         if self._latched:
-            return int(_value(context.get_discrete_state(self._discrete_index).GetAtIndex(PHASE)))
+            value = context.get_discrete_state(self._discrete_index).GetAtIndex(PHASE)
+            return int(value) if self._double else int(_value(value))
         x = self._state_port.Eval(context)
         return potentials.phase_of(x, self._params)
 
@@ -279,6 +289,15 @@ class _LbcsControllerBase:
         book = context.get_discrete_state(self._book_index)
         return np.array([float(self.escaping(context)), book.GetAtIndex(ESCAPE_COUNT),
                          book.GetAtIndex(SEGMENT)])
+
+    def segment(self, context) -> tuple[int, float]:
+        """(phase, segment): the phase port's value and the mode port's segment, read once
+        (the run's monitor splits the stall window by it)."""
+        phase = self.phase(context)
+        if self._escaping_on:
+            book = context.get_discrete_state(self._book_index)
+            return phase, float(book.GetAtIndex(SEGMENT))
+        return phase, float(phase - 1 if self._latched else 0)
 
     def escape_status(self, context) -> dict:
         """The escape's counts and why the last stall was not escaped ("" if it was)."""
@@ -348,15 +367,24 @@ class _LbcsControllerBase:
         return 1 if self.escaping(context) else self._phase_index(context)
 
     def _evaluate(self, x, params, phase, fast):
-        if fast is not None:
-            return kernel.FastEvaluation(x, fast, phase)
-        return potentials.law_evaluation(x, params, phase)
+        if fast is None:
+            return potentials.law_evaluation(x, params, phase)
+        key = (x.tobytes(), phase, id(fast))  # every `fast` lives as long as the controller
+        memo = self._memo
+        ev = memo.get(key)
+        if ev is None:
+            ev = kernel.FastEvaluation(x, fast, phase)
+            if len(memo) >= _MEMO_SIZE:
+                del memo[next(iter(memo))]  # the oldest
+            memo[key] = ev
+        return ev
+
+    def _nominal_value(self, context):
+        x = self._state_port.Eval(context)
+        return self._evaluate(x, self._params, self._phase_index(context), self._fast)
 
     def _calc_nominal(self, context, abstract_value):
-        x = self._state_port.Eval(context)
-        abstract_value.set_value(
-            self._evaluate(x, self._params, self._phase_index(context), self._fast)
-        )
+        abstract_value.set_value(self._nominal_value(context))
 
     def _escape_evaluation(self, x, landmark):
         params = escape.escape_parameters(self._params, landmark)
@@ -369,17 +397,19 @@ class _LbcsControllerBase:
         return self._evaluate(x, params, 1, fast)
 
     def _calc_evaluation(self, context, abstract_value):
-        landmark = self.landmark(context)
-        if landmark is None:
-            abstract_value.set_value(self._nominal.Eval(context))
+        escaping = context.get_discrete_state(self._mode_index).GetAtIndex(ESCAPING)
+        if not (escaping if self._double else _value(escaping)):
+            # the nominal evaluation, here rather than through its own cache entry (which
+            # only the escape's guards and events read)
+            abstract_value.set_value(self._nominal_value(context))
         else:
             x = self._state_port.Eval(context)
-            abstract_value.set_value(self._escape_evaluation(x, landmark))
+            abstract_value.set_value(self._escape_evaluation(x, self.landmark(context)))
 
     # ---- outputs ----
 
     def _calc_control(self, context, output):
-        output.SetFromVector(self.cached_evaluation(context).control)
+        output.SetFromVector(self._evaluation.Eval(context).control)
 
     def _calc_lyapunov(self, context, output):
         ev = self.cached_evaluation(context)
@@ -411,8 +441,7 @@ class _LbcsControllerBase:
 
     def _switch_guard(self, context):
         x = self._state_port.Eval(context)
-        e0 = self._params.pseudo_target
-        return math.hypot(x[0] - e0[0], x[1] - e0[1]) - self._params.switch_distance
+        return math.hypot(x[0] - self._e0[0], x[1] - self._e0[1]) - self._switch_distance
 
     def _latch(self, context, state):
         x = self._state_port.Eval(context)

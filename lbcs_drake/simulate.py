@@ -76,6 +76,9 @@ INTEGRATOR_FAILURE = re.compile(
 )
 
 
+_DID_NOTHING = EventStatus.DidNothing()
+
+
 def is_integrator_failure(error: BaseException) -> bool:
     """Whether an exception is Drake's integrator giving up (:data:`INTEGRATOR_FAILURE`)."""
     return isinstance(error, RuntimeError) and INTEGRATOR_FAILURE.search(str(error)) is not None
@@ -226,8 +229,17 @@ class _RunMonitor:
         self.converged_time = None
         self._index = StateIndex(self._params.n)
         self._omega = self._index.omega
+        p = self._params
+        # the speeds |v|, |ϖ|, |ω0..ωn| and their limits, for one vectorised ratio per step
+        self._speeds = np.r_[3, 4, np.arange(self._index.size)[self._omega]]
+        self._speed_limits = np.r_[p.v_max, p.varpi_max, np.full(p.n + 1, p.u_max)]
+        self._e0 = (float(p.pseudo_target[0]), float(p.pseudo_target[1]))
         self._max_wall_time = max_wall_time
         self._deadline = math.inf
+        self._state_port = self._plant.GetOutputPort("state")
+        self._root = None  # the root context of the subcontexts below
+        self._plant_context = self._controller_context = None
+        self._segment = getattr(self._controller, "segment", None) or self._segment_of
 
     def start_clock(self):
         """Starts the wall-time limit (just before the run)."""
@@ -238,30 +250,44 @@ class _RunMonitor:
         self.outcome, self.message = outcome, message
         return EventStatus.ReachedTermination(self._diagram, message)
 
+    def _segment_of(self, controller_context):
+        """(phase, segment) of a controller with the LbCS interface but no ``segment``."""
+        return (self._controller.phase(controller_context),
+                float(self._controller.mode(controller_context)[2]))
+
+    def _contexts(self, root_context):
+        """The plant's and the controller's contexts, looked up once per root context."""
+        if root_context is not self._root:
+            self._plant_context = self._plant.GetMyContextFromRoot(root_context)
+            self._controller_context = self._controller.GetMyContextFromRoot(root_context)
+            self._root = root_context
+        return self._plant_context, self._controller_context
+
     def __call__(self, root_context):
         t = root_context.get_time()
-        plant_context = self._plant.GetMyContextFromRoot(root_context)
-        x = plant_context.get_continuous_state_vector().CopyToVector()
-        self._print_progress(t)
+        plant_context, controller_context = self._contexts(root_context)
+        x = self._state_port.Eval(plant_context)
+        if self._progress:
+            self._print_progress(t)
         # the sum is finite when every element is (and, for states this size, only then)
         if not math.isfinite(x.sum()) and not np.all(np.isfinite(x)):
             return self._finish("constraint_violated", f"non-finite state at t = {t:.3f} s")
-        controller_context = self._controller.GetMyContextFromRoot(root_context)
         if not self._lbcs:
             return self._check_other(t, x, controller_context)
         ev = self._controller.cached_evaluation(controller_context)  # read once per step
         self._track_extrema(x, ev)
-        if not ev.in_domain or not np.isfinite(ev.lyapunov):
+        lyapunov = ev.lyapunov
+        if not ev.in_domain or not math.isfinite(lyapunov):
             full = self._controller.evaluation(controller_context)
             return self._left_domain(t, full)
         if self._converged(x, ev):
             return self._converge(t, x, ev)
-        segment = (self._controller.phase(controller_context),
-                   float(self._controller.mode(controller_context)[2]))
-        stall = self._stalled(t, ev.lyapunov, ev.dissipation, ev, segment)
+        stall = self._stalled(t, lyapunov, ev.dissipation, ev, self._segment(controller_context))
         if stall:
             return self._finish("stalled", stall + self._escape_note(controller_context))
-        return self._check_wall_time(t)
+        if time.perf_counter() > self._deadline:
+            return self._check_wall_time(t)
+        return _DID_NOTHING
 
     def _check_other(self, t, x, controller_context):
         """A step of a run with a controller other than LbCS."""
@@ -327,17 +353,16 @@ class _RunMonitor:
         np.minimum(self.min_clearance, ev.clearance, out=self.min_clearance)
         self.min_workspace_margin = min(self.min_workspace_margin, ev.min_workspace_margin)
         self.min_joint_margin = min(self.min_joint_margin, ev.min_joint_margin)
-        p = self._params
-        omega = x[self._omega]
-        ratio = max(abs(x[3]) / p.v_max, abs(x[4]) / p.varpi_max,
-                    max(omega.max(), -omega.min()) / p.u_max)
+        # max(|v|/v_max, |ϖ|/ϖ_max, max|ωi|/u_max): division is monotonic, so the largest
+        # ratio of the |ωi| is the largest |ωi| over u_max
+        ratio = (np.abs(x[self._speeds]) / self._speed_limits).max()
         if ratio > self.max_speed_ratio:
             self.max_speed_ratio = float(ratio)
 
     def _converged(self, x, ev) -> bool:
         tol = self._tolerance
-        dx = x[0] - self._params.pseudo_target[0]
-        dy = x[1] - self._params.pseudo_target[1]
+        dx = x[0] - self._e0[0]
+        dy = x[1] - self._e0[1]
         return (
             math.sqrt(dx * dx + dy * dy) < tol
             and ev.end_effector_error < tol
