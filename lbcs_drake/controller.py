@@ -124,7 +124,7 @@ class _LbcsControllerBase:
         self._escaping_on = self._escape.enabled
         self._ratchet = float(barrier_ratchet)
         self._fixed_phase = _check_fixed_phase(fixed_phase, params, self._escape, self._ratchet)
-        self._escape_fast = {}  # landmark -> kernel arguments: a memo, not state
+        self._escape_fast = {}  # landmark -> (parameters, kernel arguments): a memo, not state
         # (state bytes, phase, kernel arguments) -> the kernel's evaluation: a memo of a pure
         # function, not state. The integrator asks again for states it has evaluated: every
         # error-controlled step starts by marking the state changed (the monitor's evaluation
@@ -151,10 +151,23 @@ class _LbcsControllerBase:
             self.DeclareInitializationUnrestrictedUpdateEvent(self._initialize_phase)
         nominal_prerequisites = set(prerequisites)
         mode_prerequisites = set(discrete)  # the mode reads discrete state only
+        in_force_prerequisites = set(discrete)
         if self._escaping_on:
             self._declare_escape(prerequisites)
             mode_prerequisites.add(self.discrete_state_ticket(self._book_index))
             mode_prerequisites.add(self.discrete_state_ticket(self._mode_index))
+            in_force_prerequisites.add(self.discrete_state_ticket(self._mode_index))
+        # which L is in force, from the discrete state alone: recomputed at a switch only, so
+        # an evaluation reads one cache entry instead of the discrete groups
+        self._in_force = self.DeclareCacheEntry(
+            "the L in force: (nominal phase, phase, parameters, kernel arguments)",
+            ValueProducer(
+                allocate=AbstractValue.Make(object()).Clone, calc=self._calc_in_force
+            ),
+            prerequisites_of_calc=in_force_prerequisites or {self.nothing_ticket()},
+        )
+        prerequisites.add(self._in_force.ticket())
+        nominal_prerequisites.add(self._in_force.ticket())
         self._nominal = self.DeclareCacheEntry(
             "LbCS evaluation: L, its gradient and law (13)",
             ValueProducer(
@@ -293,7 +306,7 @@ class _LbcsControllerBase:
     def segment(self, context) -> tuple[int, float]:
         """(phase, segment): the phase port's value and the mode port's segment, read once
         (the run's monitor splits the stall window by it)."""
-        phase = self.phase(context)
+        phase = self._in_force.Eval(context)[0] if self._latched else self.phase(context)
         if self._escaping_on:
             book = context.get_discrete_state(self._book_index)
             return phase, float(book.GetAtIndex(SEGMENT))
@@ -379,32 +392,37 @@ class _LbcsControllerBase:
             memo[key] = ev
         return ev
 
-    def _nominal_value(self, context):
-        x = self._state_port.Eval(context)
-        return self._evaluate(x, self._params, self._phase_index(context), self._fast)
+    def _calc_in_force(self, context, abstract_value):
+        nominal = self._phase_index(context)
+        if self.escaping(context):
+            value = (nominal, 1, *self._escape_arguments(self.landmark(context)))
+        else:
+            value = (nominal, nominal, self._params, self._fast)
+        abstract_value.set_value(value)
 
     def _calc_nominal(self, context, abstract_value):
-        abstract_value.set_value(self._nominal_value(context))
+        x = self._state_port.Eval(context)
+        phase = self._in_force.Eval(context)[0]
+        abstract_value.set_value(self._evaluate(x, self._params, phase, self._fast))
+
+    def _escape_arguments(self, landmark):
+        """(parameters, kernel arguments or None) of the escape LbCS to a landmark."""
+        key = (float(landmark[0]), float(landmark[1]))
+        arguments = self._escape_fast.get(key)
+        if arguments is None:
+            params = escape.escape_parameters(self._params, landmark)
+            fast = kernel.FastParameters(params) if self._compiled else None
+            arguments = self._escape_fast[key] = (params, fast)
+        return arguments
 
     def _escape_evaluation(self, x, landmark):
-        params = escape.escape_parameters(self._params, landmark)
-        fast = None
-        if self._compiled:
-            key = (float(landmark[0]), float(landmark[1]))
-            fast = self._escape_fast.get(key)
-            if fast is None:
-                fast = self._escape_fast[key] = kernel.FastParameters(params)
+        params, fast = self._escape_arguments(landmark)
         return self._evaluate(x, params, 1, fast)
 
     def _calc_evaluation(self, context, abstract_value):
-        escaping = context.get_discrete_state(self._mode_index).GetAtIndex(ESCAPING)
-        if not (escaping if self._double else _value(escaping)):
-            # the nominal evaluation, here rather than through its own cache entry (which
-            # only the escape's guards and events read)
-            abstract_value.set_value(self._nominal_value(context))
-        else:
-            x = self._state_port.Eval(context)
-            abstract_value.set_value(self._escape_evaluation(x, self.landmark(context)))
+        _, phase, params, fast = self._in_force.Eval(context)
+        x = self._state_port.Eval(context)
+        abstract_value.set_value(self._evaluate(x, params, phase, fast))
 
     # ---- outputs ----
 

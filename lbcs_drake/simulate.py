@@ -230,9 +230,8 @@ class _RunMonitor:
         self._index = StateIndex(self._params.n)
         self._omega = self._index.omega
         p = self._params
-        # the speeds |v|, |ϖ|, |ω0..ωn| and their limits, for one vectorised ratio per step
-        self._speeds = np.r_[3, 4, np.arange(self._index.size)[self._omega]]
-        self._speed_limits = np.r_[p.v_max, p.varpi_max, np.full(p.n + 1, p.u_max)]
+        self._v_max, self._varpi_max, self._u_max = (float(p.v_max), float(p.varpi_max),
+                                                     float(p.u_max))
         self._e0 = (float(p.pseudo_target[0]), float(p.pseudo_target[1]))
         self._max_wall_time = max_wall_time
         self._deadline = math.inf
@@ -267,20 +266,21 @@ class _RunMonitor:
         t = root_context.get_time()
         plant_context, controller_context = self._contexts(root_context)
         x = self._state_port.Eval(plant_context)
+        xs = x.tolist()  # Python floats: cheaper to read one by one than NumPy's scalars
         if self._progress:
             self._print_progress(t)
         # the sum is finite when every element is (and, for states this size, only then)
-        if not math.isfinite(x.sum()) and not np.all(np.isfinite(x)):
+        if not math.isfinite(sum(xs)) and not np.all(np.isfinite(x)):
             return self._finish("constraint_violated", f"non-finite state at t = {t:.3f} s")
         if not self._lbcs:
             return self._check_other(t, x, controller_context)
         ev = self._controller.cached_evaluation(controller_context)  # read once per step
-        self._track_extrema(x, ev)
+        self._track_extrema(xs, ev)
         lyapunov = ev.lyapunov
         if not ev.in_domain or not math.isfinite(lyapunov):
             full = self._controller.evaluation(controller_context)
             return self._left_domain(t, full)
-        if self._converged(x, ev):
+        if self._converged(xs, ev):
             return self._converge(t, x, ev)
         stall = self._stalled(t, lyapunov, ev.dissipation, ev, self._segment(controller_context))
         if stall:
@@ -346,16 +346,16 @@ class _RunMonitor:
         return f"; {count} escapes so far"
 
     def _largest_speed(self, x) -> float:
-        omega = x[self._omega]
-        return max(abs(x[3]), abs(x[4]), omega.max(), -omega.min())
+        """max(|v|, |ϖ|, |ωi|) of a state (an array or a list)."""
+        return max(abs(x[3]), abs(x[4]), max(map(abs, x[self._omega])))
 
     def _track_extrema(self, x, ev):
+        """The running minima and the largest speed ratio; x a list of the state's floats."""
         np.minimum(self.min_clearance, ev.clearance, out=self.min_clearance)
         self.min_workspace_margin = min(self.min_workspace_margin, ev.min_workspace_margin)
         self.min_joint_margin = min(self.min_joint_margin, ev.min_joint_margin)
-        # max(|v|/v_max, |ϖ|/ϖ_max, max|ωi|/u_max): division is monotonic, so the largest
-        # ratio of the |ωi| is the largest |ωi| over u_max
-        ratio = (np.abs(x[self._speeds]) / self._speed_limits).max()
+        ratio = max(abs(x[3]) / self._v_max, abs(x[4]) / self._varpi_max,
+                    max(map(abs, x[self._omega])) / self._u_max)
         if ratio > self.max_speed_ratio:
             self.max_speed_ratio = float(ratio)
 

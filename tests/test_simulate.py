@@ -115,6 +115,13 @@ def test_an_error_that_is_not_the_integrators_propagates_with_its_message(monkey
         return original(x, u, robot)
 
     monkeypatch.setattr(plant, "dynamics", failing)
+    compiled = kernel.dynamics_function
+
+    def failing_compiled():  # the double plant's compiled f(x, u, ℓ0/2) fails the same way
+        f = compiled()
+        return lambda x, u, half: failing(x, u, None) if x[0] > -14.0 else f(x, u, half)
+
+    monkeypatch.setattr(kernel, "dynamics_function", failing_compiled)
     with pytest.raises(RuntimeError, match="the dynamics failed on purpose"):
         _run("scenario1", "{simulation: {duration: 30.0}}")
 
