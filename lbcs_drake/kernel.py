@@ -66,30 +66,30 @@ def _clip(v, lo, hi):
     return lo if v < lo else min(v, hi)
 
 
-@_compiled()
-def _segment_segment(a0, d1, b0, d2):
-    """(s, t) of the closest points of a0 + s d1 and b0 + t d2 (Ericson §5.1.9, robust denom)."""
-    r0, r1, r2 = a0[0] - b0[0], a0[1] - b0[1], a0[2] - b0[2]
-    a = d1[0] * d1[0] + d1[1] * d1[1] + d1[2] * d1[2]
-    e = d2[0] * d2[0] + d2[1] * d2[1] + d2[2] * d2[2]
-    b = d1[0] * d2[0] + d1[1] * d2[1] + d1[2] * d2[2]
-    c = d1[0] * r0 + d1[1] * r1 + d1[2] * r2
-    f = d2[0] * r0 + d2[1] * r1 + d2[2] * r2
+@_compiled(inline="always")
+def _segment_segment_s(r0, r1, r2, d10, d11, d12, d20, d21, d22):
+    """:func:`_segment_segment` on scalars, with r = a0 − b0: no arrays, so nothing to count
+    references of in the kernel's inner loops."""
+    a = d10 * d10 + d11 * d11 + d12 * d12
+    e = d20 * d20 + d21 * d21 + d22 * d22
+    b = d10 * d20 + d11 * d21 + d12 * d22
+    c = d10 * r0 + d11 * r1 + d12 * r2
+    f = d20 * r0 + d21 * r1 + d22 * r2
     if a <= _EPS:
         if e <= _EPS:
             return 0.0, 0.0
         return 0.0, _clip(f / e, 0.0, 1.0)
     if e <= _EPS:
         return _clip(-c / a, 0.0, 1.0), 0.0
-    n0 = d1[1] * d2[2] - d1[2] * d2[1]
-    n1 = d1[2] * d2[0] - d1[0] * d2[2]
-    n2 = d1[0] * d2[1] - d1[1] * d2[0]
+    n0 = d11 * d22 - d12 * d21
+    n1 = d12 * d20 - d10 * d22
+    n2 = d10 * d21 - d11 * d20
     denom = n0 * n0 + n1 * n1 + n2 * n2
     s = 0.0
     if denom > 0.0:
-        m0 = d2[1] * r2 - d2[2] * r1
-        m1 = d2[2] * r0 - d2[0] * r2
-        m2 = d2[0] * r1 - d2[1] * r0
+        m0 = d21 * r2 - d22 * r1
+        m1 = d22 * r0 - d20 * r2
+        m2 = d20 * r1 - d21 * r0
         s = _clip((n0 * m0 + n1 * m1 + n2 * m2) / denom, 0.0, 1.0)
     t = (b * s + f) / e
     if t < 0.0:
@@ -102,73 +102,94 @@ def _segment_segment(a0, d1, b0, d2):
 
 
 @_compiled()
+def _segment_segment(a0, d1, b0, d2):
+    """(s, t) of the closest points of a0 + s d1 and b0 + t d2 (Ericson §5.1.9, robust denom)."""
+    return _segment_segment_s(a0[0] - b0[0], a0[1] - b0[1], a0[2] - b0[2],
+                              d1[0], d1[1], d1[2], d2[0], d2[1], d2[2])
+
+
+@_compiled(inline="always")
+def _point_rectangle_s(p0, p1, p2, c0, c1, c2, u0, u1, u2, e0, e1, e2):
+    """:func:`_point_rectangle` on scalars: the closest point (3 floats)."""
+    uu = u0 * u0 + u1 * u1 + u2 * u2
+    ee = e0 * e0 + e1 * e1 + e2 * e2
+    w0, w1, w2 = p0 - c0, p1 - c1, p2 - c2
+    s = _clip((w0 * u0 + w1 * u1 + w2 * u2) / uu, -1.0, 1.0) if uu > _EPS else 0.0
+    t = _clip((w0 * e0 + w1 * e1 + w2 * e2) / ee, -1.0, 1.0) if ee > _EPS else 0.0
+    return c0 + s * u0 + t * e0, c1 + s * u1 + t * e1, c2 + s * u2 + t * e2
+
+
+@_compiled()
 def _point_rectangle(p, c, u, e, out):
-    uu = u[0] * u[0] + u[1] * u[1] + u[2] * u[2]
-    ee = e[0] * e[0] + e[1] * e[1] + e[2] * e[2]
-    w0, w1, w2 = p[0] - c[0], p[1] - c[1], p[2] - c[2]
-    s = _clip((w0 * u[0] + w1 * u[1] + w2 * u[2]) / uu, -1.0, 1.0) if uu > _EPS else 0.0
-    t = _clip((w0 * e[0] + w1 * e[1] + w2 * e[2]) / ee, -1.0, 1.0) if ee > _EPS else 0.0
-    for k in range(3):
-        out[k] = c[k] + s * u[k] + t * e[k]
+    out[0], out[1], out[2] = _point_rectangle_s(p[0], p[1], p[2], c[0], c[1], c[2],
+                                                u[0], u[1], u[2], e[0], e[1], e[2])
 
 
 @_compiled()
 def _segment_rectangle(a0, a1, c, u, e, p_seg, p_rect):
     """Closest points of the segment [a0, a1] and the rectangle (c, u, e); returns distance²."""
-    d = a1 - a0
+    best, ps0, ps1, ps2, pr0, pr1, pr2 = _segment_rectangle_s(
+        a0[0], a0[1], a0[2], a1[0], a1[1], a1[2], c[0], c[1], c[2], u[0], u[1], u[2],
+        e[0], e[1], e[2])
+    p_seg[0], p_seg[1], p_seg[2] = ps0, ps1, ps2
+    p_rect[0], p_rect[1], p_rect[2] = pr0, pr1, pr2
+    return best
+
+
+@_compiled()
+def _segment_rectangle_s(a00, a01, a02, a10, a11, a12, c0, c1, c2, u0, u1, u2, e0, e1, e2):
+    """:func:`_segment_rectangle` on scalars: (distance², closest point of the segment (3),
+    closest point of the rectangle (3))."""
+    d0, d1, d2 = a10 - a00, a11 - a01, a12 - a02
     best = np.inf
-    edge0 = np.empty(3)
-    edge_d = np.empty(3)
+    ps0 = ps1 = ps2 = pr0 = pr1 = pr2 = 0.0
     # (i) the four edges: bottom, top, s = −1, s = +1
     for k in range(4):
         es = -1.0 if k < 3 else 1.0
         ee_ = -1.0 if k != 1 else 1.0
         ds = 2.0 if k < 2 else 0.0
         de = 0.0 if k < 2 else 2.0
-        for j in range(3):
-            edge0[j] = c[j] + es * u[j] + ee_ * e[j]
-            edge_d[j] = ds * u[j] + de * e[j]
-        s, t = _segment_segment(a0, d, edge0, edge_d)
-        dist2 = 0.0
-        for j in range(3):
-            diff = a0[j] + s * d[j] - edge0[j] - t * edge_d[j]
-            dist2 += diff * diff
+        g0 = c0 + es * u0 + ee_ * e0
+        g1 = c1 + es * u1 + ee_ * e1
+        g2 = c2 + es * u2 + ee_ * e2
+        h0 = ds * u0 + de * e0
+        h1 = ds * u1 + de * e1
+        h2 = ds * u2 + de * e2
+        s, t = _segment_segment_s(a00 - g0, a01 - g1, a02 - g2, d0, d1, d2, h0, h1, h2)
+        x0 = a00 + s * d0 - g0 - t * h0
+        x1 = a01 + s * d1 - g1 - t * h1
+        x2 = a02 + s * d2 - g2 - t * h2
+        dist2 = x0 * x0 + x1 * x1 + x2 * x2
         if dist2 < best:
             best = dist2
-            for j in range(3):
-                p_seg[j] = a0[j] + s * d[j]
-                p_rect[j] = edge0[j] + t * edge_d[j]
+            ps0, ps1, ps2 = a00 + s * d0, a01 + s * d1, a02 + s * d2
+            pr0, pr1, pr2 = g0 + t * h0, g1 + t * h1, g2 + t * h2
     # (ii) the end points against the rectangle
-    q = np.empty(3)
-    for end in (a0, a1):
-        _point_rectangle(end, c, u, e, q)
-        dist2 = (end[0] - q[0]) ** 2 + (end[1] - q[1]) ** 2 + (end[2] - q[2]) ** 2
+    for end in range(2):
+        p0, p1, p2 = (a00, a01, a02) if end == 0 else (a10, a11, a12)
+        q0, q1, q2 = _point_rectangle_s(p0, p1, p2, c0, c1, c2, u0, u1, u2, e0, e1, e2)
+        dist2 = (p0 - q0) ** 2 + (p1 - q1) ** 2 + (p2 - q2) ** 2
         if dist2 < best:
             best = dist2
-            for j in range(3):
-                p_seg[j] = end[j]
-                p_rect[j] = q[j]
+            ps0, ps1, ps2 = p0, p1, p2
+            pr0, pr1, pr2 = q0, q1, q2
     # (iii) the segment crossing the rectangle
-    nx = u[1] * e[2] - u[2] * e[1]
-    ny = u[2] * e[0] - u[0] * e[2]
-    nz = u[0] * e[1] - u[1] * e[0]
-    h0 = (a0[0] - c[0]) * nx + (a0[1] - c[1]) * ny + (a0[2] - c[2]) * nz
-    h1 = (a1[0] - c[0]) * nx + (a1[1] - c[1]) * ny + (a1[2] - c[2]) * nz
+    nx = u1 * e2 - u2 * e1
+    ny = u2 * e0 - u0 * e2
+    nz = u0 * e1 - u1 * e0
+    h0 = (a00 - c0) * nx + (a01 - c1) * ny + (a02 - c2) * nz
+    h1 = (a10 - c0) * nx + (a11 - c1) * ny + (a12 - c2) * nz
     if h0 * h1 <= 0.0 and h0 != h1:
         lam = h0 / (h0 - h1)
-        uu = u[0] * u[0] + u[1] * u[1] + u[2] * u[2]
-        ee = e[0] * e[0] + e[1] * e[1] + e[2] * e[2]
-        for j in range(3):
-            q[j] = a0[j] + lam * d[j]
-        w0, w1, w2 = q[0] - c[0], q[1] - c[1], q[2] - c[2]
-        if abs(w0 * u[0] + w1 * u[1] + w2 * u[2]) <= uu and abs(
-            w0 * e[0] + w1 * e[1] + w2 * e[2]
-        ) <= ee:
+        uu = u0 * u0 + u1 * u1 + u2 * u2
+        ee = e0 * e0 + e1 * e1 + e2 * e2
+        q0, q1, q2 = a00 + lam * d0, a01 + lam * d1, a02 + lam * d2
+        w0, w1, w2 = q0 - c0, q1 - c1, q2 - c2
+        if abs(w0 * u0 + w1 * u1 + w2 * u2) <= uu and abs(w0 * e0 + w1 * e1 + w2 * e2) <= ee:
             best = 0.0
-            for j in range(3):
-                p_seg[j] = q[j]
-                p_rect[j] = q[j]
-    return best
+            ps0, ps1, ps2 = q0, q1, q2
+            pr0, pr1, pr2 = q0, q1, q2
+    return best, ps0, ps1, ps2, pr0, pr1, pr2
 
 
 @_compiled()
@@ -268,37 +289,45 @@ def _kernel(x, phase, mode, geom, lengths, limits, theta0, e0, ea, eta, bound_al
     body_p = np.empty((nb, q + m, 3))
     obst_p = np.empty((nb, q + m, 3))
     dist = np.empty((nb, q + m))
-    tmp = np.empty(3)
-    tmp2 = np.empty(3)
     for j in range(q):
-        o = sph_c[j]
+        o0, o1, o2 = sph_c[j, 0], sph_c[j, 1], sph_c[j, 2]
         for k in range(4):
-            _point_rectangle(o, centers[k], half_u[k], half_e[k], tmp)
-            body_p[k, j] = tmp
+            body_p[k, j, 0], body_p[k, j, 1], body_p[k, j, 2] = _point_rectangle_s(
+                o0, o1, o2, centers[k, 0], centers[k, 1], centers[k, 2],
+                half_u[k, 0], half_u[k, 1], half_u[k, 2], half_e[k, 0], half_e[k, 1],
+                half_e[k, 2])
         for i in range(n):
-            a0 = joints[i]
             dd = lengths[i] * lengths[i]
-            t = ((o[0] - a0[0]) * (joints[i + 1, 0] - a0[0]) + (o[1] - a0[1]) * (
-                joints[i + 1, 1] - a0[1]) + (o[2] - a0[2]) * (joints[i + 1, 2] - a0[2])) / dd
+            j0, j1, j2 = joints[i, 0], joints[i, 1], joints[i, 2]
+            t = ((o0 - j0) * (joints[i + 1, 0] - j0) + (o1 - j1) * (
+                joints[i + 1, 1] - j1) + (o2 - j2) * (joints[i + 1, 2] - j2)) / dd
             t = _clip(t, 0.0, 1.0)
             for kk in range(3):
-                body_p[4 + i, j, kk] = a0[kk] + t * (joints[i + 1, kk] - a0[kk])
+                body_p[4 + i, j, kk] = joints[i, kk] + t * (joints[i + 1, kk] - joints[i, kk])
         for b in range(nb):
-            obst_p[b, j] = o
+            obst_p[b, j, 0], obst_p[b, j, 1], obst_p[b, j, 2] = o0, o1, o2
     for jr in range(m):
         j = q + jr
-        ra, rb = rod_a[jr], rod_b[jr]
+        ra0, ra1, ra2 = rod_a[jr, 0], rod_a[jr, 1], rod_a[jr, 2]
+        rb0, rb1, rb2 = rod_b[jr, 0], rod_b[jr, 1], rod_b[jr, 2]
         for k in range(4):
-            _segment_rectangle(ra, rb, centers[k], half_u[k], half_e[k], tmp2, tmp)
-            body_p[k, j] = tmp
-            obst_p[k, j] = tmp2
-        rd = rb - ra
+            _, ps0, ps1, ps2, pr0, pr1, pr2 = _segment_rectangle_s(
+                ra0, ra1, ra2, rb0, rb1, rb2, centers[k, 0], centers[k, 1], centers[k, 2],
+                half_u[k, 0], half_u[k, 1], half_u[k, 2], half_e[k, 0], half_e[k, 1],
+                half_e[k, 2])
+            body_p[k, j, 0], body_p[k, j, 1], body_p[k, j, 2] = pr0, pr1, pr2
+            obst_p[k, j, 0], obst_p[k, j, 1], obst_p[k, j, 2] = ps0, ps1, ps2
+        rd0, rd1, rd2 = rb0 - ra0, rb1 - ra1, rb2 - ra2
         for i in range(n):
-            d_link = joints[i + 1] - joints[i]
-            s, t = _segment_segment(joints[i], d_link, ra, rd)
-            for kk in range(3):
-                body_p[4 + i, j, kk] = joints[i, kk] + s * d_link[kk]
-                obst_p[4 + i, j, kk] = ra[kk] + t * rd[kk]
+            j0, j1, j2 = joints[i, 0], joints[i, 1], joints[i, 2]
+            l0, l1, l2 = joints[i + 1, 0] - j0, joints[i + 1, 1] - j1, joints[i + 1, 2] - j2
+            s, t = _segment_segment_s(j0 - ra0, j1 - ra1, j2 - ra2, l0, l1, l2, rd0, rd1, rd2)
+            body_p[4 + i, j, 0] = j0 + s * l0
+            body_p[4 + i, j, 1] = j1 + s * l1
+            body_p[4 + i, j, 2] = j2 + s * l2
+            obst_p[4 + i, j, 0] = ra0 + t * rd0
+            obst_p[4 + i, j, 1] = ra1 + t * rd1
+            obst_p[4 + i, j, 2] = ra2 + t * rd2
     for b in range(nb):
         for j in range(q + m):
             d0 = body_p[b, j, 0] - obst_p[b, j, 0]
