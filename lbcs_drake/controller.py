@@ -168,6 +168,15 @@ class _LbcsControllerBase:
         )
         prerequisites.add(self._in_force.ticket())
         nominal_prerequisites.add(self._in_force.ticket())
+        # (phase, segment) for the run's monitor, from the discrete state alone
+        segment_prerequisites = set(discrete)
+        if self._escaping_on:
+            segment_prerequisites.add(self.discrete_state_ticket(self._book_index))
+        self._segment = self.DeclareCacheEntry(
+            "the discrete phase (None if geometric) and the mode's segment",
+            ValueProducer(allocate=AbstractValue.Make(object()).Clone, calc=self._calc_segment),
+            prerequisites_of_calc=segment_prerequisites or {self.nothing_ticket()},
+        )
         self._nominal = self.DeclareCacheEntry(
             "LbCS evaluation: L, its gradient and law (13)",
             ValueProducer(
@@ -304,13 +313,19 @@ class _LbcsControllerBase:
                          book.GetAtIndex(SEGMENT)])
 
     def segment(self, context) -> tuple[int, float]:
-        """(phase, segment): the phase port's value and the mode port's segment, read once
-        (the run's monitor splits the stall window by it)."""
-        phase = self._in_force.Eval(context)[0] if self._latched else self.phase(context)
+        """(phase, segment): the phase port's value and the mode port's segment, from a cache
+        entry of the discrete state (the run's monitor splits the stall window by it)."""
+        phase, segment = self._segment.Eval(context)
+        return (self.phase(context) if phase is None else phase), segment
+
+    def _calc_segment(self, context, abstract_value):
+        phase = self.phase(context) if self._latched or self._fixed_phase else None
         if self._escaping_on:
-            book = context.get_discrete_state(self._book_index)
-            return phase, float(book.GetAtIndex(SEGMENT))
-        return phase, float(phase - 1 if self._latched else 0)
+            segment = context.get_discrete_state(self._book_index).GetAtIndex(SEGMENT)
+            segment = float(segment if self._double else _value(segment))
+        else:
+            segment = float(phase - 1) if self._latched else 0.0
+        abstract_value.set_value((phase, segment))
 
     def escape_status(self, context) -> dict:
         """The escape's counts and why the last stall was not escaped ("" if it was)."""

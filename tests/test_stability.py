@@ -146,6 +146,39 @@ def test_phase_and_mode_ports_read_the_state_only_when_geometric(two_step, escap
     assert not feedthrough("mode")
 
 
+@pytest.mark.parametrize("two_step, escape, phase", [
+    ("latched", False, None), ("latched", True, None), ("exact", False, None),
+    ("exact", True, None), ("latched", False, 2)])
+def test_segment_is_the_phase_port_and_the_modes_segment(two_step, escape, phase):
+    """segment() (the monitor's, from a cache entry) against the ports, as the discrete
+    state and the state change."""
+    scenario = _scenario(two_step)
+    P = LbcsParameters.from_scenario(scenario)
+    settings = EscapeSettings(mode="landmark") if escape else None
+    controller = LbcsController(P, escape_settings=settings, fixed_phase=phase)
+    context = controller.CreateDefaultContext()
+    rng = np.random.default_rng(7)
+
+    def ports():
+        return (int(controller.GetOutputPort("phase").Eval(context)[0]),
+                float(controller.GetOutputPort("mode").Eval(context)[2]))
+
+    for inside in (False, True, False):
+        controller.GetInputPort("state").FixValue(context, _moving_state(P, scenario, rng, inside))
+        assert controller.segment(context) == ports()
+        if two_step == "latched" and phase is None:  # the latched phase switches
+            latched = context.get_discrete_state(0).CopyToVector()
+            latched[0] = 3.0 - latched[0]
+            context.SetDiscreteState(0, latched)
+            assert controller.segment(context) == ports()
+        if escape:  # the escape's segment moves
+            book = context.get_discrete_state(context.num_discrete_state_groups() - 1)
+            values = book.CopyToVector()
+            values[3] += 1.0  # SEGMENT
+            context.SetDiscreteState(context.num_discrete_state_groups() - 1, values)
+            assert controller.segment(context) == ports()
+
+
 def test_fixed_phase_has_no_discrete_state_and_refuses_other_modes():
     P = LbcsParameters.from_scenario(_scenario())
     for phase in (1, 2):
