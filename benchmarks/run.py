@@ -2,6 +2,7 @@
 
     python benchmarks/run.py            # everything (a few minutes)
     python benchmarks/run.py --quick    # fewer repetitions, no integrator study
+    python benchmarks/run.py --only_fields   # only table 5, the fields of the escape study
 
 Figures, not pass/fail:
 
@@ -15,7 +16,10 @@ Figures, not pass/fail:
    first ``simulate`` in a fresh process (its ``wall_time_s`` and the whole process), scenario
    1 warm, the whole ``lbcs-drake simulate`` command with figures and replay, and a sweep of
    scenario 1 on 2 workers with the cross-check on. Medians of several fresh processes; the
-   load average is recorded, since other processes share the cores.
+   load average is recorded, since other processes share the cores;
+5. the per-step cost in clutter: fields 67 and 53 of the escape study
+   (``benchmarks/run_field.py``), which crawl with steps down to 1e-5 s: µs of wall time per
+   derivative evaluation in 15 s, and the simulated time reached in 30 s of wall time.
 """
 
 from __future__ import annotations
@@ -139,7 +143,7 @@ def evaluation_table(repeats: int):
 def scenario_table():
     rows = []
     calls = {"n": 0, "s": 0.0}
-    original = kernel.evaluate_fast
+    original = kernel.FastEvaluation  # what the controller calls, once per new state
 
     def timed(*args):
         t = time.perf_counter()
@@ -152,11 +156,11 @@ def scenario_table():
         scenario = config.load_scenario(name=name)
         simulate(config.load_scenario(name=name, text="{simulation: {duration: 1}}"), name)
         calls.update(n=0, s=0.0)
-        kernel.evaluate_fast = timed
+        kernel.FastEvaluation = timed
         try:
             s = simulate(scenario, name).summary
         finally:
-            kernel.evaluate_fast = original
+            kernel.FastEvaluation = original
         row = {key: s[key] for key in ("scenario", "outcome", "final_time", "steps",
                                        "derivative_evaluations", "wall_time_s", "realtime_factor")}
         row["kernel_calls"] = calls["n"]
@@ -284,6 +288,26 @@ def user_table(repeats: int, sweep_runs: int):
     return rows
 
 
+def field_table(wall_per_derivative: float = 15.0, wall_reach: float = 30.0):
+    """Table 5: fields 67 and 53 of the escape study, wall-time limited."""
+    from run_field import run_field  # benchmarks/ is this script's folder
+
+    rows = []
+    run_field(67, 0.5)  # load the kernel outside the measurement
+    s = run_field(67, wall_per_derivative)
+    rows.append({"figure": f"field 67, µs per derivative evaluation ({wall_per_derivative:g} s "
+                           "wall)", "value": s["wall_us_per_derivative_evaluation"], "unit": "µs",
+                 "load_average": os.getloadavg()[0]})
+    for field in (67, 53):
+        s = run_field(field, wall_reach)
+        rows.append({"figure": f"field {field}, simulated time reached in {wall_reach:g} s wall",
+                     "value": s["final_time"], "unit": "s", "load_average": os.getloadavg()[0]})
+    for row in rows:
+        print(f"  {row['figure']}: {row['value']:.3g} {row['unit']} "
+              f"(load {row['load_average']:.1f})", flush=True)
+    return rows
+
+
 def _markdown(rows, keys):
     head = "| " + " | ".join(keys) + " |\n|" + "---|" * len(keys) + "\n"
     fmt = lambda v: f"{v:.3g}" if isinstance(v, float) else str(v)
@@ -297,7 +321,18 @@ def main():
     parser.add_argument("--only_user", action="store_true",
                         help="only table 4 (start-up, command, sweep); keep the other tables "
                         "of the output file")
+    parser.add_argument("--only_fields", action="store_true",
+                        help="only table 5 (fields of the escape study); keep the other tables "
+                        "of the output file")
     args = parser.parse_args()
+    if args.only_fields:
+        results = json.loads(args.output.read_text()) if args.output.exists() else {}
+        print("5. the per-step cost in clutter (fields of the escape study)", flush=True)
+        results["fields"] = field_table()
+        print(_markdown(results["fields"], ["figure", "value", "unit", "load_average"]))
+        args.output.write_text(json.dumps(results, indent=1) + "\n")
+        print(f"written {args.output}")
+        return
     if args.only_user:
         results = json.loads(args.output.read_text()) if args.output.exists() else {}
         print("4. what a user waits for", flush=True)
@@ -318,8 +353,11 @@ def main():
         results["integrators"] = integrator_table()
     print("4. what a user waits for", flush=True)
     results["user"] = user_table(3 if args.quick else 5, 24 if args.quick else 48)
+    print("5. the per-step cost in clutter (fields of the escape study)", flush=True)
+    results["fields"] = field_table(*((5.0, 10.0) if args.quick else (15.0, 30.0)))
     print()
     print(_markdown(results["user"], ["figure", "value", "unit", "target", "load_average"]))
+    print(_markdown(results["fields"], ["figure", "value", "unit", "load_average"]))
     print(_markdown(results["evaluation"], ["n", "obstacles", "pairs", "kernel_us",
                                             "diagram_derivative_us", "numpy_analytic_us",
                                             "autodiff_us", "autodiff_over_derivative"]))

@@ -638,6 +638,7 @@ class KernelEvaluation(LawEvaluation):
 
     def __init__(self, out, sizes):
         self._c, self._k = sizes
+        out.flags.writeable = False  # shared by the contexts whose state it is (a memo)
         self._out = out
         self.control = out[: self._c]
 

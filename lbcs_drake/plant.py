@@ -172,5 +172,6 @@ def MobileManipulatorPlant_(T):
     return Impl
 
 
-#: The double plant, ``MobileManipulatorPlant(robot, initial_state, scene_graph=None)``.
+#: The double plant, ``MobileManipulatorPlant(robot, initial_state, scene_graph=None,
+#: compiled=None)``.
 MobileManipulatorPlant = MobileManipulatorPlant_[None]
