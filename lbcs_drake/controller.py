@@ -50,6 +50,8 @@ PHASE, SWITCH_TIME, LYAPUNOV_BEFORE, LYAPUNOV_AFTER = range(4)
 ESCAPING, LANDMARK_X, LANDMARK_Y, LYAPUNOV_STAR, ESCAPE_START, RETURN_LEVEL, ARRIVAL = range(7)
 #: Elements of the escape's bookkeeping group, then the switch records from RECORDS on.
 MARK_TIME, MARK_LYAPUNOV, ESCAPE_COUNT, SEGMENT, REFUSAL, RECORD_COUNT, RECORDS = range(7)
+#: How many kernel evaluations the controller remembers (:meth:`_evaluate`).
+_MEMO_SIZE = 8
 #: Fields of one switch record.
 RECORD_FIELDS = ("time", "kind", "lyapunov_before", "lyapunov_after", "landmark_x",
                  "landmark_y")
@@ -122,7 +124,14 @@ class _LbcsControllerBase:
         self._escaping_on = self._escape.enabled
         self._ratchet = float(barrier_ratchet)
         self._fixed_phase = _check_fixed_phase(fixed_phase, params, self._escape, self._ratchet)
-        self._escape_fast = {}  # landmark -> kernel arguments: a memo, not state
+        self._escape_fast = {}  # landmark -> (parameters, kernel arguments): a memo, not state
+        # (state bytes, phase, kernel arguments) -> the kernel's evaluation: a memo of a pure
+        # function, not state. The integrator asks again for states it has evaluated: every
+        # error-controlled step starts by marking the state changed (the monitor's evaluation
+        # at the end of a step is the next step's first), a rejected step restarts at x0.
+        self._memo = {}
+        self._e0 = (float(params.pseudo_target[0]), float(params.pseudo_target[1]))
+        self._switch_distance = float(params.switch_distance)
         index = StateIndex(params.n)
         self._index = index
         self._state_port = self.DeclareVectorInputPort("state", index.size)
@@ -142,10 +151,32 @@ class _LbcsControllerBase:
             self.DeclareInitializationUnrestrictedUpdateEvent(self._initialize_phase)
         nominal_prerequisites = set(prerequisites)
         mode_prerequisites = set(discrete)  # the mode reads discrete state only
+        in_force_prerequisites = set(discrete)
         if self._escaping_on:
             self._declare_escape(prerequisites)
             mode_prerequisites.add(self.discrete_state_ticket(self._book_index))
             mode_prerequisites.add(self.discrete_state_ticket(self._mode_index))
+            in_force_prerequisites.add(self.discrete_state_ticket(self._mode_index))
+        # which L is in force, from the discrete state alone: recomputed at a switch only, so
+        # an evaluation reads one cache entry instead of the discrete groups
+        self._in_force = self.DeclareCacheEntry(
+            "the L in force: (nominal phase, phase, parameters, kernel arguments)",
+            ValueProducer(
+                allocate=AbstractValue.Make(object()).Clone, calc=self._calc_in_force
+            ),
+            prerequisites_of_calc=in_force_prerequisites or {self.nothing_ticket()},
+        )
+        prerequisites.add(self._in_force.ticket())
+        nominal_prerequisites.add(self._in_force.ticket())
+        # (phase, segment) for the run's monitor, from the discrete state alone
+        segment_prerequisites = set(discrete)
+        if self._escaping_on:
+            segment_prerequisites.add(self.discrete_state_ticket(self._book_index))
+        self._segment = self.DeclareCacheEntry(
+            "the discrete phase (None if geometric) and the mode's segment",
+            ValueProducer(allocate=AbstractValue.Make(object()).Clone, calc=self._calc_segment),
+            prerequisites_of_calc=segment_prerequisites or {self.nothing_ticket()},
+        )
         self._nominal = self.DeclareCacheEntry(
             "LbCS evaluation: L, its gradient and law (13)",
             ValueProducer(
@@ -247,7 +278,8 @@ class _LbcsControllerBase:
         if self._fixed_phase is not None:
             return self._fixed_phase
         if self._latched:
-            return int(_value(context.get_discrete_state(self._discrete_index).GetAtIndex(PHASE)))
+            value = context.get_discrete_state(self._discrete_index).GetAtIndex(PHASE)
+            return int(value) if self._double else int(_value(value))
         x = self._state_port.Eval(context)
         return potentials.phase_of(x, self._params)
 
@@ -279,6 +311,21 @@ class _LbcsControllerBase:
         book = context.get_discrete_state(self._book_index)
         return np.array([float(self.escaping(context)), book.GetAtIndex(ESCAPE_COUNT),
                          book.GetAtIndex(SEGMENT)])
+
+    def segment(self, context) -> tuple[int, float]:
+        """(phase, segment): the phase port's value and the mode port's segment, from a cache
+        entry of the discrete state (the run's monitor splits the stall window by it)."""
+        phase, segment = self._segment.Eval(context)
+        return (self.phase(context) if phase is None else phase), segment
+
+    def _calc_segment(self, context, abstract_value):
+        phase = self.phase(context) if self._latched or self._fixed_phase else None
+        if self._escaping_on:
+            segment = context.get_discrete_state(self._book_index).GetAtIndex(SEGMENT)
+            segment = float(segment if self._double else _value(segment))
+        else:
+            segment = float(phase - 1) if self._latched else 0.0
+        abstract_value.set_value((phase, segment))
 
     def escape_status(self, context) -> dict:
         """The escape's counts and why the last stall was not escaped ("" if it was)."""
@@ -348,38 +395,54 @@ class _LbcsControllerBase:
         return 1 if self.escaping(context) else self._phase_index(context)
 
     def _evaluate(self, x, params, phase, fast):
-        if fast is not None:
-            return kernel.FastEvaluation(x, fast, phase)
-        return potentials.law_evaluation(x, params, phase)
+        if fast is None:
+            return potentials.law_evaluation(x, params, phase)
+        key = (x.tobytes(), phase, id(fast))  # every `fast` lives as long as the controller
+        memo = self._memo
+        ev = memo.get(key)
+        if ev is None:
+            ev = kernel.FastEvaluation(x, fast, phase)
+            if len(memo) >= _MEMO_SIZE:
+                del memo[next(iter(memo))]  # the oldest
+            memo[key] = ev
+        return ev
+
+    def _calc_in_force(self, context, abstract_value):
+        nominal = self._phase_index(context)
+        if self.escaping(context):
+            value = (nominal, 1, *self._escape_arguments(self.landmark(context)))
+        else:
+            value = (nominal, nominal, self._params, self._fast)
+        abstract_value.set_value(value)
 
     def _calc_nominal(self, context, abstract_value):
         x = self._state_port.Eval(context)
-        abstract_value.set_value(
-            self._evaluate(x, self._params, self._phase_index(context), self._fast)
-        )
+        phase = self._in_force.Eval(context)[0]
+        abstract_value.set_value(self._evaluate(x, self._params, phase, self._fast))
+
+    def _escape_arguments(self, landmark):
+        """(parameters, kernel arguments or None) of the escape LbCS to a landmark."""
+        key = (float(landmark[0]), float(landmark[1]))
+        arguments = self._escape_fast.get(key)
+        if arguments is None:
+            params = escape.escape_parameters(self._params, landmark)
+            fast = kernel.FastParameters(params) if self._compiled else None
+            arguments = self._escape_fast[key] = (params, fast)
+        return arguments
 
     def _escape_evaluation(self, x, landmark):
-        params = escape.escape_parameters(self._params, landmark)
-        fast = None
-        if self._compiled:
-            key = (float(landmark[0]), float(landmark[1]))
-            fast = self._escape_fast.get(key)
-            if fast is None:
-                fast = self._escape_fast[key] = kernel.FastParameters(params)
+        params, fast = self._escape_arguments(landmark)
         return self._evaluate(x, params, 1, fast)
 
     def _calc_evaluation(self, context, abstract_value):
-        landmark = self.landmark(context)
-        if landmark is None:
-            abstract_value.set_value(self._nominal.Eval(context))
-        else:
-            x = self._state_port.Eval(context)
-            abstract_value.set_value(self._escape_evaluation(x, landmark))
+        _, phase, params, fast = self._in_force.Eval(context)
+        x = self._state_port.Eval(context)
+        abstract_value.set_value(self._evaluate(x, params, phase, fast))
 
     # ---- outputs ----
 
     def _calc_control(self, context, output):
-        output.SetFromVector(self.cached_evaluation(context).control)
+        output.SetFromVector(self._evaluation.Eval(context).control)
 
     def _calc_lyapunov(self, context, output):
         ev = self.cached_evaluation(context)
@@ -411,8 +474,7 @@ class _LbcsControllerBase:
 
     def _switch_guard(self, context):
         x = self._state_port.Eval(context)
-        e0 = self._params.pseudo_target
-        return math.hypot(x[0] - e0[0], x[1] - e0[1]) - self._params.switch_distance
+        return math.hypot(x[0] - self._e0[0], x[1] - self._e0[1]) - self._switch_distance
 
     def _latch(self, context, state):
         x = self._state_port.Eval(context)

@@ -122,7 +122,9 @@ def test_cached_evaluation_is_one_type_with_and_without_the_kernel():
         evaluations.append(controller.cached_evaluation(context))
         assert isinstance(controller.evaluation(context), potentials.Evaluation)
     fast, reference = evaluations
-    assert type(fast) is type(reference) is potentials.LawEvaluation
+    # one interface: the kernel's is the subclass that decodes its packed result lazily
+    assert type(reference) is potentials.LawEvaluation
+    assert isinstance(fast, potentials.LawEvaluation)
     for name in potentials.LawEvaluation.__slots__:
         np.testing.assert_allclose(getattr(fast, name), getattr(reference, name),
                                    rtol=1e-9, atol=1e-9, err_msg=name)
@@ -142,6 +144,39 @@ def test_phase_and_mode_ports_read_the_state_only_when_geometric(two_step, escap
     assert feedthrough("control") and feedthrough("lyapunov")
     assert feedthrough("phase") is (two_step == "exact")  # latched: the discrete state alone
     assert not feedthrough("mode")
+
+
+@pytest.mark.parametrize("two_step, escape, phase", [
+    ("latched", False, None), ("latched", True, None), ("exact", False, None),
+    ("exact", True, None), ("latched", False, 2)])
+def test_segment_is_the_phase_port_and_the_modes_segment(two_step, escape, phase):
+    """segment() (the monitor's, from a cache entry) against the ports, as the discrete
+    state and the state change."""
+    scenario = _scenario(two_step)
+    P = LbcsParameters.from_scenario(scenario)
+    settings = EscapeSettings(mode="landmark") if escape else None
+    controller = LbcsController(P, escape_settings=settings, fixed_phase=phase)
+    context = controller.CreateDefaultContext()
+    rng = np.random.default_rng(7)
+
+    def ports():
+        return (int(controller.GetOutputPort("phase").Eval(context)[0]),
+                float(controller.GetOutputPort("mode").Eval(context)[2]))
+
+    for inside in (False, True, False):
+        controller.GetInputPort("state").FixValue(context, _moving_state(P, scenario, rng, inside))
+        assert controller.segment(context) == ports()
+        if two_step == "latched" and phase is None:  # the latched phase switches
+            latched = context.get_discrete_state(0).CopyToVector()
+            latched[0] = 3.0 - latched[0]
+            context.SetDiscreteState(0, latched)
+            assert controller.segment(context) == ports()
+        if escape:  # the escape's segment moves
+            book = context.get_discrete_state(context.num_discrete_state_groups() - 1)
+            values = book.CopyToVector()
+            values[3] += 1.0  # SEGMENT
+            context.SetDiscreteState(context.num_discrete_state_groups() - 1, values)
+            assert controller.segment(context) == ports()
 
 
 def test_fixed_phase_has_no_discrete_state_and_refuses_other_modes():
