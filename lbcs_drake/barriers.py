@@ -232,7 +232,6 @@ def _closest_points(x, lengths, half_len, half_wid, a_h, sph_c, rod_a, rod_b):
     (n+4, q+m): spheres' columns, then rods'.
     """
     n = lengths.shape[0]
-    q, m = sph_c.shape[0], rod_a.shape[0]
     x0, y0, th = x[0], x[1], x[2]
     yaw = th + x[5]
     cy, sy, ch, sh = math.cos(yaw), math.sin(yaw), math.cos(th), math.sin(th)
@@ -257,47 +256,7 @@ def _closest_points(x, lengths, half_len, half_wid, a_h, sph_c, rod_a, rod_b):
     for k in range(4):
         centers[k, 2] = 0.5 * a_h
         half_e[k, 2] = 0.5 * a_h
-    nb = n + 4
-    body = np.empty((nb, q + m, 3))
-    obst = np.empty((nb, q + m, 3))
-    tmp = np.empty(3)
-    tmp2 = np.empty(3)
-    for j in range(q):
-        o = sph_c[j]
-        for k in range(4):
-            kernel._point_rectangle(o, centers[k], half_u[k], half_e[k], tmp)
-            body[k, j] = tmp
-        for i in range(n):
-            a0, a1 = joints[i], joints[i + 1]
-            t = ((o[0] - a0[0]) * (a1[0] - a0[0]) + (o[1] - a0[1]) * (a1[1] - a0[1])
-                 + (o[2] - a0[2]) * (a1[2] - a0[2])) / (lengths[i] * lengths[i])
-            t = min(max(t, 0.0), 1.0)
-            for kk in range(3):
-                body[4 + i, j, kk] = a0[kk] + t * (a1[kk] - a0[kk])
-        for b in range(nb):
-            obst[b, j] = o
-    for jr in range(m):
-        j = q + jr
-        ra, rb = rod_a[jr], rod_b[jr]
-        for k in range(4):
-            kernel._segment_rectangle(ra, rb, centers[k], half_u[k], half_e[k], tmp2, tmp)
-            body[k, j] = tmp
-            obst[k, j] = tmp2
-        rd = rb - ra
-        for i in range(n):
-            d_link = joints[i + 1] - joints[i]
-            s, t = kernel._segment_segment(joints[i], d_link, ra, rd)
-            for kk in range(3):
-                body[4 + i, j, kk] = joints[i, kk] + s * d_link[kk]
-                obst[4 + i, j, kk] = ra[kk] + t * rd[kk]
-    dist = np.empty((nb, q + m))
-    for b in range(nb):
-        for j in range(q + m):
-            d0 = body[b, j, 0] - obst[b, j, 0]
-            d1 = body[b, j, 1] - obst[b, j, 1]
-            d2 = body[b, j, 2] - obst[b, j, 2]
-            dist[b, j] = math.sqrt(d0 * d0 + d1 * d1 + d2 * d2)
-    return body, obst, dist
+    return kernel._closest_points(joints, centers, half_u, half_e, lengths, sph_c, rod_a, rod_b)
 
 
 @_compiled

@@ -193,6 +193,70 @@ def _segment_rectangle_s(a00, a01, a02, a10, a11, a12, c0, c1, c2, u0, u1, u2, e
 
 
 @_compiled()
+def _closest_points(joints, centers, half_u, half_e, lengths, sph_c, rod_a, rod_b):
+    """The closest points of every body and obstacle, (8) and (9) (ERRATA E6): the four side
+    faces (centres, half-extents along and up) and the n links (between ``joints``) against
+    the spheres' centres and the rods' segments.
+
+    Returns (body points, obstacle points, distances): (n+4, q+m, 3), (n+4, q+m, 3),
+    (n+4, q+m), spheres' columns, then rods'.
+    """
+    n = lengths.shape[0]
+    q = sph_c.shape[0]
+    m = rod_a.shape[0]
+    nb = n + 4
+    body_p = np.empty((nb, q + m, 3))
+    obst_p = np.empty((nb, q + m, 3))
+    dist = np.empty((nb, q + m))
+    for j in range(q):
+        o0, o1, o2 = sph_c[j, 0], sph_c[j, 1], sph_c[j, 2]
+        for k in range(4):
+            body_p[k, j, 0], body_p[k, j, 1], body_p[k, j, 2] = _point_rectangle_s(
+                o0, o1, o2, centers[k, 0], centers[k, 1], centers[k, 2],
+                half_u[k, 0], half_u[k, 1], half_u[k, 2], half_e[k, 0], half_e[k, 1],
+                half_e[k, 2])
+        for i in range(n):
+            dd = lengths[i] * lengths[i]
+            j0, j1, j2 = joints[i, 0], joints[i, 1], joints[i, 2]
+            t = ((o0 - j0) * (joints[i + 1, 0] - j0) + (o1 - j1) * (
+                joints[i + 1, 1] - j1) + (o2 - j2) * (joints[i + 1, 2] - j2)) / dd
+            t = _clip(t, 0.0, 1.0)
+            for kk in range(3):
+                body_p[4 + i, j, kk] = joints[i, kk] + t * (joints[i + 1, kk] - joints[i, kk])
+        for b in range(nb):
+            obst_p[b, j, 0], obst_p[b, j, 1], obst_p[b, j, 2] = o0, o1, o2
+    for jr in range(m):
+        j = q + jr
+        ra0, ra1, ra2 = rod_a[jr, 0], rod_a[jr, 1], rod_a[jr, 2]
+        rb0, rb1, rb2 = rod_b[jr, 0], rod_b[jr, 1], rod_b[jr, 2]
+        for k in range(4):
+            _, ps0, ps1, ps2, pr0, pr1, pr2 = _segment_rectangle_s(
+                ra0, ra1, ra2, rb0, rb1, rb2, centers[k, 0], centers[k, 1], centers[k, 2],
+                half_u[k, 0], half_u[k, 1], half_u[k, 2], half_e[k, 0], half_e[k, 1],
+                half_e[k, 2])
+            body_p[k, j, 0], body_p[k, j, 1], body_p[k, j, 2] = pr0, pr1, pr2
+            obst_p[k, j, 0], obst_p[k, j, 1], obst_p[k, j, 2] = ps0, ps1, ps2
+        rd0, rd1, rd2 = rb0 - ra0, rb1 - ra1, rb2 - ra2
+        for i in range(n):
+            j0, j1, j2 = joints[i, 0], joints[i, 1], joints[i, 2]
+            l0, l1, l2 = joints[i + 1, 0] - j0, joints[i + 1, 1] - j1, joints[i + 1, 2] - j2
+            s, t = _segment_segment_s(j0 - ra0, j1 - ra1, j2 - ra2, l0, l1, l2, rd0, rd1, rd2)
+            body_p[4 + i, j, 0] = j0 + s * l0
+            body_p[4 + i, j, 1] = j1 + s * l1
+            body_p[4 + i, j, 2] = j2 + s * l2
+            obst_p[4 + i, j, 0] = ra0 + t * rd0
+            obst_p[4 + i, j, 1] = ra1 + t * rd1
+            obst_p[4 + i, j, 2] = ra2 + t * rd2
+    for b in range(nb):
+        for j in range(q + m):
+            d0 = body_p[b, j, 0] - obst_p[b, j, 0]
+            d1 = body_p[b, j, 1] - obst_p[b, j, 1]
+            d2_ = body_p[b, j, 2] - obst_p[b, j, 2]
+            dist[b, j] = math.sqrt(d0 * d0 + d1 * d1 + d2_ * d2_)
+    return body_p, obst_p, dist
+
+
+@_compiled()
 def _kernel(x, phase, mode, geom, lengths, limits, theta0, e0, ea, eta, bound_all,
             sph_c, sph_r, rod_a, rod_b, rod_r, gains):
     n = lengths.shape[0]
@@ -286,54 +350,8 @@ def _kernel(x, phase, mode, geom, lengths, limits, theta0, e0, ea, eta, bound_al
 
     # closest points (8), (9)
     nb = n + 4
-    body_p = np.empty((nb, q + m, 3))
-    obst_p = np.empty((nb, q + m, 3))
-    dist = np.empty((nb, q + m))
-    for j in range(q):
-        o0, o1, o2 = sph_c[j, 0], sph_c[j, 1], sph_c[j, 2]
-        for k in range(4):
-            body_p[k, j, 0], body_p[k, j, 1], body_p[k, j, 2] = _point_rectangle_s(
-                o0, o1, o2, centers[k, 0], centers[k, 1], centers[k, 2],
-                half_u[k, 0], half_u[k, 1], half_u[k, 2], half_e[k, 0], half_e[k, 1],
-                half_e[k, 2])
-        for i in range(n):
-            dd = lengths[i] * lengths[i]
-            j0, j1, j2 = joints[i, 0], joints[i, 1], joints[i, 2]
-            t = ((o0 - j0) * (joints[i + 1, 0] - j0) + (o1 - j1) * (
-                joints[i + 1, 1] - j1) + (o2 - j2) * (joints[i + 1, 2] - j2)) / dd
-            t = _clip(t, 0.0, 1.0)
-            for kk in range(3):
-                body_p[4 + i, j, kk] = joints[i, kk] + t * (joints[i + 1, kk] - joints[i, kk])
-        for b in range(nb):
-            obst_p[b, j, 0], obst_p[b, j, 1], obst_p[b, j, 2] = o0, o1, o2
-    for jr in range(m):
-        j = q + jr
-        ra0, ra1, ra2 = rod_a[jr, 0], rod_a[jr, 1], rod_a[jr, 2]
-        rb0, rb1, rb2 = rod_b[jr, 0], rod_b[jr, 1], rod_b[jr, 2]
-        for k in range(4):
-            _, ps0, ps1, ps2, pr0, pr1, pr2 = _segment_rectangle_s(
-                ra0, ra1, ra2, rb0, rb1, rb2, centers[k, 0], centers[k, 1], centers[k, 2],
-                half_u[k, 0], half_u[k, 1], half_u[k, 2], half_e[k, 0], half_e[k, 1],
-                half_e[k, 2])
-            body_p[k, j, 0], body_p[k, j, 1], body_p[k, j, 2] = pr0, pr1, pr2
-            obst_p[k, j, 0], obst_p[k, j, 1], obst_p[k, j, 2] = ps0, ps1, ps2
-        rd0, rd1, rd2 = rb0 - ra0, rb1 - ra1, rb2 - ra2
-        for i in range(n):
-            j0, j1, j2 = joints[i, 0], joints[i, 1], joints[i, 2]
-            l0, l1, l2 = joints[i + 1, 0] - j0, joints[i + 1, 1] - j1, joints[i + 1, 2] - j2
-            s, t = _segment_segment_s(j0 - ra0, j1 - ra1, j2 - ra2, l0, l1, l2, rd0, rd1, rd2)
-            body_p[4 + i, j, 0] = j0 + s * l0
-            body_p[4 + i, j, 1] = j1 + s * l1
-            body_p[4 + i, j, 2] = j2 + s * l2
-            obst_p[4 + i, j, 0] = ra0 + t * rd0
-            obst_p[4 + i, j, 1] = ra1 + t * rd1
-            obst_p[4 + i, j, 2] = ra2 + t * rd2
-    for b in range(nb):
-        for j in range(q + m):
-            d0 = body_p[b, j, 0] - obst_p[b, j, 0]
-            d1 = body_p[b, j, 1] - obst_p[b, j, 1]
-            d2_ = body_p[b, j, 2] - obst_p[b, j, 2]
-            dist[b, j] = math.sqrt(d0 * d0 + d1 * d1 + d2_ * d2_)
+    body_p, obst_p, dist = _closest_points(joints, centers, half_u, half_e, lengths, sph_c,
+                                           rod_a, rod_b)
     radii = np.empty(q + m)
     radii[:q] = sph_r
     radii[q:] = rod_r
