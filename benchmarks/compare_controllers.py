@@ -29,6 +29,7 @@ from __future__ import annotations
 import argparse
 import collections
 import math
+import os
 import statistics
 import sys
 import time
@@ -258,6 +259,22 @@ def figure(results: dict, path: Path) -> Path:
     return path
 
 
+def warm_up() -> None:
+    """Builds the compiled kernel and the CBF-QP's compiled barriers once, in this process,
+    before any worker starts: otherwise the first run of each worker pays the build (tens of
+    seconds) in its wall time per evaluation."""
+    import warnings
+
+    from lbcs_drake import config
+    from lbcs_drake.simulate import simulate
+
+    for overrides in CONTROLLERS.values():
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", config.ScenarioWarning)
+            scenario = config.load_scenario(None, FIELDS_BASE, _text(overrides, duration=0.05))
+        simulate(scenario, "warm-up", crosscheck=False)
+
+
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--fields", type=int, default=200, help="random fields (0: none)")
@@ -278,8 +295,9 @@ def main(argv=None) -> int:
     parser.add_argument("--figure", type=Path, default=ROOT / "docs" / "figures" / "comparison.png")
     args = parser.parse_args(argv)
 
-    rows_by, results, walls = {}, {}, {}
+    rows_by, results, walls, earlier = {}, {}, {}, {}
     plans_by = plans(args.fields, args.seed, args.duration, not args.no_paper)
+    warm_up()
     for (name, group), plan in plans_by.items():
         out = args.out_dir / name / group
         start = time.perf_counter()
@@ -290,6 +308,7 @@ def main(argv=None) -> int:
             max_wall_time=args.paper_max_wall_time if group == "paper" else args.max_wall_time,
         )
         walls[name, group] = time.perf_counter() - start
+        earlier[name, group] = report.total - report.new
         for failure in report.failures:
             print(f"  failed: {failure}", file=sys.stderr)
         _, rows = sweep.read_rows(out / sweep.RESULTS)
@@ -334,7 +353,11 @@ def main(argv=None) -> int:
                   *rerun_wins(plans_by, wins, args.max_wall_time, args.figure.parent)]
     lines += [
               "Wall time of each group: " + ", ".join(
-                  f"{LABELS[n]} {g} {w:.0f} s" for (n, g), w in walls.items()) + ".", ""]
+                  f"{LABELS[n]} {g} {w:.0f} s" for (n, g), w in walls.items())
+              + f"; load average at the end {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores.", ""]
+    if any(earlier.values()):
+        lines += ["Rows kept from an earlier invocation (`--resume`), not timed above: " + ", ".join(
+            f"{LABELS[n]} {g} {k}" for (n, g), k in earlier.items() if k) + ".", ""]
     args.doc.parent.mkdir(parents=True, exist_ok=True)
     args.doc.write_text("\n".join(lines), encoding="utf-8")
     figure(results, args.figure)
