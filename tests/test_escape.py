@@ -40,6 +40,14 @@ def _field(escape_text="{mode: landmark}", extra=""):
     return config.load_scenario(PAPER, "scenario1", text)
 
 
+def _field_start():
+    """Field 2 at its start: the parameters, x(0), L(x(0)) and the landmark escape's settings."""
+    scenario = _field()
+    params = potentials.LbcsParameters.from_scenario(scenario)
+    x = params.initial_state(scenario)
+    return params, x, potentials.lyapunov(x, params, 1), escape.EscapeSettings(mode="landmark")
+
+
 # ---- the scenario section ------------------------------------------------------------------
 
 
@@ -201,11 +209,7 @@ def test_the_cap_ends_the_run_stalled_and_says_so():
 
 
 def test_landmark_is_lower_and_inside_the_domain_with_margin(rng):
-    scenario = _field()
-    params = potentials.LbcsParameters.from_scenario(scenario)
-    x = params.initial_state(scenario)
-    star = potentials.lyapunov(x, params, 1)
-    settings = escape.EscapeSettings(mode="landmark")
+    params, x, star, settings = _field_start()
     landmark, landmark_L = escape.choose_landmark(x, params, 1, settings, star)
     assert landmark is not None
     y = x.copy()
@@ -342,11 +346,7 @@ def test_a_failed_escape_is_not_repeated_as_it_was():
          "landmark": [5, 6]},
     ]
     assert escape.failed_landmarks(log) == [[1, 2]]  # the second one lowered L; a park rises
-    scenario = _field()
-    params = potentials.LbcsParameters.from_scenario(scenario)
-    x = params.initial_state(scenario)
-    star = potentials.lyapunov(x, params, 1)
-    settings = escape.EscapeSettings(mode="landmark")
+    params, x, star, settings = _field_start()
     first, _ = escape.choose_landmark(x, params, 1, settings, star)
     second, second_L = escape.choose_landmark(x, params, 1, settings, star, [first])
     assert second is not None
