@@ -185,6 +185,24 @@ class Escape:
 
 
 @dataclasses.dataclass
+class Damping:
+    """The damping boost for energetic starts (ERRATA E20).
+
+    Law (13) sheds L at most D_max = δ(v_max² + ϖ_max² + (n+1)u_max²) per second (ERRATA E19),
+    so a start next to an obstacle spends L(0)/D_max seconds with its speeds pinned at their
+    limits. With ``boost`` > 1 the controller multiplies δ by ``boost`` while L is energetic: it
+    enters the boosted mode when L/D_max exceeds ``enter_drain_time`` and leaves it when L/D_max
+    falls to ``leave_drain_time``, checked every ``check_period``. L does not depend on δ, so it
+    is continuous at these switches, and within each mode dL/dt equals that mode's dissipation.
+    """
+
+    boost: float = 1.0  # factor on δ while L is energetic; 1: off, law (13) as printed [-]
+    enter_drain_time: float = 10.0  # boost when L / D_max exceeds this [s]
+    leave_drain_time: float = 2.0  # back to δ when L / D_max falls to this [s]
+    check_period: float = 0.5  # period of the controller's check [s]
+
+
+@dataclasses.dataclass
 class Scenario:
     robot: Robot = field(default_factory=Robot)
     limits: Limits = field(default_factory=Limits)
@@ -199,6 +217,7 @@ class Scenario:
     controller: str = "lbcs"  # one of CONTROLLERS
     cbf_qp: CbfQpGains = field(default_factory=CbfQpGains)  # used with controller: cbf_qp
     escape: Escape = field(default_factory=Escape)
+    damping: Damping = field(default_factory=Damping)  # ERRATA E20
 
 
 def scenario_n(scenario: Scenario) -> int:
@@ -430,6 +449,7 @@ _POSITIVE = (
     "simulation.simulator_config.accuracy",
     "simulation.simulator_config.max_step_size",
     "escape.",
+    "damping.",
 )
 
 
@@ -467,6 +487,11 @@ def _check_numbers(s: Scenario) -> Iterator[tuple[str, str]]:
         yield "simulation.barrier_ratchet", f"must be in [0, 1), got {ratchet}"
     if s.escape.max_escapes < 1:
         yield "escape.max_escapes", f"must be positive, got {s.escape.max_escapes}"
+    if s.damping.boost < 1.0:
+        yield "damping.boost", f"must be at least 1 (1: off), got {s.damping.boost}"
+    if not s.damping.leave_drain_time < s.damping.enter_drain_time:
+        enter, leave = s.damping.enter_drain_time, s.damping.leave_drain_time
+        yield "damping.leave_drain_time", f"must be below enter_drain_time = {enter}, got {leave}"
 
 
 def _check_choices(s: Scenario) -> Iterator[tuple[str, str]]:

@@ -7,6 +7,8 @@ Its hybrid states live in the Context and switch by Drake events only, so a user
 - the escape from nonholonomic stalls (ERRATA E16, :mod:`lbcs_drake.escape`), with
   ``escape.mode: landmark``: a periodic unrestricted update checks progress and starts an
   escape; witness functions and the same check end it;
+- the damping boost for energetic starts (ERRATA E20, :mod:`lbcs_drake.damping`), with
+  ``damping.boost`` > 1: a periodic unrestricted update multiplies δ while L/D_max is large;
 - the barrier ratchet (ERRATA E13), with ``simulation.barrier_ratchet`` r > 0: per bounded
   family of avoidance functions, a witness on its smallest member minus r times its mark cuts
   every integrator step that would more than divide the margin by 1/r; the event moves the
@@ -39,7 +41,8 @@ from pydrake.systems.framework import (
 )
 from pydrake.systems.scalar_conversion import TemplateSystem
 
-from lbcs_drake import diagnosis, escape, kernel, potentials
+from lbcs_drake import damping, diagnosis, escape, kernel, potentials
+from lbcs_drake.damping import DampingSettings
 from lbcs_drake.escape import EscapeSettings
 from lbcs_drake.kinematics import StateIndex
 from lbcs_drake.potentials import LbcsParameters
@@ -50,6 +53,8 @@ PHASE, SWITCH_TIME, LYAPUNOV_BEFORE, LYAPUNOV_AFTER = range(4)
 ESCAPING, LANDMARK_X, LANDMARK_Y, LYAPUNOV_STAR, ESCAPE_START, RETURN_LEVEL, ARRIVAL = range(7)
 #: Elements of the escape's bookkeeping group, then the switch records from RECORDS on.
 MARK_TIME, MARK_LYAPUNOV, ESCAPE_COUNT, SEGMENT, REFUSAL, RECORD_COUNT, RECORDS = range(7)
+#: Elements of the damping boost's group, then its switch records from BOOST_RECORDS on.
+BOOSTED, BOOST_COUNT, BOOST_RECORD_COUNT, BOOST_RECORDS = range(4)
 #: How many kernel evaluations the controller remembers (:meth:`_evaluate`).
 _MEMO_SIZE = 8
 #: Fields of one switch record.
@@ -83,7 +88,9 @@ class _LbcsControllerBase:
     With an escape (:mod:`lbcs_drake.escape`) two more discrete groups: the mode (escaping,
     landmark, L*, start time), on which the evaluation depends, and the bookkeeping (progress
     mark, counts, the switch records), on which it does not. With the barrier ratchet one
-    more group holds the marks of the bounded families.
+    more group holds the marks of the bounded families. With the damping boost (ERRATA E20,
+    :mod:`lbcs_drake.damping`) one more: (boosted, entries, record count, the switch records);
+    the evaluation depends on it through the parameters in force.
 
     .. pydrake_system::
 
@@ -100,7 +107,8 @@ class _LbcsControllerBase:
 
     def _declare(self, params: LbcsParameters, compiled: bool | None = None,
                  escape_settings: EscapeSettings | None = None, barrier_ratchet: float = 0.0,
-                 fixed_phase: int | None = None, converter=None):
+                 fixed_phase: int | None = None, converter=None,
+                 damping_settings: DampingSettings | None = None):
         """
         Args:
             params: the scheme's parameters.
@@ -111,8 +119,9 @@ class _LbcsControllerBase:
             barrier_ratchet: the ratchet's ratio r in [0, 1); 0: no ratchet.
             fixed_phase: latched mode only: 1 or 2, the phase held for good (no discrete
                 state, no switch), e.g. to linearize the closed loop in one phase; None (the
-                default): the latched switch. Not with an escape or a ratchet.
+                default): the latched switch. Not with an escape, a ratchet or a boost.
             converter: Drake's scalar converter (passed by the template machinery).
+            damping_settings: the damping boost (``config.Damping``); None or boost 1: none.
         """
         super().__init__(converter=converter)
         self._params = params
@@ -123,8 +132,12 @@ class _LbcsControllerBase:
         self._escape = escape_settings if escape_settings is not None else EscapeSettings()
         self._escaping_on = self._escape.enabled
         self._ratchet = float(barrier_ratchet)
-        self._fixed_phase = _check_fixed_phase(fixed_phase, params, self._escape, self._ratchet)
-        self._escape_fast = {}  # landmark -> (parameters, kernel arguments): a memo, not state
+        self._damping = damping_settings if damping_settings is not None else DampingSettings()
+        self._boost_on = self._damping.enabled
+        self._fixed_phase = _check_fixed_phase(fixed_phase, params, self._escape,
+                                               self._ratchet > 0.0 or self._boost_on)
+        # (landmark or None, boosted) -> (parameters, kernel arguments): a memo, not state
+        self._arguments = {(None, False): (params, self._fast)}
         # (state bytes, phase, kernel arguments) -> the kernel's evaluation: a memo of a pure
         # function, not state. The integrator asks again for states it has evaluated: every
         # error-controlled step starts by marking the state changed (the monitor's evaluation
@@ -157,6 +170,9 @@ class _LbcsControllerBase:
             mode_prerequisites.add(self.discrete_state_ticket(self._book_index))
             mode_prerequisites.add(self.discrete_state_ticket(self._mode_index))
             in_force_prerequisites.add(self.discrete_state_ticket(self._mode_index))
+        if self._boost_on:
+            self._declare_boost()
+            in_force_prerequisites.add(self.discrete_state_ticket(self._boost_index))
         # which L is in force, from the discrete state alone: recomputed at a switch only, so
         # an evaluation reads one cache entry instead of the discrete groups
         self._in_force = self.DeclareCacheEntry(
@@ -241,6 +257,15 @@ class _LbcsControllerBase:
             UnrestrictedUpdateEvent_[self._T](self._return_arrived),
         )
 
+    def _declare_boost(self):
+        group = np.full(BOOST_RECORDS + 2 * damping.MAX_BOOSTS * len(damping.RECORD_FIELDS),
+                        np.nan)
+        group[[BOOSTED, BOOST_COUNT, BOOST_RECORD_COUNT]] = 0.0
+        self._boost_index = self.DeclareDiscreteState(group)
+        self.DeclarePeriodicUnrestrictedUpdateEvent(
+            self._damping.check_period, 0.0, self._check_damping
+        )
+
     def _declare_ratchet(self):
         self._ratchet_index = self.DeclareDiscreteState(np.full(len(potentials.BARRIERS), np.inf))
         self.DeclareInitializationUnrestrictedUpdateEvent(self._initialize_ratchet)
@@ -265,6 +290,10 @@ class _LbcsControllerBase:
     @property
     def escape_settings(self) -> EscapeSettings:
         return self._escape
+
+    @property
+    def damping_settings(self) -> DampingSettings:
+        return self._damping
 
     @property
     def fixed_phase(self) -> int | None:
@@ -358,6 +387,27 @@ class _LbcsControllerBase:
             })
         return log
 
+    def boosted(self, context) -> bool:
+        """Whether the damping boost (ERRATA E20) is in force in this context."""
+        if not self._boost_on:
+            return False
+        value = context.get_discrete_state(self._boost_index).GetAtIndex(BOOSTED)
+        return bool(value if self._double else _value(value))
+
+    def damping_log(self, context) -> list[dict]:
+        """Every recorded switch of the damping boost, in order: {time, kind ("enter" or
+        "leave"), lyapunov} (L is the same on both sides of the switch)."""
+        if not self._boost_on:
+            return []
+        group = context.get_discrete_state(self._boost_index).CopyToVector()
+        width = len(damping.RECORD_FIELDS)
+        log = []
+        for k in range(int(group[BOOST_RECORD_COUNT])):
+            r = group[BOOST_RECORDS + k * width : BOOST_RECORDS + (k + 1) * width]
+            log.append({"time": float(r[0]), "kind": damping.SWITCH_KINDS[int(r[1])],
+                        "lyapunov": float(r[2])})
+        return log
+
     def cached_evaluation(self, context):
         """The cache entry's value: L, dL/dt, the control, the clearances and the domain check
         of the L in force.
@@ -373,11 +423,9 @@ class _LbcsControllerBase:
         return self._nominal.Eval(context)
 
     def params_in_force(self, context) -> LbcsParameters:
-        """The parameters of the L in force: the nominal ones or the escape LbCS's."""
-        landmark = self.landmark(context)
-        if landmark is None:
-            return self._params
-        return escape.escape_parameters(self._params, landmark)
+        """The parameters of the L in force: the nominal ones or the escape LbCS's, with δ
+        boosted while the damping boost is in force."""
+        return self._arguments_of(self.landmark(context), self.boosted(context))[0]
 
     def evaluation(self, context) -> potentials.Evaluation:
         """The full :class:`potentials.Evaluation` (gradient, closest points, every avoidance
@@ -409,33 +457,39 @@ class _LbcsControllerBase:
 
     def _calc_in_force(self, context, abstract_value):
         nominal = self._phase_index(context)
+        boosted = self.boosted(context)
+        nominal_arguments = self._arguments_of(None, boosted)
         if self.escaping(context):
-            value = (nominal, 1, *self._escape_arguments(self.landmark(context)))
+            value = (nominal, 1, *self._arguments_of(self.landmark(context), boosted))
         else:
-            value = (nominal, nominal, self._params, self._fast)
-        abstract_value.set_value(value)
+            value = (nominal, nominal, *nominal_arguments)
+        abstract_value.set_value((*value, *nominal_arguments))
 
     def _calc_nominal(self, context, abstract_value):
         x = self._state_port.Eval(context)
-        phase = self._in_force.Eval(context)[0]
-        abstract_value.set_value(self._evaluate(x, self._params, phase, self._fast))
+        phase, _, _, _, params, fast = self._in_force.Eval(context)
+        abstract_value.set_value(self._evaluate(x, params, phase, fast))
 
-    def _escape_arguments(self, landmark):
-        """(parameters, kernel arguments or None) of the escape LbCS to a landmark."""
-        key = (float(landmark[0]), float(landmark[1]))
-        arguments = self._escape_fast.get(key)
+    def _arguments_of(self, landmark, boosted: bool):
+        """(parameters, kernel arguments or None) of the nominal LbCS (``landmark`` None) or
+        the escape LbCS to a landmark, with δ boosted or not (ERRATA E20)."""
+        key = (None if landmark is None else (float(landmark[0]), float(landmark[1])), boosted)
+        arguments = self._arguments.get(key)
         if arguments is None:
-            params = escape.escape_parameters(self._params, landmark)
+            params = self._params if landmark is None else escape.escape_parameters(
+                self._params, landmark)
+            if boosted:
+                params = damping.boosted_parameters(params, self._damping.boost)
             fast = kernel.FastParameters(params) if self._compiled else None
-            arguments = self._escape_fast[key] = (params, fast)
+            arguments = self._arguments[key] = (params, fast)
         return arguments
 
     def _escape_evaluation(self, x, landmark):
-        params, fast = self._escape_arguments(landmark)
+        params, fast = self._arguments_of(landmark, False)  # for its L, which δ leaves alone
         return self._evaluate(x, params, 1, fast)
 
     def _calc_evaluation(self, context, abstract_value):
-        _, phase, params, fast = self._in_force.Eval(context)
+        _, phase, params, fast, _, _ = self._in_force.Eval(context)
         x = self._state_port.Eval(context)
         abstract_value.set_value(self._evaluate(x, params, phase, fast))
 
@@ -629,6 +683,27 @@ class _LbcsControllerBase:
             self._end_escape(context, state, "return_arrived")
         return EventStatus.Succeeded()
 
+    # ---- the damping boost (ERRATA E20, lbcs_drake.damping) ----
+
+    def _check_damping(self, context, state):
+        """The periodic check: enter or leave the boost by the drain time of the L in force."""
+        group = state.get_mutable_discrete_state(self._boost_index)
+        boosted = bool(group.GetAtIndex(BOOSTED))
+        count = int(group.GetAtIndex(BOOST_COUNT))
+        L = float(self.cached_evaluation(context).lyapunov)
+        after = damping.boosted_next(boosted, L, self._params, self._damping)
+        if after == boosted or (after and count >= damping.MAX_BOOSTS):
+            return EventStatus.DidNothing()
+        group.SetAtIndex(BOOSTED, float(after))
+        if after:
+            group.SetAtIndex(BOOST_COUNT, count + 1.0)
+        k = int(group.GetAtIndex(BOOST_RECORD_COUNT))
+        width = len(damping.RECORD_FIELDS)
+        for j, value in enumerate((context.get_time(), float(after), L)):
+            group.SetAtIndex(BOOST_RECORDS + k * width + j, float(value))
+        group.SetAtIndex(BOOST_RECORD_COUNT, k + 1.0)
+        return EventStatus.Succeeded()
+
     # ---- the barrier ratchet (ERRATA E13) ----
 
     def _ratchet_guard(self, context, k):
@@ -656,7 +731,7 @@ def _values(x) -> np.ndarray:
     return ExtractValue(x).ravel() if x.dtype == object else x
 
 
-def _check_fixed_phase(fixed_phase, params, escape_settings, ratchet):
+def _check_fixed_phase(fixed_phase, params, escape_settings, hybrid):
     if fixed_phase is None:
         return None
     if params.two_step != "latched":
@@ -665,8 +740,10 @@ def _check_fixed_phase(fixed_phase, params, escape_settings, ratchet):
         )
     if fixed_phase not in (1, 2):
         raise ValueError(f"fixed_phase must be 1 or 2, got {fixed_phase!r}")
-    if escape_settings.enabled or ratchet > 0.0:
-        raise ValueError("fixed_phase: the escape and the barrier ratchet must be off")
+    if escape_settings.enabled or hybrid:
+        raise ValueError(
+            "fixed_phase: the escape, the barrier ratchet and the damping boost must be off"
+        )
     return int(fixed_phase)
 
 
@@ -681,16 +758,16 @@ def LbcsController_(T):
         def _construct(self, params: LbcsParameters, compiled: bool | None = None,
                        escape_settings: EscapeSettings | None = None,
                        barrier_ratchet: float = 0.0, fixed_phase: int | None = None,
-                       converter=None):
+                       converter=None, damping_settings: DampingSettings | None = None):
             self._declare(params, compiled, escape_settings, barrier_ratchet, fixed_phase,
-                          converter)
+                          converter, damping_settings)
 
         _construct.__doc__ = _LbcsControllerBase._declare.__doc__
 
         def _construct_copy(self, other, converter=None):
             """The same controller for another scalar type (Drake's scalar conversion)."""
             self._declare(other._params, other._compiled_option, other._escape, other._ratchet,
-                          other._fixed_phase, converter)
+                          other._fixed_phase, converter, other._damping)
 
         def Clone(self):
             """A copy of this controller: same scalar type, name and settings (Drake's own
@@ -703,5 +780,5 @@ def LbcsController_(T):
 
 
 #: The double controller, ``LbcsController(params, compiled=None, escape_settings=None,
-#: barrier_ratchet=0.0, fixed_phase=None)``.
+#: barrier_ratchet=0.0, fixed_phase=None, damping_settings=None)``.
 LbcsController = LbcsController_[None]

@@ -30,6 +30,7 @@ from pydrake.systems.framework import Diagram, DiagramBuilder
 from pydrake.systems.primitives import LogVectorOutput, VectorLogSink
 
 from lbcs_drake.controller import LbcsController
+from lbcs_drake.damping import DampingSettings
 from lbcs_drake.escape import EscapeSettings
 from lbcs_drake.kinematics import StateIndex
 from lbcs_drake.plant import MobileManipulatorPlant
@@ -125,6 +126,7 @@ def add_lbcs_controller(
             params,
             escape_settings=EscapeSettings.from_config(scenario.escape),
             barrier_ratchet=scenario.simulation.barrier_ratchet,
+            damping_settings=DampingSettings.from_config(scenario.damping),
         ),
     )
 

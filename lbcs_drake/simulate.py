@@ -684,6 +684,8 @@ def _summarise(result: SimulationResult, handles, simulator, monitor, wall) -> d
         switch_time, before, after = controller.switch_record(controller_context)
         escape_status = controller.escape_status(controller_context)
         escape_log = controller.escape_log(controller_context)
+        # the damping boost (ERRATA E20); a controller of the LbCS interface may lack it
+        damping_log = getattr(controller, "damping_log", lambda context: [])(controller_context)
         if params.two_step != "latched" and entered:
             switch_time = result.time[np.argmax(result.phase == 2)]  # first logged entry into the disc
     else:
@@ -692,7 +694,7 @@ def _summarise(result: SimulationResult, handles, simulator, monitor, wall) -> d
             switch_time = controller.switch_time(controller_context)
         if not math.isfinite(switch_time) and entered:
             switch_time = result.time[np.argmax(result.phase == 2)]  # first logged phase 2
-        escape_status, escape_log = {"escapes": 0}, []
+        escape_status, escape_log, damping_log = {"escapes": 0}, [], []
     phases = sorted({int(p) for p in result.phase})
     integrator = simulator.get_integrator()
     converged = monitor.outcome == "converged"
@@ -748,6 +750,8 @@ def _summarise(result: SimulationResult, handles, simulator, monitor, wall) -> d
         "realtime_factor": float(result.time[-1] / wall) if wall > 0 else None,
         "escapes": int(escape_status["escapes"]),
         "escape_log": escape_log,
+        "damping_boosts": sum(r["kind"] == "enter" for r in damping_log),
+        "damping_log": damping_log,
         "controller": controller_name(controller),
         "lyapunov_available": bool(monitor.lyapunov_available),
         "platform_path_length": path_length(result.state[:, :2]),

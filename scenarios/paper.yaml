@@ -96,6 +96,11 @@ scenario1:
     arrival_radius: 0.5         # within this of the landmark the escape ends [ft]
     max_duration: 20.0          # the longest escape [s]
     max_escapes: 5              # escapes per run at most
+  damping:                      # the damping boost for energetic starts (ERRATA E20)
+    boost: 1.0                  # factor on δ while L is energetic; 1: off
+    enter_drain_time: 10.0      # boost when L / D_max exceeds this [s]
+    leave_drain_time: 2.0       # back to δ when L / D_max falls to this [s]
+    check_period: 0.5           # period of the controller's check [s]
 
 # Scenario 2 (section 7.2, Table 1, Figures 7-10): two links, a low bar of three rods.
 scenario2:
@@ -184,6 +189,11 @@ scenario2:
     arrival_radius: 0.5
     max_duration: 20.0
     max_escapes: 5
+  damping:
+    boost: 1.0
+    enter_drain_time: 10.0
+    leave_drain_time: 2.0
+    check_period: 0.5
 
 # Scenario 3 (section 7.3, Table 2, Figures 11-13): four links, a sphere, a shelf.
 scenario3:
@@ -276,6 +286,11 @@ scenario3:
     arrival_radius: 0.5
     max_duration: 20.0
     max_escapes: 5
+  damping:
+    boost: 1.0
+    enter_drain_time: 10.0
+    leave_drain_time: 2.0
+    check_period: 0.5
 
 # Scenario 3 with two gains changed: with Table 2's gains the platform stalls in front of
 # the sphere, a real local minimum of L (ERRATA E12). Identical to scenario3 otherwise.
@@ -367,6 +382,11 @@ scenario3_tuned:
     arrival_radius: 0.5
     max_duration: 20.0
     max_escapes: 5
+  damping:
+    boost: 1.0
+    enter_drain_time: 10.0
+    leave_drain_time: 2.0
+    check_period: 0.5
 
 # Scenario 3 with Table 2's gains and the escape on: where law (13) alone stalls in front
 # of the sphere (ERRATA E12, E16), the escape manoeuvres round it. Identical to scenario3
@@ -461,3 +481,8 @@ scenario3_escape:
     arrival_radius: 0.5
     max_duration: 20.0
     max_escapes: 5
+  damping:
+    boost: 1.0
+    enter_drain_time: 10.0
+    leave_drain_time: 2.0
+    check_period: 0.5
