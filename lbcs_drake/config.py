@@ -122,6 +122,9 @@ class Simulation:
     # ratio r of the barrier ratchet: a step is cut where the smallest bounded avoidance
     # function of a family falls to r times its last mark; 0: off (ERRATA E13) [-]
     barrier_ratchet: float = 0.0
+    # the smallest step simulate() lets the error-controlled integrator take where no speed
+    # can reach its limit within it (a kink of the minimum distance, ERRATA E7); 0: none [s]
+    minimum_step_size: float = 0.0
     simulator_config: SimulatorConfig = field(default_factory=_default_simulator_config)
 
     def __eq__(self, other):
@@ -483,6 +486,8 @@ def _check_numbers(s: Scenario) -> Iterator[tuple[str, str]]:
             yield path, f"must be positive, got {value}"
     if not (steering := s.limits.max_steering_angle_deg) < 90.0:
         yield "limits.max_steering_angle_deg", f"must be in (0, 90), got {steering}"
+    if (minimum := s.simulation.minimum_step_size) < 0.0:
+        yield "simulation.minimum_step_size", f"must be at least 0 (0: none), got {minimum}"
     if not 0.0 <= (ratchet := s.simulation.barrier_ratchet) < 1.0:
         yield "simulation.barrier_ratchet", f"must be in [0, 1), got {ratchet}"
     if s.escape.max_escapes < 1:

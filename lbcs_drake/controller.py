@@ -52,7 +52,8 @@ PHASE, SWITCH_TIME, LYAPUNOV_BEFORE, LYAPUNOV_AFTER = range(4)
 #: Elements of the escape's mode group (what the evaluation depends on).
 ESCAPING, LANDMARK_X, LANDMARK_Y, LYAPUNOV_STAR, ESCAPE_START, RETURN_LEVEL, ARRIVAL = range(7)
 #: Elements of the escape's bookkeeping group, then the switch records from RECORDS on.
-MARK_TIME, MARK_LYAPUNOV, ESCAPE_COUNT, SEGMENT, REFUSAL, RECORD_COUNT, RECORDS = range(7)
+MARK_TIME, MARK_LYAPUNOV, ESCAPE_COUNT, SEGMENT, REFUSAL, RECORD_COUNT, MARK_X, MARK_Y, RECORDS = (
+    range(9))
 #: Elements of the damping boost's group, then its switch records from BOOST_RECORDS on.
 BOOSTED, BOOST_COUNT, BOOST_RECORD_COUNT, BOOST_RECORDS = range(4)
 #: How many kernel evaluations the controller remembers (:meth:`_evaluate`).
@@ -344,17 +345,26 @@ class _LbcsControllerBase:
     def segment(self, context) -> tuple[int, float]:
         """(phase, segment): the phase port's value and the mode port's segment, from a cache
         entry of the discrete state (the run's monitor splits the stall window by it)."""
-        phase, segment = self._segment.Eval(context)
+        phase, segment, _ = self._segment.Eval(context)
         return (self.phase(context) if phase is None else phase), segment
+
+    def escape_gave_up(self, context) -> bool:
+        """Whether the escape's check has found a stall with the platform held that it cannot
+        leave: a critical point of L, no feasible landmark, or the last of ``max_escapes``
+        escapes made (the run's monitor ends the run there, ERRATA E16); from the cache entry
+        of :meth:`segment`."""
+        return self._segment.Eval(context)[2]
 
     def _calc_segment(self, context, abstract_value):
         phase = self.phase(context) if self._latched or self._fixed_phase else None
+        gave_up = False
         if self._escaping_on:
-            segment = context.get_discrete_state(self._book_index).GetAtIndex(SEGMENT)
-            segment = float(segment if self._double else _value(segment))
+            book = context.get_discrete_state(self._book_index)
+            segment = float(_value(book.GetAtIndex(SEGMENT)))
+            gave_up = int(_value(book.GetAtIndex(REFUSAL))) in escape.FINAL_REFUSALS
         else:
             segment = float(phase - 1) if self._latched else 0.0
-        abstract_value.set_value((phase, segment))
+        abstract_value.set_value((phase, segment, gave_up))
 
     def escape_status(self, context) -> dict:
         """The escape's counts and why the last stall was not escaped ("" if it was)."""
@@ -540,8 +550,7 @@ class _LbcsControllerBase:
         if self._escaping_on:  # a new segment, and a new progress mark
             book = state.get_mutable_discrete_state(self._book_index)
             book.SetAtIndex(SEGMENT, book.GetAtIndex(SEGMENT) + 1.0)
-            book.SetAtIndex(MARK_TIME, context.get_time())
-            book.SetAtIndex(MARK_LYAPUNOV, after)
+            self._set_mark(book, context.get_time(), after, x)
 
     def _switch(self, context, event, state):
         if self.phase(context) == 1:
@@ -555,6 +564,13 @@ class _LbcsControllerBase:
         return EventStatus.Succeeded()
 
     # ---- the escape (ERRATA E16, lbcs_drake.escape) ----
+
+    @staticmethod
+    def _set_mark(book, time, lyapunov, x):
+        """The progress mark: the time, L and the platform's position (x0, y0)."""
+        for i, value in ((MARK_TIME, time), (MARK_LYAPUNOV, lyapunov), (MARK_X, x[0]),
+                         (MARK_Y, x[1])):
+            book.SetAtIndex(i, float(value))
 
     def _record(self, book, time, kind, before, after, landmark):
         k = int(book.GetAtIndex(RECORD_COUNT))
@@ -574,10 +590,11 @@ class _LbcsControllerBase:
         if escaping and not self._still_escaping(context, state):  # a witness ended it
             return EventStatus.Succeeded()
         L = float(self.cached_evaluation(context).lyapunov)
+        x = self._state_port.Eval(context)
         mark_t, mark_L = book.GetAtIndex(MARK_TIME), book.GetAtIndex(MARK_LYAPUNOV)
+        mark_xy = (book.GetAtIndex(MARK_X), book.GetAtIndex(MARK_Y))
         if not math.isfinite(mark_t) or L < (1.0 - escape.STALL_RELATIVE_FALL) * mark_L:
-            book.SetAtIndex(MARK_TIME, t)
-            book.SetAtIndex(MARK_LYAPUNOV, L)
+            self._set_mark(book, t, L, x)
             stalled = False
         else:
             stalled = t - mark_t >= self._escape.stall_time - 1e-9
@@ -590,9 +607,7 @@ class _LbcsControllerBase:
             return EventStatus.Succeeded()
         if not stalled:
             return EventStatus.Succeeded()
-        book.SetAtIndex(MARK_TIME, t)  # a refused stall is looked at again after stall_time
-        book.SetAtIndex(MARK_LYAPUNOV, L)
-        x = self._state_port.Eval(context)
+        self._set_mark(book, t, L, x)  # a refused stall is looked at again after stall_time
         refusal = 0
         if book.GetAtIndex(ESCAPE_COUNT) >= self._escape.max_escapes:
             refusal = escape.REFUSED_CAP
@@ -602,7 +617,7 @@ class _LbcsControllerBase:
             kind = diagnosis.stall_kind(forces)  # about the platform; the arm may creep (E7)
             if kind == "critical_point":
                 refusal = escape.REFUSED_CRITICAL
-            elif kind != "nonholonomic" or not escape.platform_at_rest(x, self._params):
+            elif not escape.platform_held(x, mark_xy, self._params):
                 refusal = escape.REFUSED_UNRESOLVED
         landmark, kind = None, "start"
         if not refusal:
@@ -635,8 +650,7 @@ class _LbcsControllerBase:
         book = state.get_mutable_discrete_state(self._book_index)
         book.SetAtIndex(ESCAPE_COUNT, book.GetAtIndex(ESCAPE_COUNT) + 1.0)
         book.SetAtIndex(SEGMENT, book.GetAtIndex(SEGMENT) + 1.0)
-        book.SetAtIndex(MARK_TIME, t)
-        book.SetAtIndex(MARK_LYAPUNOV, after)
+        self._set_mark(book, t, after, x)
         self._record(book, t, kind, lyapunov_star, after, landmark)
 
     def _end_escape(self, context, state, kind):
@@ -649,8 +663,7 @@ class _LbcsControllerBase:
         state.get_mutable_discrete_state(self._mode_index).SetFromVector(mode)
         book = state.get_mutable_discrete_state(self._book_index)
         book.SetAtIndex(SEGMENT, book.GetAtIndex(SEGMENT) + 1.0)
-        book.SetAtIndex(MARK_TIME, t)
-        book.SetAtIndex(MARK_LYAPUNOV, after)
+        self._set_mark(book, t, after, self._state_port.Eval(context))
         self._record(book, t, kind, before, after, landmark)
         if self._latched and self.phase(context) == 1:
             x = self._state_port.Eval(context)

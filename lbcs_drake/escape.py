@@ -68,11 +68,14 @@ SWITCH_KINDS = ("start", "return_descended", "return_arrived", "return_timeout",
 REFUSALS = (
     "",
     "the stall is a critical point of L",
-    "the stall is unresolved (the platform not at rest, or not balanced)",
+    "the platform is still moving",
     "no feasible landmark",
     "the escape cap was reached",
 )
 REFUSED_CRITICAL, REFUSED_UNRESOLVED, REFUSED_NO_LANDMARK, REFUSED_CAP = 1, 2, 3, 4
+#: The refusals of a stall with the platform held that the escape cannot leave: the run ends
+#: there (the platform still moving is looked at again).
+FINAL_REFUSALS = (REFUSED_CRITICAL, REFUSED_NO_LANDMARK, REFUSED_CAP)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -211,6 +214,20 @@ def platform_at_rest(x, params: LbcsParameters) -> bool:
     platform held at a nonholonomic stall while the arm creeps or chatters across a kink
     (ERRATA E7; scenario 3 with Table 2's gains) makes no progress either."""
     return bool(max(abs(x[3]) / params.v_max, abs(x[4]) / params.varpi_max) < REST_SPEED_RATIO)
+
+
+#: A platform that has moved less than this since the progress mark is held [ft].
+HELD_DISTANCE = 0.1
+
+
+def platform_held(x, mark, params: LbcsParameters) -> bool:
+    """The platform is held at a stall: at rest (:func:`platform_at_rest`), or, with its speeds
+    chattering across a kink of the minimum distance (ERRATA E7), within
+    :data:`HELD_DISTANCE` of where it was at the progress mark ``mark`` = (x0, y0)."""
+    if platform_at_rest(x, params):
+        return True
+    moved = math.hypot(float(x[0]) - float(mark[0]), float(x[1]) - float(mark[1]))
+    return bool(moved < HELD_DISTANCE)
 
 
 #: Parking (a stall near the goal with no lower pose): the landmark is this far behind the

@@ -238,11 +238,40 @@ class _RunMonitor:
                                                      float(p.u_max))
         self._e0 = (float(p.pseudo_target[0]), float(p.pseudo_target[1]))
         self._max_wall_time = max_wall_time
+        # the smallest step where safe (ERRATA E7), set by _limit_steps; LbCS only
+        self._minimum_step = float(sim.minimum_step_size) if self._lbcs else 0.0
+        self._minimum_on = False
+        self._integrator = None
+        self._speed_limits = [self._v_max, self._varpi_max] + [self._u_max] * (p.n + 1)
         self._deadline = math.inf
         self._state_port = self._plant.GetOutputPort("state")
         self._root = None  # the root context of the subcontexts below
         self._plant_context = self._controller_context = None
         self._segment = getattr(self._controller, "segment", None) or self._segment_of
+        self._gave_up = getattr(self._controller, "escape_gave_up", None) or (
+            lambda controller_context: False)
+
+    def set_integrator(self, integrator) -> None:
+        """The integrator whose smallest step :meth:`_limit_steps` sets (ERRATA E7)."""
+        self._integrator = integrator
+        if self._minimum_step:
+            integrator.set_throw_on_minimum_step_size_violation(False)
+
+    def _limit_steps(self, x, control) -> None:
+        """``simulation.minimum_step_size`` h, where it is safe (ERRATA E7): at a kink of the
+        minimum distance law (13) switches and an error-controlled integrator shrinks its steps
+        without end; h stops that, but a forced step of h must not carry a speed across its
+        limit. So the next step may be forced to h only if at this state, for every speed s
+        with limit s_max and acceleration a, |a| h is below half the headroom s_max − |s|."""
+        h = self._minimum_step
+        limits = self._speed_limits
+        safe = all(
+            abs(a) * h < 0.5 * (limit - abs(s))
+            for a, s, limit in zip(control, x[3:5] + x[self._omega], limits)
+        )
+        if safe != self._minimum_on:
+            self._integrator.set_requested_minimum_step_size(h if safe else 0.0)
+            self._minimum_on = safe
 
     def start_clock(self):
         """Starts the wall-time limit (just before the run)."""
@@ -280,13 +309,16 @@ class _RunMonitor:
             return self._check_other(t, x, controller_context)
         ev = self._controller.cached_evaluation(controller_context)  # read once per step
         self._track_extrema(xs, ev)
+        if self._minimum_step:
+            self._limit_steps(xs, ev.control)
         lyapunov = ev.lyapunov
         if not ev.in_domain or not math.isfinite(lyapunov):
             full = self._controller.evaluation(controller_context)
             return self._left_domain(t, full)
         if self._converged(xs, ev):
             return self._converge(t, x, ev)
-        stall = self._stalled(t, lyapunov, ev.dissipation, ev, self._segment(controller_context))
+        stall = self._stalled(t, lyapunov, ev.dissipation, ev, self._segment(controller_context),
+                              self._gave_up(controller_context))
         if stall:
             return self._finish("stalled", stall + self._escape_note(controller_context))
         if time.perf_counter() > self._deadline:
@@ -390,9 +422,13 @@ class _RunMonitor:
             self._window.popleft()
         return self._window[0]
 
-    def _stalled(self, t, lyapunov, dissipation, ev, phase) -> str:
+    def _stalled(self, t, lyapunov, dissipation, ev, phase, held: bool = False) -> str:
         """ERRATA E12: L has not fallen (nor energy been dissipated) for stall_time seconds
-        within one segment ``phase`` = (phase, segment): the window restarts at a switch."""
+        within one segment ``phase`` = (phase, segment): the window restarts at a switch.
+
+        With ``held`` (the escape's own check found a stall with the platform held that it
+        cannot leave, ERRATA E16) the dissipated energy is not asked for: speeds chattering
+        across a kink of the minimum distance (ERRATA E7) dissipate without moving the robot."""
         self._new_segment(phase)
         if self._last is not None:
             t0, d0 = self._last
@@ -403,7 +439,7 @@ class _RunMonitor:
             return ""
         fall = L_start - lyapunov
         work = self._dissipated - dissipated_start
-        if max(fall, work) < STALL_RELATIVE_FALL * L_start:
+        if (fall if held else max(fall, work)) < STALL_RELATIVE_FALL * L_start:
             return (
                 f"stalled at t = {t:.1f} s: L = {lyapunov:.4g} fell by {fall:.3g} "
                 f"({100 * fall / L_start:.3g} %) over the last {t - t_start:.1f} s; platform "
@@ -489,6 +525,7 @@ def simulate(
     simulator = make_simulator(diagram, scenario)  # with the accuracy the witness needs
     root = simulator.get_mutable_context()
     monitor = _RunMonitor(diagram, handles, scenario, progress, max_wall_time)
+    monitor.set_integrator(simulator.get_mutable_integrator())
     simulator.set_monitor(monitor)
 
     start = time.perf_counter()

@@ -57,6 +57,7 @@ scenario1:
     stall_time: 20.0            # at rest away from the goal this long is a stall (E12) [s]
     log_period: 0.1             # [s]
     barrier_ratchet: 0.0        # r: cut a step where a barrier's margin falls to r × its mark; 0: off
+    minimum_step_size: 0.0      # shortest step where no speed can reach its limit in it (E7); 0: none [s]
     simulator_config:           # Drake's SimulatorConfig
       integration_scheme: runge_kutta3
       max_step_size: 0.1        # [s]
@@ -150,6 +151,7 @@ scenario2:
     stall_time: 20.0
     log_period: 0.1
     barrier_ratchet: 0.0
+    minimum_step_size: 0.0
     simulator_config:
       integration_scheme: runge_kutta3
       max_step_size: 0.1
@@ -247,6 +249,7 @@ scenario3:
     stall_time: 20.0
     log_period: 0.1
     barrier_ratchet: 0.0
+    minimum_step_size: 0.0
     simulator_config:
       integration_scheme: runge_kutta3
       max_step_size: 0.1
@@ -343,6 +346,7 @@ scenario3_tuned:
     stall_time: 20.0
     log_period: 0.1
     barrier_ratchet: 0.0
+    minimum_step_size: 0.0
     simulator_config:
       integration_scheme: runge_kutta3
       max_step_size: 0.1
@@ -442,6 +446,7 @@ scenario3_escape:
     stall_time: 20.0
     log_period: 0.1
     barrier_ratchet: 0.0
+    minimum_step_size: 0.0
     simulator_config:
       integration_scheme: runge_kutta3
       max_step_size: 0.1
