@@ -10,7 +10,9 @@ around scenario 1; the commands are in ``docs/sweeps.md``):
 
 - ``docs/sweeps/random200`` and ``docs/sweeps/random200_all_corners``: escape off;
 - ``docs/sweeps/escape200`` and ``docs/sweeps/escape200_all_corners``: ``escape: {mode:
-  landmark}``.
+  landmark}``;
+- ``docs/sweeps/escape200_hybrid``: all corners bounded, the escape, ``damping: {boost: 10}``
+  and ``simulation: {minimum_step_size: 0.001}``.
 
 Prints, per sweep with the escape, the counts by outcome and by stall kind, the time to
 converge, the minimum clearance, the escapes per run and the worst identity error within a
@@ -74,6 +76,8 @@ def left_over(after: dict, max_dissipation: float) -> list[str]:
 PAIRS = (
     ("E5 as printed (right corners)", "random200", "escape200"),
     ("all four corners bounded", "random200_all_corners", "escape200_all_corners"),
+    ("all four corners bounded, with the damping boost and the minimum step (ERRATA E20, E7)",
+     "random200_all_corners", "escape200_hybrid"),
 )
 
 
@@ -127,6 +131,8 @@ def study_table(label: str, before: dict, after: dict, max_dissipation: float) -
         "- escapes per run: " + ", ".join(f"{k}: {v}" for k, v in sorted(escapes.items())),
         "- largest dL/dt − dissipation within a mode (relative): "
         + f"{max((_identity_by_mode(r) for r in after.values()), default=math.nan):.2g}",
+        "- largest rise of L within a mode, relative to L(0): "
+        + f"{max((_float(r.get('lyapunov_max_rise')) / _float(r['lyapunov_initial']) for r in after.values() if _float(r.get('lyapunov_initial')) > 0), default=math.nan):.2g}",
         "- runs that touched an obstacle: "
         + f"{sum(_float(r['min_clearance']) <= 0 for r in after.values())}",
         "",

@@ -242,6 +242,7 @@ class _RunMonitor:
         self._minimum_step = float(sim.minimum_step_size) if self._lbcs else 0.0
         self._minimum_on = False
         self._integrator = None
+        self._last_margins = None  # (t, barrier margins) at the last step, for _limit_steps
         self._speed_limits = [self._v_max, self._varpi_max] + [self._u_max] * (p.n + 1)
         self._deadline = math.inf
         self._state_port = self._plant.GetOutputPort("state")
@@ -257,18 +258,25 @@ class _RunMonitor:
         if self._minimum_step:
             integrator.set_throw_on_minimum_step_size_violation(False)
 
-    def _limit_steps(self, x, control) -> None:
+    def _limit_steps(self, t, x, ev) -> None:
         """``simulation.minimum_step_size`` h, where it is safe (ERRATA E7): at a kink of the
         minimum distance law (13) switches and an error-controlled integrator shrinks its steps
-        without end; h stops that, but a forced step of h must not carry a speed across its
-        limit. So the next step may be forced to h only if at this state, for every speed s
-        with limit s_max and acceleration a, |a| h is below half the headroom s_max − |s|."""
+        without end; h stops that, but a forced step of h must not carry the state across a
+        barrier. So the next step may be forced to h only if at this state (i) for every speed
+        s with limit s_max and acceleration a, |a| h is below half the headroom s_max − |s|,
+        and (ii) the smallest avoidance function of every bounded family, falling at its rate
+        over the last step, would lose less than a quarter of its value in h."""
         h = self._minimum_step
-        limits = self._speed_limits
-        safe = all(
+        margins = ev.barrier_margins
+        last, self._last_margins = self._last_margins, (t, margins.copy())
+        safe = last is not None and t > last[0] and all(
             abs(a) * h < 0.5 * (limit - abs(s))
-            for a, s, limit in zip(control, x[3:5] + x[self._omega], limits)
+            for a, s, limit in zip(ev.control, x[3:5] + x[self._omega], self._speed_limits)
         )
+        if safe:
+            rates = (margins - last[1]) / (t - last[0])
+            with np.errstate(invalid="ignore"):  # an empty family's margin is inf
+                safe = bool(np.all((-rates * h < 0.25 * margins) | ~np.isfinite(margins)))
         if safe != self._minimum_on:
             self._integrator.set_requested_minimum_step_size(h if safe else 0.0)
             self._minimum_on = safe
@@ -310,7 +318,7 @@ class _RunMonitor:
         ev = self._controller.cached_evaluation(controller_context)  # read once per step
         self._track_extrema(xs, ev)
         if self._minimum_step:
-            self._limit_steps(xs, ev.control)
+            self._limit_steps(t, xs, ev)
         lyapunov = ev.lyapunov
         if not ev.in_domain or not math.isfinite(lyapunov):
             full = self._controller.evaluation(controller_context)

@@ -133,3 +133,26 @@ def test_the_number_of_boosts_is_capped():
     log = controller.damping_log(context)
     assert [r["kind"] for r in log] == ["enter", "leave"] * damping.MAX_BOOSTS
     assert [r["time"] for r in log] == pytest.approx([0.5 * k for k in range(2 * damping.MAX_BOOSTS)])
+
+
+#: Field 78 of the 200-field study around scenario 1 (seed 1, all corners bounded): it starts
+#: 0.01 ft from rod 2 with L(0) = 2.8e4 (ERRATA E19), and with law (13) as printed a step
+#: crosses a barrier after the latched switch, taken while the speeds are pinned.
+FIELD_78 = (
+    "{workspace: {bound_all_corners: true}, escape: {mode: landmark}, spheres: [], rods: "
+    "[{start: [-2.41, -9.37, 2.14], end: [-9.59, -8.21, 2.14], radius: 0.84}, {start: [-14.49, "
+    "13.09, 0.0], end: [-14.49, 13.09, 3.77], radius: 0.93}], damping: {boost: 10}}"
+)
+
+
+def test_the_energetic_field_78_converges_with_the_boost():
+    with pytest.warns(config.EnergeticStartWarning):
+        scenario = config.load_scenario(PAPER, "scenario1", FIELD_78)
+    s = simulate(scenario, "field78", crosscheck=False).summary
+    assert s["outcome"] == "converged", s["message"]
+    P = potentials.LbcsParameters.from_scenario(scenario)
+    assert P.drain_time(s["lyapunov_initial"]) > 70.0  # without the boost: 80 s at the least
+    assert s["time_to_converge"] < 70.0
+    assert s["damping_log"][0] == {"time": 0.0, "kind": "enter",
+                                   "lyapunov": pytest.approx(s["lyapunov_initial"])}
+    assert s["min_clearance"] > 0 and s["lyapunov_identity_error"] <= 1e-9

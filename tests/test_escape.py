@@ -388,3 +388,45 @@ def test_a_stall_beside_the_goal_is_left_by_parking_and_converges():
     assert max(s["lyapunov_identity_error_by_mode"].values()) <= 1e-9
     assert s["lyapunov_max_rise"] <= 1e-9 * s["lyapunov_initial"]
     assert s["min_clearance"] > 0 and s["min_workspace_margin"] > 0
+
+
+def test_a_platform_is_held_at_rest_or_near_its_progress_mark():
+    scenario = config.load_scenario(PAPER, "scenario1")
+    P = potentials.LbcsParameters.from_scenario(scenario)
+    x = P.initial_state(scenario)
+    assert escape.platform_at_rest(x, P) and escape.platform_held(x, x[:2] + 10.0, P)
+    x[3] = 0.3 * P.v_max  # moving, or chattering across a kink (ERRATA E7)
+    assert not escape.platform_at_rest(x, P)
+    near = x[:2] + [0.6 * escape.HELD_DISTANCE, 0.0]
+    far = x[:2] + [0.0, 1.5 * escape.HELD_DISTANCE]
+    assert escape.platform_held(x, near, P) and not escape.platform_held(x, far, P)
+
+
+#: Field 67 of the 200-field study (seed 1, all corners bounded): rod 2 stands parallel to the
+#: platform's front face, where the minimum distance has a kink (ERRATA E7); law (13) holds
+#: the heading on the kink and its steering chatters there, the error-controlled steps shrink
+#: without end, and the run used to crawl into the wall-time limit at t = 3 s.
+FIELD_67 = (
+    "{workspace: {bound_all_corners: true}, escape: {mode: landmark}, spheres: [{center: [1.48, "
+    "-7.07, 2.68], radius: 1.72}, {center: [15.28, 11.34, 1.48], radius: 1.65}], rods: [{start: "
+    "[-17.14, -12.57, 0.0], end: [-17.14, -12.57, 9.5], radius: 1.16}, {start: [-9.51, 2.88, "
+    "0.75], end: [-7.48, 11.88, 0.75], radius: 1.46}], simulation: {minimum_step_size: 0.001}}"
+)
+
+
+@pytest.mark.slow
+def test_a_stall_on_a_kink_ends_stalled_where_the_escape_gives_up():
+    """With the minimum step the chattering costs 1 ms steps; the escape's check sees the
+    platform held and finds no landmark, and the run ends stalled, not at a time limit."""
+    scenario = config.load_scenario(PAPER, "scenario1", FIELD_67)
+    result = simulate(scenario, "field67", crosscheck=False, max_wall_time=120.0)
+    s = result.summary
+    assert s["outcome"] == "stalled", s["message"]
+    assert "no feasible landmark" in s["message"]
+    # held, not at rest: the steering chatters while the platform stays put
+    last = result.time > result.time[-1] - 5.0
+    assert np.ptp(result.state[last, 0]) < escape.HELD_DISTANCE
+    assert np.ptp(result.state[last, 1]) < escape.HELD_DISTANCE
+    varpi_max = potentials.LbcsParameters.from_scenario(scenario).varpi_max
+    assert np.abs(result.state[last, 4]).max() > escape.REST_SPEED_RATIO * varpi_max
+    assert s["steps"] < 1.2 * s["final_time"] / 1e-3  # steps of 1 ms, nearly all

@@ -248,3 +248,62 @@ def test_a_wall_time_limited_energetic_start_says_how_long_l_takes_to_shed():
     assert s["outcome"] == "wall_time_limit"
     assert s["lyapunov_drain_time"] == pytest.approx(drain)
     assert f"takes at least {drain:.3g} s to shed" in s["message"]
+
+
+def test_the_minimum_step_is_forced_only_where_no_barrier_can_be_reached_in_it():
+    """simulation.minimum_step_size h is set on the integrator only at states where, for every
+    speed s with limit s_max and acceleration a, |a| h < (s_max − |s|) / 2, and every bounded
+    family's smallest avoidance function, falling at its rate over the last step, loses less
+    than a quarter of its value in h (ERRATA E7)."""
+    import types
+
+    from lbcs_drake.diagram import build_diagram
+
+    scenario = config.load_scenario(PAPER, "scenario1", "{simulation: {minimum_step_size: 0.001}}")
+    diagram, handles = build_diagram(scenario)
+    monitor = simulate_module._RunMonitor(diagram, handles, scenario, False)
+
+    class Integrator:
+        def __init__(self):
+            self.minimum, self.throw = [], True
+
+        def set_requested_minimum_step_size(self, h):
+            self.minimum.append(h)
+
+        def set_throw_on_minimum_step_size_violation(self, flag):
+            self.throw = flag
+
+    integrator = Integrator()
+    monitor.set_integrator(integrator)
+    assert integrator.throw is False
+    P = handles.params
+    x = list(P.initial_state(scenario))
+    margins = np.array([1.0, 1.0, np.inf, 2.0, 1.0, 1.0])  # no sphere: an empty family
+    u = [0.0] * (P.n + 3)
+
+    def step(t, x, u, margins):
+        monitor._limit_steps(t, x, types.SimpleNamespace(control=u, barrier_margins=margins))
+        return integrator.minimum[-1] if integrator.minimum else None
+
+    assert step(0.0, x, u, margins) is None  # no rate known yet: not forced
+    assert step(0.01, x, u, margins) == 0.001
+    u[1] = 0.51 * P.varpi_max / 0.001  # ϖ could reach past half its headroom in one step
+    assert step(0.02, x, u, margins) == 0.0
+    u[1] = 0.0
+    x[3] = 0.99 * P.v_max  # headroom 0.01 v_max: |a| h must stay below 0.005 v_max
+    u[0] = 0.0049 * P.v_max / 0.001
+    assert step(0.03, x, u, margins) == 0.001
+    u[0] = 0.0051 * P.v_max / 0.001
+    assert step(0.04, x, u, margins) == 0.0
+    u[0] = 0.0
+    # a rod margin falling from 2.0 to 1.0 in 0.01 s (100 per s): 0.1 in h, below 0.25
+    assert step(0.05, x, u, margins) == 0.001
+    falling = margins.copy()
+    falling[3] = 1.0
+    assert step(0.06, x, u, falling) == 0.001
+    falling = falling.copy()
+    falling[3] = 0.2  # 80 per s: 0.08 in h, above a quarter of 0.2
+    assert step(0.07, x, u, falling) == 0.0
+    plain = simulate_module._RunMonitor(diagram, handles, config.load_scenario(PAPER, "scenario1"), False)
+    plain.set_integrator(Integrator())
+    assert plain._minimum_step == 0.0  # off by default: the integrator is left alone
