@@ -620,9 +620,11 @@ class _LbcsControllerBase:
             elif not escape.platform_held(x, mark_xy, self._params):
                 refusal = escape.REFUSED_UNRESOLVED
         landmark, kind = None, "start"
+        log = self.escape_log(context) if not refusal else []
+        if not refusal and escape.failed_escapes_from(log, L) >= escape.MAX_FAILED_REVISITS:
+            refusal = escape.REFUSED_REVISITED  # boxed in: the same stall, escaped in vain
         if not refusal:
             phase = self._phase_index(context)
-            log = self.escape_log(context)
             landmark, landmark_L = escape.choose_landmark(
                 x, self._params, phase, self._escape, L, escape.failed_landmarks(log))
             if landmark is None:  # near the goal: park, accepting a bounded rise of L

@@ -71,11 +71,17 @@ REFUSALS = (
     "the platform is still moving",
     "no feasible landmark",
     "the escape cap was reached",
+    "two escapes from a stall at this L already failed",
 )
-REFUSED_CRITICAL, REFUSED_UNRESOLVED, REFUSED_NO_LANDMARK, REFUSED_CAP = 1, 2, 3, 4
+REFUSED_CRITICAL, REFUSED_UNRESOLVED, REFUSED_NO_LANDMARK, REFUSED_CAP, REFUSED_REVISITED = (
+    1, 2, 3, 4, 5)
 #: The refusals of a stall with the platform held that the escape cannot leave: the run ends
 #: there (the platform still moving is looked at again).
-FINAL_REFUSALS = (REFUSED_CRITICAL, REFUSED_NO_LANDMARK, REFUSED_CAP)
+FINAL_REFUSALS = (REFUSED_CRITICAL, REFUSED_NO_LANDMARK, REFUSED_CAP, REFUSED_REVISITED)
+#: A stall whose L is within this fraction of the L* of :data:`MAX_FAILED_REVISITS` failed
+#: escapes is the same stall come back: the robot is boxed in, and it is not escaped again.
+REVISIT_FRACTION = 0.005
+MAX_FAILED_REVISITS = 2
 
 
 @dataclasses.dataclass(frozen=True)
@@ -287,6 +293,16 @@ def choose_parking(x, params: LbcsParameters, phase: int, settings: EscapeSettin
             if _path_clear(evaluate, rest, point):
                 return point, L
     return None, math.nan
+
+
+def failed_escapes_from(log, lyapunov: float) -> int:
+    """How many failed escapes of a switch log (as :func:`failed_landmarks`) started from a
+    stall whose L* is within :data:`REVISIT_FRACTION` of ``lyapunov``."""
+    return sum(
+        1 for start, end in itertools.pairwise(log)
+        if start["kind"] == "start" and end["lyapunov_after"] >= start["lyapunov_before"]
+        and abs(start["lyapunov_before"] - lyapunov) <= REVISIT_FRACTION * lyapunov
+    )
 
 
 def failed_landmarks(log) -> list:

@@ -156,3 +156,14 @@ def test_the_energetic_field_78_converges_with_the_boost():
     assert s["damping_log"][0] == {"time": 0.0, "kind": "enter",
                                    "lyapunov": pytest.approx(s["lyapunov_initial"])}
     assert s["min_clearance"] > 0 and s["lyapunov_identity_error"] <= 1e-9
+
+
+@pytest.mark.parametrize("two_step", ["exact", "gain_scheduled", "latched"])
+def test_the_boost_works_in_every_two_step_mode(two_step):
+    """Far from the switch disc every two-step mode is law (13) with the exact gradient, so the
+    boosted mode keeps the identity in each."""
+    scenario = _near(f"two_step: {two_step}, damping: {{boost: 10}}, simulation: {{duration: 2}}")
+    s = simulate(scenario, "near", crosscheck=False).summary
+    assert [r["kind"] for r in s["damping_log"]] == ["enter"]
+    assert s["lyapunov_max_rise"] <= 1e-9 * s["lyapunov_initial"]
+    assert s["lyapunov_identity_error"] <= 1e-9
