@@ -430,3 +430,23 @@ def test_a_stall_on_a_kink_ends_stalled_where_the_escape_gives_up():
     varpi_max = potentials.LbcsParameters.from_scenario(scenario).varpi_max
     assert np.abs(result.state[last, 4]).max() > escape.REST_SPEED_RATIO * varpi_max
     assert s["steps"] < 1.2 * s["final_time"] / 1e-3  # steps of 1 ms, nearly all
+
+
+def test_a_stall_escaped_twice_in_vain_is_not_escaped_again():
+    """Failed escapes (the nominal L back at or above L*) from a stall at the same L (within
+    0.5 %) are counted; at two the stall is refused for good, which ends the run stalled."""
+    def switch(t, kind, before, after):
+        return {"time": t, "kind": kind, "lyapunov_before": before, "lyapunov_after": after,
+                "landmark": [0.0, 0.0]}
+
+    log = [
+        switch(1.0, "start", 100.0, 9.0), switch(5.0, "return_stalled", 8.0, 101.0),
+        switch(9.0, "start", 100.3, 9.0), switch(12.0, "return_timeout", 8.5, 100.5),
+        switch(20.0, "start", 50.0, 5.0), switch(25.0, "return_descended", 4.0, 40.0),
+    ]
+    assert escape.failed_escapes_from(log, 100.2) == 2
+    assert escape.failed_escapes_from(log, 100.6) == 1  # 100.0 is 0.6 % away
+    assert escape.failed_escapes_from(log, 50.0) == 0  # that escape lowered L
+    assert escape.MAX_FAILED_REVISITS == 2
+    assert escape.REFUSED_REVISITED in escape.FINAL_REFUSALS
+    assert escape.REFUSED_UNRESOLVED not in escape.FINAL_REFUSALS  # a moving platform: later
