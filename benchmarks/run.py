@@ -289,7 +289,8 @@ def user_table(repeats: int, sweep_runs: int):
 
 
 def field_table(wall_per_derivative: float = 15.0, wall_reach: float = 30.0):
-    """Table 5: fields 67 and 53 of the escape study, wall-time limited."""
+    """Table 5: fields 67 and 53 of the escape study, wall-time limited; then fields 117, 67
+    and 53 with the damping boost and the minimum step, to their outcome."""
     from run_field import run_field  # benchmarks/ is this script's folder
 
     rows = []
@@ -302,6 +303,14 @@ def field_table(wall_per_derivative: float = 15.0, wall_reach: float = 30.0):
         s = run_field(field, wall_reach)
         rows.append({"figure": f"field {field}, simulated time reached in {wall_reach:g} s wall",
                      "value": s["final_time"], "unit": "s", "load_average": os.getloadavg()[0]})
+    # the stiff fields with the remedies of ERRATA E20 and E7: an outcome, and how soon
+    hybrid = "damping: {boost: 10}, simulation: {minimum_step_size: 0.001}"
+    for field in (117, 67, 53):
+        s = run_field(field, 60.0, hybrid)
+        rows.append({"figure": f"field {field} with the damping boost and the 1 ms minimum step, "
+                               f"wall time to its outcome ({s['outcome']} at t = "
+                               f"{s['final_time']:.1f} s)",
+                     "value": s["wall_time_s"], "unit": "s", "load_average": os.getloadavg()[0]})
     for row in rows:
         print(f"  {row['figure']}: {row['value']:.3g} {row['unit']} "
               f"(load {row['load_average']:.1f})", flush=True)
