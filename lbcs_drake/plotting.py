@@ -90,6 +90,29 @@ def _mark_switch(ax, result) -> None:
         )
 
 
+_SUPERSCRIPTS = str.maketrans("-0123456789", "⁻⁰¹²³⁴⁵⁶⁷⁸⁹")
+
+
+def _power_of_ten(value, _position=None) -> str:
+    """A major tick label of a log axis as plain text, 10⁻³ (matplotlib's default typesets
+    every label with mathtext, which cost half of a figure's drawing time)."""
+    if not value > 0:
+        return ""
+    exponent = math.log10(value)
+    if abs(exponent - round(exponent)) > 1e-9:
+        return f"{value:g}"
+    return "10" + str(round(exponent)).translate(_SUPERSCRIPTS)
+
+
+def _log_scale(ax) -> None:
+    """A logarithmic y axis, labelled at the decades with plain-text powers of ten."""
+    from matplotlib import ticker
+
+    ax.set_yscale("log")
+    ax.yaxis.set_major_formatter(ticker.FuncFormatter(_power_of_ten))
+    ax.yaxis.set_minor_formatter(ticker.NullFormatter())
+
+
 def _legend(ax) -> None:
     """The legend to the right of the axes, clear of the curves; ten entries a column."""
     ncols = 1 + (len(ax.get_legend_handles_labels()[0]) - 1) // 10
@@ -315,7 +338,7 @@ def plot_lyapunov(result):
     t = result.time
     ax_l.plot(t, result.lyapunov, color="black", label="L")
     if _spans_decades(result.lyapunov):
-        ax_l.set_yscale("log")
+        _log_scale(ax_l)
     ax_rate.plot(t, result.lyapunov_rate, color="black", label="dL/dt")
     ax_rate.plot(t, result.dissipation, color="red", linestyle="--", label="dissipation")
     for ax in (ax_l, ax_rate):
@@ -593,7 +616,7 @@ def plot_radial_lyapunov(scenario, result=None, span: float = 3.0, samples: int 
     fig, (ax_a, ax_b) = _pyplot().subplots(2, 1, figsize=(8, 7.2))
     ax_a.plot(s, exact, color="black", label="L, exact mode (h_c inside the disc)")
     ax_a.plot(s, free, color="blue", linestyle="--", label="L with h_c ≡ 0 (latched, phase 1)")
-    ax_a.set_yscale("log")
+    _log_scale(ax_a)
     zoom = (ring_s - 0.15 * c, min(ring_s + 0.15 * c, span * c))
     fine = np.linspace(*zoom, 401)
     ax_b.plot(fine, radial_lyapunov(scenario, fine, direction), color="black", label="L, exact")
@@ -700,11 +723,11 @@ def plot_mode_comparison(results: dict):
                                               .end_effector_target, axis=1), color=colour,
                   label=mode)
     if _spans_decades(np.concatenate([r.lyapunov for r in results.values()])):
-        ax_l.set_yscale("log")
+        _log_scale(ax_l)
     if results:
         c = next(iter(results.values())).scenario.goal.switch_distance
         ax_d.axhline(c, color="navy", linestyle=":", label=f"switch radius c = {c:g} ft")
-        ax_d.set_yscale("log")
+        _log_scale(ax_d)
     ax_l.set_ylabel("(a) L [-]")
     ax_d.set_ylabel("(b) d = ‖(x₀, y₀) − e₀‖ [ft]")
     ax_e.set_ylabel("(c) ‖p_WE − eₐ‖ [ft]")

@@ -388,3 +388,10 @@ def test_controller_paths_draw_each_run_in_its_own_colour():
         assert any(np.allclose(o, end) for o in outlines)
     assert ax.get_title() == "field 7"
     plt.close(fig)
+
+
+def test_log_axes_are_labelled_with_plain_text_powers_of_ten():
+    from lbcs_drake.plotting import _power_of_ten
+
+    assert [_power_of_ten(v) for v in (1e-3, 1.0, 100.0, 1e12)] == ["10⁻³", "10⁰", "10²", "10¹²"]
+    assert _power_of_ten(3.0) == "3" and _power_of_ten(0.0) == ""
