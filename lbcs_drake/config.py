@@ -122,8 +122,8 @@ class Simulation:
     # ratio r of the barrier ratchet: a step is cut where the smallest bounded avoidance
     # function of a family falls to r times its last mark; 0: off (ERRATA E13) [-]
     barrier_ratchet: float = 0.0
-    # the smallest step simulate() lets the error-controlled integrator take where no speed
-    # can reach its limit within it (a kink of the minimum distance, ERRATA E7); 0: none [s]
+    # the smallest step simulate() lets the error-controlled integrator take where no barrier
+    # can be reached within it (a kink of the minimum distance, ERRATA E7); 0: none [s]
     minimum_step_size: float = 0.0
     simulator_config: SimulatorConfig = field(default_factory=_default_simulator_config)
 

@@ -350,9 +350,10 @@ class _LbcsControllerBase:
 
     def escape_gave_up(self, context) -> bool:
         """Whether the escape's check has found a stall with the platform held that it cannot
-        leave: a critical point of L, no feasible landmark, or the last of ``max_escapes``
-        escapes made (the run's monitor ends the run there, ERRATA E16); from the cache entry
-        of :meth:`segment`."""
+        leave (:data:`escape.FINAL_REFUSALS`: a critical point of L, no feasible landmark, the
+        last of ``max_escapes`` escapes made, or two failed escapes from a stall at this L;
+        the run's monitor ends the run there, ERRATA E16); from the cache entry of
+        :meth:`segment`."""
         return self._segment.Eval(context)[2]
 
     def _calc_segment(self, context, abstract_value):
@@ -384,25 +385,22 @@ class _LbcsControllerBase:
         if not self._escaping_on:
             return []
         book = context.get_discrete_state(self._book_index).CopyToVector()
-        width = len(RECORD_FIELDS)
-        log = []
-        for k in range(int(book[RECORD_COUNT])):
-            r = book[RECORDS + k * width : RECORDS + (k + 1) * width]
-            log.append({
+        return [
+            {
                 "time": float(r[0]),
                 "kind": escape.SWITCH_KINDS[int(r[1])],
                 "lyapunov_before": float(r[2]),
                 "lyapunov_after": float(r[3]),
                 "landmark": [float(r[4]), float(r[5])],
-            })
-        return log
+            }
+            for r in _records(book, RECORD_COUNT, RECORDS, len(RECORD_FIELDS))
+        ]
 
     def boosted(self, context) -> bool:
         """Whether the damping boost (ERRATA E20) is in force in this context."""
         if not self._boost_on:
             return False
-        value = context.get_discrete_state(self._boost_index).GetAtIndex(BOOSTED)
-        return bool(value if self._double else _value(value))
+        return bool(_value(context.get_discrete_state(self._boost_index).GetAtIndex(BOOSTED)))
 
     def damping_log(self, context) -> list[dict]:
         """Every recorded switch of the damping boost, in order: {time, kind ("enter" or
@@ -410,13 +408,11 @@ class _LbcsControllerBase:
         if not self._boost_on:
             return []
         group = context.get_discrete_state(self._boost_index).CopyToVector()
-        width = len(damping.RECORD_FIELDS)
-        log = []
-        for k in range(int(group[BOOST_RECORD_COUNT])):
-            r = group[BOOST_RECORDS + k * width : BOOST_RECORDS + (k + 1) * width]
-            log.append({"time": float(r[0]), "kind": damping.SWITCH_KINDS[int(r[1])],
-                        "lyapunov": float(r[2])})
-        return log
+        return [
+            {"time": float(r[0]), "kind": damping.SWITCH_KINDS[int(r[1])], "lyapunov": float(r[2])}
+            for r in _records(group, BOOST_RECORD_COUNT, BOOST_RECORDS,
+                              len(damping.RECORD_FIELDS))
+        ]
 
     def cached_evaluation(self, context):
         """The cache entry's value: L, dL/dt, the control, the clearances and the domain check
@@ -573,14 +569,8 @@ class _LbcsControllerBase:
             book.SetAtIndex(i, float(value))
 
     def _record(self, book, time, kind, before, after, landmark):
-        k = int(book.GetAtIndex(RECORD_COUNT))
-        width = len(RECORD_FIELDS)
-        if RECORDS + (k + 1) * width > book.size():
-            return
-        values = (time, float(escape.SWITCH_KINDS.index(kind)), before, after, *landmark)
-        for j, value in enumerate(values):
-            book.SetAtIndex(RECORDS + k * width + j, float(value))
-        book.SetAtIndex(RECORD_COUNT, k + 1.0)
+        _append_record(book, RECORD_COUNT, RECORDS,
+                       (time, escape.SWITCH_KINDS.index(kind), before, after, *landmark))
 
     def _check_progress(self, context, state):
         """The periodic check: a progress mark, and the switches it decides."""
@@ -712,11 +702,8 @@ class _LbcsControllerBase:
         group.SetAtIndex(BOOSTED, float(after))
         if after:
             group.SetAtIndex(BOOST_COUNT, count + 1.0)
-        k = int(group.GetAtIndex(BOOST_RECORD_COUNT))
-        width = len(damping.RECORD_FIELDS)
-        for j, value in enumerate((context.get_time(), float(after), L)):
-            group.SetAtIndex(BOOST_RECORDS + k * width + j, float(value))
-        group.SetAtIndex(BOOST_RECORD_COUNT, k + 1.0)
+        _append_record(group, BOOST_RECORD_COUNT, BOOST_RECORDS,
+                       (context.get_time(), float(after), L))
         return EventStatus.Succeeded()
 
     # ---- the barrier ratchet (ERRATA E13) ----
@@ -734,6 +721,24 @@ class _LbcsControllerBase:
         margins = self.cached_evaluation(context).barrier_margins
         state.get_mutable_discrete_state(self._ratchet_index).SetFromVector(margins)
         return EventStatus.Succeeded()
+
+
+def _append_record(group, count_at: int, first_at: int, values) -> None:
+    """Appends one switch record to a discrete group (its count at ``count_at``, the records
+    from ``first_at`` on); a full group keeps the records it has."""
+    k = int(group.GetAtIndex(count_at))
+    width = len(values)
+    if first_at + (k + 1) * width > group.size():
+        return
+    for j, value in enumerate(values):
+        group.SetAtIndex(first_at + k * width + j, float(value))
+    group.SetAtIndex(count_at, k + 1.0)
+
+
+def _records(vector: np.ndarray, count_at: int, first_at: int, width: int):
+    """The switch records of a discrete group's values, as :func:`_append_record` wrote them."""
+    for k in range(int(vector[count_at])):
+        yield vector[first_at + k * width : first_at + (k + 1) * width]
 
 
 def _value(a) -> float:

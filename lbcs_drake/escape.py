@@ -295,19 +295,21 @@ def choose_parking(x, params: LbcsParameters, phase: int, settings: EscapeSettin
     return None, math.nan
 
 
+def _failed_starts(log):
+    """The start records of the escapes of a switch log (:meth:`LbcsController.escape_log`)
+    that failed: they returned (stalled, timed out, or even arrived) with the nominal L not
+    below its value L* at their start."""
+    return (start for start, end in itertools.pairwise(log)
+            if start["kind"] == "start" and end["lyapunov_after"] >= start["lyapunov_before"])
+
+
 def failed_escapes_from(log, lyapunov: float) -> int:
-    """How many failed escapes of a switch log (as :func:`failed_landmarks`) started from a
-    stall whose L* is within :data:`REVISIT_FRACTION` of ``lyapunov``."""
-    return sum(
-        1 for start, end in itertools.pairwise(log)
-        if start["kind"] == "start" and end["lyapunov_after"] >= start["lyapunov_before"]
-        and abs(start["lyapunov_before"] - lyapunov) <= REVISIT_FRACTION * lyapunov
-    )
+    """How many failed escapes of a switch log (:func:`_failed_starts`) started from a stall
+    whose L* is within :data:`REVISIT_FRACTION` of ``lyapunov``."""
+    return sum(1 for start in _failed_starts(log)
+               if abs(start["lyapunov_before"] - lyapunov) <= REVISIT_FRACTION * lyapunov)
 
 
 def failed_landmarks(log) -> list:
-    """The landmarks of the escapes of a switch log (:meth:`LbcsController.escape_log`) that
-    failed: they returned (stalled, timed out, or even arrived) with the nominal L not below
-    its value L* at their start."""
-    return [start["landmark"] for start, end in itertools.pairwise(log)
-            if start["kind"] == "start" and end["lyapunov_after"] >= start["lyapunov_before"]]
+    """The landmarks of the failed escapes of a switch log (:func:`_failed_starts`)."""
+    return [start["landmark"] for start in _failed_starts(log)]

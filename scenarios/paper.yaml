@@ -57,7 +57,7 @@ scenario1:
     stall_time: 20.0            # at rest away from the goal this long is a stall (E12) [s]
     log_period: 0.1             # [s]
     barrier_ratchet: 0.0        # r: cut a step where a barrier's margin falls to r × its mark; 0: off
-    minimum_step_size: 0.0      # shortest step where no speed can reach its limit in it (E7); 0: none [s]
+    minimum_step_size: 0.0      # shortest step where no barrier can be reached in it (E7); 0: none [s]
     simulator_config:           # Drake's SimulatorConfig
       integration_scheme: runge_kutta3
       max_step_size: 0.1        # [s]
