@@ -125,6 +125,10 @@ class Simulation:
     # the smallest step simulate() lets the error-controlled integrator take where no barrier
     # can be reached within it (a kink of the minimum distance, ERRATA E7); 0: none [s]
     minimum_step_size: float = 0.0
+    # simulate() rejects a step that ends outside D across a barrier L bounds and redoes it
+    # from the step's start with a shorter maximum step (ERRATA E21); false: the run ends
+    # constraint_violated at such a step
+    reject_crossing_steps: bool = False
     simulator_config: SimulatorConfig = field(default_factory=_default_simulator_config)
 
     def __eq__(self, other):

@@ -34,6 +34,7 @@ import time
 from pathlib import Path
 
 import numpy as np
+from pydrake.systems.analysis import InitializeParams
 from pydrake.systems.framework import EventStatus
 
 from lbcs_drake import diagnosis, kernel, potentials
@@ -81,6 +82,14 @@ INTEGRATOR_FAILURE = re.compile(
 
 
 _DID_NOTHING = EventStatus.DidNothing()
+
+#: The shortest step that ``simulation.reject_crossing_steps`` redoes (ERRATA E21): a
+#: rejected step restarts with a maximum step of a quarter of its length, so a crossing
+#: that a step this short still makes ends the run ``constraint_violated`` [s].
+MIN_REJECTED_STEP = 1e-10
+#: The maximum step after a rejection, as a fraction of the rejected step; it doubles at
+#: every accepted step until it is the integrator's own maximum again.
+REJECTED_STEP_FRACTION = 0.25
 
 
 def is_integrator_failure(error: BaseException) -> bool:
@@ -251,10 +260,19 @@ class _RunMonitor:
         self._segment = getattr(self._controller, "segment", None) or self._segment_of
         self._gave_up = getattr(self._controller, "escape_gave_up", None) or (
             lambda controller_context: False)
+        # the rejection of steps that cross a bounded barrier (ERRATA E21); LbCS only
+        self._reject = bool(sim.reject_crossing_steps) and self._lbcs
+        self._good = None  # (t, continuous state) at the last step that ended inside D
+        self.rejected = None  # (t, continuous state, t of the rejected step's end), or None
+        self.rejections = 0
+        self.earlier_steps = self.earlier_evaluations = 0  # of the branches before a restart
+        self._step_cap = math.inf  # the maximum step while recovering from a rejection
+        self._default_max_step = math.inf
 
     def set_integrator(self, integrator) -> None:
         """The integrator whose smallest step :meth:`_limit_steps` sets (ERRATA E7)."""
         self._integrator = integrator
+        self._default_max_step = integrator.get_maximum_step_size()
         if self._minimum_step:
             integrator.set_throw_on_minimum_step_size_violation(False)
 
@@ -280,6 +298,41 @@ class _RunMonitor:
         if safe != self._minimum_on:
             self._integrator.set_requested_minimum_step_size(h if safe else 0.0)
             self._minimum_on = safe
+
+    def _may_reject(self, t, full) -> bool:
+        """Whether the step that ended outside D may be redone: it started inside D, is longer
+        than MIN_REJECTED_STEP, and crossed an avoidance function L carries a barrier for."""
+        if self._good is None or t - self._good[0] < MIN_REJECTED_STEP:
+            return False
+        name, _ = potentials.worst_constraint(full, self._params)
+        return not unbounded_note(name, self._params)
+
+    def _reject_note(self, t) -> str:
+        """For the message of a crossing that was not redone although rejection is on."""
+        if not self._reject or self._good is None or t - self._good[0] >= MIN_REJECTED_STEP:
+            return ""
+        return (f"; a step of {t - self._good[0]:.2g} s crossed it after "
+                f"{self.rejections} rejected steps")
+
+    def _accept_step(self, t, root_context) -> None:
+        """Remembers the step's end as the restart of a rejection; lets the cap grow back."""
+        self._good = (t, root_context.get_continuous_state_vector().CopyToVector())
+        if self._step_cap < self._default_max_step:
+            self._step_cap = min(2.0 * self._step_cap, self._default_max_step)
+            self._integrator.set_maximum_step_size(self._step_cap)
+
+    def _reject_step(self, t):
+        """Ends this AdvanceTo so that :func:`simulate` restarts from the last good step."""
+        self.rejected = (*self._good, t)
+        self.rejections += 1
+        self._step_cap = REJECTED_STEP_FRACTION * (t - self._good[0])
+        self._integrator.set_maximum_step_size(self._step_cap)
+        self._integrator.request_initial_step_size_target(self._step_cap)
+        if self._minimum_on:
+            self._integrator.set_requested_minimum_step_size(0.0)
+            self._minimum_on = False
+        self._last_margins = None
+        return EventStatus.ReachedTermination(self._diagram, "step rejected")
 
     def start_clock(self):
         """Starts the wall-time limit (just before the run)."""
@@ -316,13 +369,18 @@ class _RunMonitor:
         if not self._lbcs:
             return self._check_other(t, x, controller_context)
         ev = self._controller.cached_evaluation(controller_context)  # read once per step
-        self._track_extrema(xs, ev)
-        if self._minimum_step:
-            self._limit_steps(t, xs, ev)
         lyapunov = ev.lyapunov
         if not ev.in_domain or not math.isfinite(lyapunov):
             full = self._controller.evaluation(controller_context)
-            return self._left_domain(t, full)
+            if self._reject and self._may_reject(t, full):
+                return self._reject_step(t)
+            self._track_extrema(xs, ev)
+            return self._left_domain(t, full, self._reject_note(t))
+        self._track_extrema(xs, ev)
+        if self._reject:
+            self._accept_step(t, root_context)
+        if self._minimum_step:
+            self._limit_steps(t, xs, ev)
         if self._converged(xs, ev):
             return self._converge(t, x, ev)
         stall = self._stalled(t, lyapunov, ev.dissipation, ev, self._segment(controller_context),
@@ -352,12 +410,12 @@ class _RunMonitor:
             return self._finish("stalled", stall)
         return self._check_wall_time(t)
 
-    def _left_domain(self, t, full):
+    def _left_domain(self, t, full, note: str = ""):
         name, value = potentials.worst_constraint(full, self._params)
         return self._finish(
             "constraint_violated",
             f"left the domain D at t = {t:.3f} s: {name} = {value:.3g} ≤ 0"
-            + unbounded_note(name, self._params),
+            + unbounded_note(name, self._params) + note,
         )
 
     def _converge(self, t, x, ev):
@@ -533,15 +591,26 @@ def simulate(
     simulator = make_simulator(diagram, scenario)  # with the accuracy the witness needs
     root = simulator.get_mutable_context()
     monitor = _RunMonitor(diagram, handles, scenario, progress, max_wall_time)
-    monitor.set_integrator(simulator.get_mutable_integrator())
+    integrator = simulator.get_mutable_integrator()
+    monitor.set_integrator(integrator)
     simulator.set_monitor(monitor)
 
     start = time.perf_counter()
     monitor.start_clock()
     try:
         simulator.Initialize()
-        if monitor.outcome is None:
+        while monitor.outcome is None:
             simulator.AdvanceTo(scenario.simulation.duration)
+            if monitor.rejected is None:
+                break
+            t_good, x_good, _ = monitor.rejected
+            monitor.rejected = None
+            # Initialize resets the statistics: keep the branch's
+            monitor.earlier_steps += simulator.get_num_steps_taken()
+            monitor.earlier_evaluations += integrator.get_num_derivative_evaluations()
+            root.SetTime(t_good)
+            root.SetContinuousState(x_good)
+            simulator.Initialize(InitializeParams(suppress_initialization_events=True))
     except KeyboardInterrupt:
         monitor.outcome, monitor.message = "interrupted", (
             f"interrupted by the user at t = {root.get_time():.1f} s"
@@ -614,6 +683,10 @@ def _collect(diagram, handles, simulator, scenario, scenario_name) -> Simulation
     logs = {name: logger.FindLog(root) for name, logger in handles.loggers.items()}
     times = logs["state"].sample_times()
     data = {name: log.data().T for name, log in logs.items()}
+    kept = _final_branch(times)  # without the samples of rejected steps (ERRATA E21)
+    if not kept.all():
+        times = times[kept]
+        data = {name: values[kept] for name, values in data.items()}
     t_final = root.get_time()
     if len(times) == 0 or times[-1] < t_final:
         controller_context = handles.controller.GetMyContextFromRoot(root)
@@ -653,6 +726,19 @@ def _collect(diagram, handles, simulator, scenario, scenario_name) -> Simulation
         mode=data.get("mode"),
         extra=extra,
     )
+
+
+def _final_branch(times) -> np.ndarray:
+    """Which samples of a log belong to the run's final branch: a restart after a rejected
+    step (ERRATA E21) logs again from an earlier time, and every sample not older than a
+    later one was logged on a branch that was abandoned."""
+    times = np.asarray(times)
+    if len(times) == 0:
+        return np.ones(0, dtype=bool)
+    later = np.minimum.accumulate(times[::-1])[::-1]  # the earliest time from each sample on
+    kept = np.ones(len(times), dtype=bool)
+    kept[:-1] = times[:-1] < later[1:]
+    return kept
 
 
 def _segments(result: SimulationResult) -> np.ndarray:
@@ -785,11 +871,12 @@ def _summarise(result: SimulationResult, handles, simulator, monitor, wall) -> d
             )
     else:
         summary.update(dict.fromkeys(LYAPUNOV_FIELDS))
-    evaluations = int(integrator.get_num_derivative_evaluations())
+    evaluations = int(integrator.get_num_derivative_evaluations()) + monitor.earlier_evaluations
     summary.update({
         "switch_time": _finite_or_none(switch_time),
         "lyapunov_jump": _finite_or_none(after - before),
-        "steps": int(simulator.get_num_steps_taken()),
+        "steps": int(simulator.get_num_steps_taken()) + monitor.earlier_steps,
+        "rejected_steps": int(monitor.rejections),
         "derivative_evaluations": evaluations,
         "wall_time_s": float(wall),
         "realtime_factor": float(result.time[-1] / wall) if wall > 0 else None,
