@@ -5,14 +5,15 @@ same fields without it.
 
 ``--write`` replaces what follows the document's ``## Tables`` heading and keeps its prose.
 
-Reads the ``results.csv`` of four sweeps (``lbcs-drake sweep --random_workspaces 200 --seed 1``
+Reads the ``results.csv`` of the sweeps (``lbcs-drake sweep --random_workspaces 200 --seed 1``
 around scenario 1; the commands are in ``docs/sweeps.md``):
 
 - ``docs/sweeps/random200`` and ``docs/sweeps/random200_all_corners``: escape off;
 - ``docs/sweeps/escape200`` and ``docs/sweeps/escape200_all_corners``: ``escape: {mode:
   landmark}``;
 - ``docs/sweeps/escape200_hybrid``: all corners bounded, the escape, ``damping: {boost: 10}``
-  and ``simulation: {minimum_step_size: 0.001}``.
+  and ``simulation: {minimum_step_size: 0.001}``;
+- ``docs/sweeps/escape200_rejection``: the same with ``reject_crossing_steps: true`` as well.
 
 Prints, per sweep with the escape, the counts by outcome and by stall kind, the time to
 converge, the minimum clearance, the escapes per run and the worst identity error within a
@@ -78,6 +79,8 @@ PAIRS = (
     ("all four corners bounded", "random200_all_corners", "escape200_all_corners"),
     ("all four corners bounded, with the damping boost and the minimum step (ERRATA E20, E7)",
      "random200_all_corners", "escape200_hybrid"),
+    (("all four corners bounded, the boost, the minimum step and the step rejection "
+      "(ERRATA E20, E7, E21)"), "random200_all_corners", "escape200_rejection"),
 )
 
 

@@ -303,11 +303,13 @@ def field_table(wall_per_derivative: float = 15.0, wall_reach: float = 30.0):
         s = run_field(field, wall_reach)
         rows.append({"figure": f"field {field}, simulated time reached in {wall_reach:g} s wall",
                      "value": s["final_time"], "unit": "s", "load_average": os.getloadavg()[0]})
-    # the stiff fields with the remedies of ERRATA E20 and E7: an outcome, and how soon
-    hybrid = "damping: {boost: 10}, simulation: {minimum_step_size: 0.001}"
+    # the stiff fields with the remedies of ERRATA E20, E7 and E21: an outcome, and how soon
+    hybrid = ("damping: {boost: 10}, "
+              "simulation: {minimum_step_size: 0.001, reject_crossing_steps: true}")
     for field in (117, 67, 53):
         s = run_field(field, 60.0, hybrid)
-        rows.append({"figure": f"field {field} with the damping boost and the 1 ms minimum step, "
+        rows.append({"figure": f"field {field} with the damping boost, the 1 ms minimum step "
+                               f"and the step rejection, "
                                f"wall time to its outcome ({s['outcome']} at t = "
                                f"{s['final_time']:.1f} s)",
                      "value": s["wall_time_s"], "unit": "s", "load_average": os.getloadavg()[0]})

@@ -327,7 +327,8 @@ class _RunMonitor:
         self.rejections += 1
         self._step_cap = REJECTED_STEP_FRACTION * (t - self._good[0])
         self._integrator.set_maximum_step_size(self._step_cap)
-        self._integrator.request_initial_step_size_target(self._step_cap)
+        if not self._integrator.get_fixed_step_mode():  # its first step must fit the cap
+            self._integrator.request_initial_step_size_target(self._step_cap)
         if self._minimum_on:
             self._integrator.set_requested_minimum_step_size(0.0)
             self._minimum_on = False

@@ -58,6 +58,7 @@ scenario1:
     log_period: 0.1             # [s]
     barrier_ratchet: 0.0        # r: cut a step where a barrier's margin falls to r × its mark; 0: off
     minimum_step_size: 0.0      # shortest step where no barrier can be reached in it (E7); 0: none [s]
+    reject_crossing_steps: false  # redo a step that ends across a bounded barrier (E21)
     simulator_config:           # Drake's SimulatorConfig
       integration_scheme: runge_kutta3
       max_step_size: 0.1        # [s]
@@ -152,6 +153,7 @@ scenario2:
     log_period: 0.1
     barrier_ratchet: 0.0
     minimum_step_size: 0.0
+    reject_crossing_steps: false
     simulator_config:
       integration_scheme: runge_kutta3
       max_step_size: 0.1
@@ -250,6 +252,7 @@ scenario3:
     log_period: 0.1
     barrier_ratchet: 0.0
     minimum_step_size: 0.0
+    reject_crossing_steps: false
     simulator_config:
       integration_scheme: runge_kutta3
       max_step_size: 0.1
@@ -347,6 +350,7 @@ scenario3_tuned:
     log_period: 0.1
     barrier_ratchet: 0.0
     minimum_step_size: 0.0
+    reject_crossing_steps: false
     simulator_config:
       integration_scheme: runge_kutta3
       max_step_size: 0.1
@@ -447,6 +451,7 @@ scenario3_escape:
     log_period: 0.1
     barrier_ratchet: 0.0
     minimum_step_size: 0.0
+    reject_crossing_steps: false
     simulator_config:
       integration_scheme: runge_kutta3
       max_step_size: 0.1
