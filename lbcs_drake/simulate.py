@@ -84,12 +84,12 @@ INTEGRATOR_FAILURE = re.compile(
 _DID_NOTHING = EventStatus.DidNothing()
 
 #: The shortest step that ``simulation.reject_crossing_steps`` redoes (ERRATA E21): a
-#: rejected step restarts with a maximum step of a quarter of its length, so a crossing
+#: rejected step restarts with a maximum step of half its length, so a crossing
 #: that a step this short still makes ends the run ``constraint_violated`` [s].
 MIN_REJECTED_STEP = 1e-10
 #: The maximum step after a rejection, as a fraction of the rejected step; it doubles at
 #: every accepted step until it is the integrator's own maximum again.
-REJECTED_STEP_FRACTION = 0.25
+REJECTED_STEP_FRACTION = 0.5
 
 
 def is_integrator_failure(error: BaseException) -> bool:
@@ -315,9 +315,11 @@ class _RunMonitor:
                 f"{self.rejections} rejected steps")
 
     def _accept_step(self, t, root_context) -> None:
-        """Remembers the step's end as the restart of a rejection; lets the cap grow back."""
+        """Remembers the step's end as the restart of a rejection; lets the cap grow back
+        (not at the restart itself, where ``Initialize`` calls the monitor again)."""
+        restart = self._good is not None and t <= self._good[0]
         self._good = (t, root_context.get_continuous_state_vector().CopyToVector())
-        if self._step_cap < self._default_max_step:
+        if self._step_cap < self._default_max_step and not restart:
             self._step_cap = min(2.0 * self._step_cap, self._default_max_step)
             self._integrator.set_maximum_step_size(self._step_cap)
 

@@ -7,7 +7,13 @@ import pytest
 
 from lbcs_drake import config, potentials
 from lbcs_drake.diagram import build_diagram
-from lbcs_drake.simulate import MIN_REJECTED_STEP, _final_branch, _RunMonitor, simulate
+from lbcs_drake.simulate import (
+    MIN_REJECTED_STEP,
+    REJECTED_STEP_FRACTION,
+    _final_branch,
+    _RunMonitor,
+    simulate,
+)
 
 PAPER = config.DEFAULT_SCENARIO_FILE
 
@@ -111,3 +117,41 @@ def test_field_117_converges_with_the_rejection():
     by_mode = s["lyapunov_identity_error_by_mode"]
     assert max(by_mode.values()) <= 1e-9, by_mode
     assert np.all(np.diff(result.time) > 0)
+
+
+def test_the_maximum_step_halves_at_a_rejection_and_doubles_back_per_accepted_step():
+    scenario = config.load_scenario(PAPER, "scenario1", "{simulation: {reject_crossing_steps: true}}")
+    diagram, handles = build_diagram(scenario)
+    monitor = _RunMonitor(diagram, handles, scenario, progress=False)
+
+    class Integrator:  # records the maximum step simulate() asks for
+        maximum, initial = 0.1, None
+
+        def get_maximum_step_size(self):
+            return 0.1
+
+        def set_maximum_step_size(self, h):
+            self.maximum = h
+
+        def request_initial_step_size_target(self, h):
+            self.initial = h
+
+        def get_fixed_step_mode(self):
+            return False
+
+    integrator = Integrator()
+    monitor.set_integrator(integrator)
+    context = diagram.CreateDefaultContext()
+    monitor._accept_step(1.0, context)
+    assert integrator.maximum == 0.1  # nothing rejected yet: the configured maximum
+    monitor._reject_step(1.08)  # a step of 0.08 s from t = 1 crossed
+    assert monitor.rejected[0] == 1.0 and monitor.rejected[2] == 1.08
+    assert REJECTED_STEP_FRACTION == 0.5
+    assert integrator.maximum == pytest.approx(0.04) and integrator.initial == integrator.maximum
+    monitor._accept_step(1.0, context)  # Initialize's call of the monitor at the restart
+    assert integrator.maximum == pytest.approx(0.04)
+    monitor._accept_step(1.03, context)
+    assert integrator.maximum == pytest.approx(0.08)
+    monitor._accept_step(1.09, context)
+    assert integrator.maximum == pytest.approx(0.1)  # back at the configured maximum
+    assert monitor.rejections == 1
