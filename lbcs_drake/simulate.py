@@ -272,7 +272,8 @@ class _RunMonitor:
     def set_integrator(self, integrator) -> None:
         """The integrator whose smallest step :meth:`_limit_steps` sets (ERRATA E7)."""
         self._integrator = integrator
-        self._default_max_step = integrator.get_maximum_step_size()
+        if self._reject:  # the maximum a rejection's cap grows back to
+            self._default_max_step = integrator.get_maximum_step_size()
         if self._minimum_step:
             integrator.set_throw_on_minimum_step_size_violation(False)
 
