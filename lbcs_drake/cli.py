@@ -203,7 +203,8 @@ def _handling_ctrl_c():
 
 
 def _write_outputs(
-    result, output_dir: Path, figures: bool, overwrite: bool = True, replay: bool = False
+    result, output_dir: Path, figures: bool, overwrite: bool = True, replay: bool = False,
+    worker=None,
 ) -> Path:
     """Writes into a hidden temporary sibling folder, then moves it into place.
 
@@ -217,6 +218,8 @@ def _write_outputs(
         overwrite: replace an existing ``output_dir``. Otherwise, when one has appeared since
             the run began, the results go to a new sibling folder instead of being lost.
         replay: also write ``replay.html``, the self-contained Meshcat recording.
+        worker: a ``plotting.FigureWorker`` started before the run to draw the figures; None:
+            one is started here on a machine with two cores or more.
 
     Returns:
         The folder written: ``output_dir``, or the new sibling.
@@ -227,18 +230,18 @@ def _write_outputs(
         umask = os.umask(0)
         os.umask(umask)
         staging.chmod(0o777 & ~umask)  # mkdtemp's folder is private (0700); a folder is not
-        result.save(staging)
         if figures:
             from lbcs_drake import plotting
 
-            plotting.save_figures(result, staging)
+            # the figures in forked processes while the replay and the data are written here
+            with plotting.drawing_figures(result, staging, processes=FIGURE_PROCESSES,
+                                          worker=worker):
+                _write_data_and_replay(result, staging, replay)
             if result.summary.get("outcome") == "stalled" and plotting.has_lyapunov(result):
                 # what holds the robot (E16); a controller without L has no such forces
                 plotting.save_figure(plotting.plot_stall(result), staging / "stall.png")
-        if replay:
-            from lbcs_drake import visualization
-
-            visualization.save_replay(result, staging / "replay.html")
+        else:
+            _write_data_and_replay(result, staging, replay)
         if output_dir.exists() and not overwrite:
             output_dir = Path(tempfile.mkdtemp(prefix=f"{output_dir.name}-", dir=output_dir.parent))
             output_dir.rmdir()
@@ -256,6 +259,20 @@ def _write_outputs(
             shutil.rmtree(staging, ignore_errors=True)
 
 
+#: How many processes draw the figures of ``simulate`` (one per core, at most two: on two
+#: cores the replay is written beside them).
+FIGURE_PROCESSES = min(2, os.cpu_count() or 1)
+
+
+def _write_data_and_replay(result, folder: Path, replay: bool) -> None:
+    """The summary, trajectory and scenario, and ``replay.html`` if asked for."""
+    result.save(folder)
+    if replay:
+        from lbcs_drake import visualization
+
+        visualization.save_replay(result, folder / "replay.html")
+
+
 def _simulate(args) -> int:
     scenario = config.load_scenario(args.scenario_file, args.scenario_name, args.scenario_text)
     output_dir = args.output_dir or Path("output") / args.scenario_name
@@ -267,6 +284,25 @@ def _simulate(args) -> int:
         return 2
     from lbcs_drake.simulate import simulate
 
+    worker = _figure_worker(not args.no_figures)
+    try:
+        return _simulate_and_write(args, scenario, output_dir, simulate, worker)
+    finally:
+        if worker is not None:
+            worker.close()
+
+
+def _figure_worker(figures: bool):
+    """A process that imports matplotlib while the run simulates, to draw its figures; None
+    without figures, on one core, or where processes cannot be forked."""
+    if not figures or FIGURE_PROCESSES < 2:
+        return None
+    from lbcs_drake import plotting
+
+    return plotting.FigureWorker(FIGURE_PROCESSES) if plotting.FigureWorker.available() else None
+
+
+def _simulate_and_write(args, scenario, output_dir: Path, simulate, worker) -> int:
     meshcat = None
     if args.meshcat:
         from lbcs_drake import visualization
@@ -281,7 +317,8 @@ def _simulate(args) -> int:
             )
             ctrl_c.writing = True
             written = _write_outputs(
-                result, output_dir, not args.no_figures, args.overwrite, not args.no_replay
+                result, output_dir, not args.no_figures, args.overwrite, not args.no_replay,
+                worker=worker,
             )
     except OSError as error:
         _error(f"cannot write the results to {output_dir}: {error}")

@@ -6,6 +6,7 @@ reported as a one-line :class:`ScenarioError` naming the file, the scenario and 
 Angles are degrees in files and radians inside the controller; lengths are feet.
 """
 
+import copyreg
 import dataclasses
 import math
 import re
@@ -111,6 +112,15 @@ class Gains:
 
 def _default_simulator_config() -> SimulatorConfig:
     return SimulatorConfig(integration_scheme="runge_kutta3", accuracy=1e-6)
+
+
+def _simulator_config_from_yaml(text: str) -> SimulatorConfig:
+    return yaml_load_typed(schema=SimulatorConfig, data=text)
+
+
+# SimulatorConfig has no pickling of its own; with this a Scenario (and a SimulationResult)
+# can be sent to another process, as the figures' worker is (plotting.FigureWorker).
+copyreg.pickle(SimulatorConfig, lambda c: (_simulator_config_from_yaml, (yaml_dump_typed(c),)))
 
 
 @dataclasses.dataclass

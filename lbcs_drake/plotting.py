@@ -15,8 +15,11 @@ backend is selected unless a backend has been chosen already.
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import math
+import multiprocessing
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -400,24 +403,148 @@ def has_lyapunov(result) -> bool:
     return bool(available)
 
 
-def save_figures(result, output_dir, dpi: int = 120) -> list[Path]:
+def save_figures(result, output_dir, dpi: int = 120, processes: int = 1) -> list[Path]:
     """Draws every figure of :data:`FIGURES` and writes it as ``<name>.png``.
 
     Args:
         result: a SimulationResult.
         output_dir: the directory to write into (created if missing).
         dpi: resolution of the PNG files [dots per inch].
+        processes: draw the figures in this many forked processes (:func:`drawing_figures`);
+            1: here, one after the other.
 
     Returns:
         The paths written, in the order of :data:`FIGURES`; ``lyapunov.png`` only for a run
         with an L (a controller without a ``lyapunov`` output has no Lyapunov function).
     """
+    with drawing_figures(result, output_dir, dpi, processes) as paths:
+        pass
+    return paths
+
+
+def _figure_names(result) -> list[str]:
+    return [name for name in FIGURES if name not in NEEDS_LYAPUNOV or has_lyapunov(result)]
+
+
+def _draw(result, out: Path, names, dpi: int) -> None:
+    for name in names:
+        save_figure(FIGURES[name](result), out / f"{name}.png", dpi)
+
+
+class FigureWorker:
+    """A forked process that imports pyplot at once, and later draws a result's figures.
+
+    Started before a run, it pays matplotlib's import (about 0.7 s) while the caller
+    simulates; given a result (:meth:`draw`, sent by pickle) it deals the figures out to
+    ``processes`` processes (itself and forks of itself, which inherit pyplot) and writes
+    them; :meth:`wait` returns the names written. It ignores Ctrl-C (the caller decides what
+    to keep) and ends with the caller: it is a daemon, and :meth:`close` stops it.
+    """
+
+    def __init__(self, processes: int = 2):
+        context = multiprocessing.get_context("fork")
+        self._connection, theirs = context.Pipe()
+        with warnings.catch_warnings():  # Python ≥ 3.12 warns of fork with threads running
+            warnings.simplefilter("ignore", DeprecationWarning)
+            self._process = context.Process(target=_serve_figures, args=(theirs, processes),
+                                            daemon=True)
+            self._process.start()
+        theirs.close()
+
+    @staticmethod
+    def available() -> bool:
+        """Whether processes can be forked here (not on Windows)."""
+        return "fork" in multiprocessing.get_all_start_methods()
+
+    def draw(self, result, output_dir, names, dpi: int = 120) -> None:
+        """Starts drawing the figures ``names`` of :data:`FIGURES` into ``output_dir``."""
+        with contextlib.suppress(OSError):  # a dead worker: :meth:`wait` then returns none
+            self._connection.send((result, Path(output_dir), list(names), dpi))
+
+    def wait(self) -> set[str]:
+        """The names of the figures written (none if the worker failed); stops the worker."""
+        try:
+            written = set(self._connection.recv())
+        except (EOFError, OSError):
+            written = set()
+        self.close()
+        return written
+
+    def close(self, now: bool = False) -> None:
+        """Stops the worker (idempotent); ``now``: without letting it finish its figures."""
+        if self._process.is_alive():
+            with contextlib.suppress(OSError, ValueError):
+                self._connection.send(None)
+            self._process.join(timeout=0.0 if now else 2.0)
+            if self._process.is_alive():
+                self._process.terminate()
+                self._process.join()
+        self._connection.close()
+
+
+def _serve_figures(connection, processes: int) -> None:
+    """The body of :class:`FigureWorker`."""
+    import os
+    import signal
+
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    _pyplot()
+    try:
+        job = connection.recv()
+    except (EOFError, OSError):
+        return
+    if job is None:
+        return
+    result, out, names, dpi = job
+    out.mkdir(parents=True, exist_ok=True)
+    shares = [names[k::processes] for k in range(processes)]
+    forks = []
+    for share in shares[1:]:
+        if not share:
+            continue
+        pid = os.fork()
+        if pid == 0:  # the fork: its share, and out without running anything of the parent's
+            code = 1
+            try:
+                _draw(result, out, share, dpi)
+                code = 0
+            finally:
+                os._exit(code)
+        forks.append(pid)
+    with contextlib.suppress(Exception):  # what is not written is drawn by the caller
+        _draw(result, out, shares[0], dpi)
+    for pid in forks:
+        os.waitpid(pid, 0)
+    connection.send([name for name in names if (out / f"{name}.png").exists()])
+
+
+@contextlib.contextmanager
+def drawing_figures(result, output_dir, dpi: int = 120, processes: int = 1, worker=None):
+    """Draws the figures of :func:`save_figures` while the ``with`` body runs.
+
+    With a :class:`FigureWorker` (``worker``, started earlier), or with ``processes`` > 1
+    where processes can be forked (a worker is started here), the figures are drawn in other
+    processes while the body runs (the command line writes the replay there); on leaving, a
+    figure the worker did not write is drawn here. Otherwise they are drawn here after the
+    body. If the body raises, the worker is stopped and nothing more is drawn.
+
+    Yields:
+        The paths that will have been written on leaving, as :func:`save_figures` returns them.
+    """
     out = Path(output_dir)
-    return [
-        save_figure(plot(result), out / f"{name}.png", dpi)
-        for name, plot in FIGURES.items()
-        if name not in NEEDS_LYAPUNOV or has_lyapunov(result)
-    ]
+    names = _figure_names(result)
+    if worker is None and processes > 1 and len(names) > 1 and FigureWorker.available():
+        worker = FigureWorker(processes)
+    if worker is not None:
+        worker.draw(result, out, names, dpi)
+    try:
+        yield [out / f"{name}.png" for name in names]
+    except BaseException:
+        if worker is not None:
+            worker.close(now=True)
+        raise
+    written = worker.wait() if worker is not None else set()
+    _draw(result, out, [name for name in names if name not in written], dpi)
 
 
 def save_figure(fig, path, dpi: int = 120) -> Path:

@@ -479,3 +479,15 @@ def test_two_step_modes():
     assert config.TWO_STEP_MODES == ("exact", "gain_scheduled", "latched")
     for mode in config.TWO_STEP_MODES:
         validate(dataclasses.replace(Scenario(), two_step=mode))
+
+
+def test_a_scenario_pickles_with_its_simulator_config():
+    import pickle
+
+    scenario = config.load_scenario(
+        PAPER, "scenario2",
+        "{simulation: {simulator_config: {integration_scheme: runge_kutta2, max_step_size: 0.05}}}")
+    copy = pickle.loads(pickle.dumps(scenario))
+    assert copy == scenario
+    assert copy.simulation.simulator_config.integration_scheme == "runge_kutta2"
+    assert copy.simulation.simulator_config.max_step_size == 0.05

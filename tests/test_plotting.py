@@ -395,3 +395,40 @@ def test_log_axes_are_labelled_with_plain_text_powers_of_ten():
 
     assert [_power_of_ten(v) for v in (1e-3, 1.0, 100.0, 1e12)] == ["10⁻³", "10⁰", "10²", "10¹²"]
     assert _power_of_ten(3.0) == "3" and _power_of_ten(0.0) == ""
+
+
+def test_figures_drawn_by_forked_processes_are_the_ones_drawn_here(tmp_path):
+    if not plotting.FigureWorker.available():
+        pytest.skip("processes cannot be forked here")
+    result = make_result(3)
+    here = plotting.save_figures(result, tmp_path / "here")
+    worker = plotting.FigureWorker(processes=2)  # started first, as the command line does
+    with plotting.drawing_figures(result, tmp_path / "forked", worker=worker) as forked:
+        pass
+    assert [p.name for p in forked] == [p.name for p in here]
+    for a, b in zip(here, forked):
+        assert a.read_bytes() == b.read_bytes(), a.name
+    assert not worker._process.is_alive()  # wait() stopped it
+
+
+def test_what_a_failed_worker_did_not_draw_is_drawn_here(tmp_path):
+    if not plotting.FigureWorker.available():
+        pytest.skip("processes cannot be forked here")
+    result = make_result(2)
+    worker = plotting.FigureWorker(processes=2)
+    worker._process.kill()  # dies before it draws anything
+    worker._process.join()
+    with plotting.drawing_figures(result, tmp_path, worker=worker) as paths:
+        pass
+    assert [p.name for p in paths] == [f"{name}.png" for name in FIGURE_NAMES]
+    assert all(p.stat().st_size > 10_000 for p in paths)
+
+
+def test_a_failing_body_stops_the_worker_and_raises(tmp_path):
+    if not plotting.FigureWorker.available():
+        pytest.skip("processes cannot be forked here")
+    worker = plotting.FigureWorker(processes=2)
+    with (pytest.raises(RuntimeError, match="the replay failed"),
+          plotting.drawing_figures(make_result(2), tmp_path / "out", worker=worker)):
+        raise RuntimeError("the replay failed")
+    assert not worker._process.is_alive()
