@@ -562,12 +562,30 @@ def _warn_energy(s: Scenario) -> Iterator[tuple[str, str]]:
 _warn_energy.category = EnergeticStartWarning
 
 
+def _warn_lbcs_only(s: Scenario) -> Iterator[tuple[str, str]]:
+    """The options of the LbCS controller and its run, set for another controller: the
+    escape (E16), the damping boost (E20), the barrier ratchet (E13), the minimum step (E7)
+    and the step rejection (E21) act on LbCS's hybrid modes or its L, which CBF-QP has not."""
+    if s.controller == "lbcs":
+        return
+    set_ = {
+        "escape.mode": s.escape.mode != Escape().mode,
+        "damping.boost": s.damping.boost != Damping().boost,
+        "simulation.barrier_ratchet": s.simulation.barrier_ratchet != 0.0,
+        "simulation.minimum_step_size": s.simulation.minimum_step_size != 0.0,
+        "simulation.reject_crossing_steps": s.simulation.reject_crossing_steps,
+    }
+    for path, is_set in set_.items():
+        if is_set:
+            yield path, f"applies to controller: lbcs only; ignored with controller: {s.controller}"
+
+
 # The checks `validate` runs, in order; append a function to add one. Each check may assume
 # that the checks before it passed (the domain checks need the right sizes and finite numbers).
 CHECKS: list[_Check] = [_check_sizes, _check_numbers, _check_choices, _check_start, _check_goal]
 # The checks whose problems are warnings (ScenarioWarning, or the check's ``category``), run
 # when every check passed.
-WARNINGS: list[_Check] = [_warn_reach, _warn_energy]
+WARNINGS: list[_Check] = [_warn_reach, _warn_energy, _warn_lbcs_only]
 
 
 def validate(scenario: Scenario, where: str = "") -> None:

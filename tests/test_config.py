@@ -4,6 +4,7 @@ import dataclasses
 import math
 import re
 import typing
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -491,3 +492,18 @@ def test_a_scenario_pickles_with_its_simulator_config():
     assert copy == scenario
     assert copy.simulation.simulator_config.integration_scheme == "runge_kutta2"
     assert copy.simulation.simulator_config.max_step_size == 0.05
+
+
+def test_lbcs_only_options_with_another_controller_warn_that_they_are_ignored():
+    text = ("{controller: cbf_qp, escape: {mode: landmark}, damping: {boost: 10}, "
+            "simulation: {minimum_step_size: 0.001, reject_crossing_steps: true}}")
+    with pytest.warns(config.ScenarioWarning) as record:
+        config.load_scenario(PAPER, "scenario1", text)
+    ignored = [m.group(1) for w in record
+               if (m := re.search(r"([\w.]+): applies to controller: lbcs only", str(w.message)))]
+    assert ignored == ["escape.mode", "damping.boost", "simulation.minimum_step_size",
+                       "simulation.reject_crossing_steps"], ignored
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", config.ScenarioWarning)
+        config.load_scenario(PAPER, "scenario1", text.replace("cbf_qp", "lbcs"))
+        config.load_scenario(PAPER, "scenario1", "{controller: cbf_qp}")
