@@ -339,13 +339,36 @@ def _depth(node, limit: int = 64) -> None:
         _depth(child, limit - 1)
 
 
+#: PyYAML's loader in C (libyaml) where it is built, about ten times the pure-Python one's speed
+_SAFE_LOADER = getattr(yaml, "CSafeLoader", yaml.SafeLoader)
+
+
+class _DataLoader(_SAFE_LOADER):
+    """Drake's ``yaml_load_data`` on :data:`_SAFE_LOADER`: a tagged mapping (a variant) gets
+    its tag as the extra key ``_tag``."""
+
+
+def _construct_variant(loader, tag, node):
+    result = loader.construct_mapping(node)
+    result.update({"_tag": tag})
+    return result
+
+
+_DataLoader.add_multi_constructor("", _construct_variant)
+
+
 def _parse(text: str, where: str) -> dict:
     """Parses YAML text to a mapping; raises ScenarioError on syntax, duplicates, non-mapping."""
     try:
+        try:  # libyaml first; its error messages are terser, so an error is parsed again
+            node = yaml.compose(text, Loader=_SAFE_LOADER)
+            data = yaml.load(text, Loader=_DataLoader)  # as yaml_load_data(text, private=True)
+        except yaml.YAMLError:
+            node = yaml.compose(text, Loader=yaml.SafeLoader)
+            data = yaml_load_data(text, private=True)
         # PyYAML silently keeps the last of a duplicated key; refuse it instead.
-        if dup := _duplicated_key(yaml.compose(text, Loader=yaml.SafeLoader)):
+        if dup := _duplicated_key(node):
             raise ScenarioError(f"{where}: duplicated key {dup!r}")
-        data = yaml_load_data(text, private=True)
         _depth(data)
     except RecursionError:
         raise ScenarioError(f"{where}: YAML nested too deeply (or a recursive alias)") from None
@@ -376,6 +399,22 @@ def _typed(where: str, raw: dict, **kwargs) -> Scenario:
         raise ScenarioError(f"{where}: {' '.join(str(e).split())}") from None
 
 
+def _has_tag(node) -> bool:
+    if isinstance(node, dict):
+        return "_tag" in node or any(_has_tag(v) for v in node.values())
+    return isinstance(node, list) and any(_has_tag(v) for v in node)
+
+
+def _typed_scenario(where: str, raw: dict, path, name: str) -> Scenario:
+    """:func:`_typed` of one scenario of a file: from its parsed mapping, written back as
+    YAML by libyaml, rather than by Drake's loader parsing the whole file again (in Python);
+    a file with tagged (variant) mappings is read by Drake's loader itself."""
+    if _SAFE_LOADER is yaml.SafeLoader or _has_tag(raw):
+        return _typed(where, raw, filename=str(path), child_name=name)
+    text = yaml.dump(raw, Dumper=yaml.CSafeDumper, default_flow_style=True, width=1 << 30)
+    return _typed(where, raw, data=text)
+
+
 def _read(path) -> dict:
     try:
         text = Path(path).read_text(encoding="utf-8")
@@ -404,7 +443,7 @@ def load_scenarios(path) -> dict[str, Scenario]:
     scenarios = {}
     for name, raw in _read(path).items():
         where = f"{path}: scenario '{name}'"
-        scenarios[name] = _typed(where, raw, filename=str(path), child_name=name)
+        scenarios[name] = _typed_scenario(where, raw, path, name)
         validate(scenarios[name], where)
     return scenarios
 
@@ -431,7 +470,7 @@ def load_scenario(path=None, name: str | None = None, text: str | None = None) -
         available = ", ".join(map(str, data)) or "none"
         raise ScenarioError(f"{path}: no scenario {name!r} (available: {available})")
     where = f"{path}: scenario '{name}'"
-    scenario = _typed(where, data[name], filename=str(path), child_name=name)
+    scenario = _typed_scenario(where, data[name], path, name)
     if text is not None and text.strip():
         text_where = f"{where}: text override"
         scenario = _typed(text_where, _parse(text, text_where), data=text, defaults=scenario)

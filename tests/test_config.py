@@ -507,3 +507,20 @@ def test_lbcs_only_options_with_another_controller_warn_that_they_are_ignored():
         warnings.simplefilter("error", config.ScenarioWarning)
         config.load_scenario(PAPER, "scenario1", text.replace("cbf_qp", "lbcs"))
         config.load_scenario(PAPER, "scenario1", "{controller: cbf_qp}")
+
+
+@pytest.mark.parametrize("path", sorted(Path(config.DEFAULT_SCENARIO_FILE).parent.glob("*.yaml")))
+def test_libyaml_reading_gives_what_drakes_loader_reads_from_the_file(path):
+    """load_scenario reads with libyaml and types one scenario from its mapping; Drake's own
+    loader, parsing the whole file, is the reference."""
+    for name, raw in config._read(path).items():
+        fast = config._typed_scenario("w", raw, path, name)
+        drake = config._typed("w", raw, filename=str(path), child_name=name)
+        assert fast == drake, name
+
+
+def test_yaml_errors_keep_pure_pyyamls_wording():
+    with pytest.raises(config.ScenarioError, match="found undefined alias 'x'"):
+        config.load_scenario(PAPER, "scenario1", "{a: *x}")
+    with pytest.raises(config.ScenarioError, match=r"\(line 1, column 10\): expected ',' or ']'"):
+        config.load_scenario(PAPER, "scenario1", "{a: [1, 2}")
