@@ -502,7 +502,13 @@ class _LbcsControllerBase:
     # ---- outputs ----
 
     def _calc_control(self, context, output):
-        output.SetFromVector(self._evaluation.Eval(context).control)
+        _, phase, params, fast, _, _ = self._in_force.Eval(context)
+        if fast is None:  # the reference (and every other scalar type): the cache entry
+            ev = self._evaluation.Eval(context)
+        else:  # compiled: without the cache entry's callback, a fifth of a derivative's cost;
+            # the memo of _evaluate hands the cache entry (the monitor's) the same evaluation
+            ev = self._evaluate(self._state_port.Eval(context), params, phase, fast)
+        output.SetFromVector(ev.control)
 
     def _calc_lyapunov(self, context, output):
         ev = self.cached_evaluation(context)

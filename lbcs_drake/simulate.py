@@ -293,8 +293,8 @@ class _RunMonitor:
             for a, s, limit in zip(ev.control, x[3:5] + x[self._omega], self._speed_limits)
         )
         if safe:
-            rates = (margins - last[1]) / (t - last[0])
             with np.errstate(invalid="ignore"):  # an empty family's margin is inf
+                rates = (margins - last[1]) / (t - last[0])
                 safe = bool(np.all((-rates * h < 0.25 * margins) | ~np.isfinite(margins)))
         if safe != self._minimum_on:
             self._integrator.set_requested_minimum_step_size(h if safe else 0.0)
