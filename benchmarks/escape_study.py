@@ -14,7 +14,8 @@ around scenario 1; the commands are in ``docs/sweeps.md``):
 - ``docs/sweeps/escape200_hybrid``: all corners bounded, the escape, ``damping: {boost: 10}``
   and ``simulation: {minimum_step_size: 0.001}``;
 - ``docs/sweeps/escape200_rejection``: the same with ``reject_crossing_steps: true`` as well;
-- ``docs/sweeps/escape200_rejection_printed``: the same with the H functions as printed.
+- ``docs/sweeps/escape200_rejection_printed``: the same with the H functions as printed;
+- ``docs/sweeps/escape200_rk5``: ``escape200_rejection`` integrated by ``runge_kutta5``.
 
 Prints, per sweep with the escape, the counts by outcome and by stall kind, the time to
 converge, the minimum clearance, the escapes per run and the worst identity error within a
@@ -84,6 +85,8 @@ PAIRS = (
       "(ERRATA E20, E7, E21)"), "random200_all_corners", "escape200_rejection"),
     ("E5 as printed, the boost, the minimum step and the step rejection (ERRATA E20, E7, E21)",
      "random200", "escape200_rejection_printed"),
+    ("all four corners bounded, every option, integrated by runge_kutta5",
+     "random200_all_corners", "escape200_rk5"),
 )
 
 
