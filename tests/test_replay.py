@@ -79,6 +79,10 @@ def test_replay_frames_hold_the_phase():
     assert visualization.clearance_rgba(100.0)[:2] == [0.0, 0.8]
 
 
+#: Headless Chromium's time limit per attempt [s], and the attempts.
+BROWSER_TIMEOUT, BROWSER_ATTEMPTS = 180, 2
+
+
 @pytest.mark.skipif(not Path(CHROMIUM).exists(),
                     reason="headless Chromium not installed (.ci/run installs Debian's chromium)")
 def test_replay_renders_in_a_browser(replay):
@@ -87,14 +91,23 @@ def test_replay_renders_in_a_browser(replay):
     from matplotlib.image import imread
 
     shot = Path(tempfile.mkdtemp()) / "replay.png"
-    subprocess.run(
-        [CHROMIUM, "--headless", "--no-sandbox", "--disable-gpu", "--disable-quic",
-         "--no-first-run", "--disable-background-networking", "--disable-component-update",
-         "--disable-sync", f"--user-data-dir={tempfile.mkdtemp()}", "--use-gl=swiftshader",
-         "--enable-unsafe-swiftshader", f"--screenshot={shot}", "--window-size=1024,768",
-         "--virtual-time-budget=5000", replay.resolve().as_uri()],
-        check=True, capture_output=True, timeout=120,
-    )
+    for attempt in range(BROWSER_ATTEMPTS):
+        # Chromium's start-up on a loaded machine without a session bus varies from seconds to
+        # minutes; a hung browser is retried once, and a page that fails to load is not
+        try:
+            subprocess.run(
+                [CHROMIUM, "--headless", "--no-sandbox", "--disable-gpu", "--disable-quic",
+                 "--no-first-run", "--disable-background-networking",
+                 "--disable-component-update", "--disable-sync",
+                 f"--user-data-dir={tempfile.mkdtemp()}", "--use-gl=swiftshader",
+                 "--enable-unsafe-swiftshader", f"--screenshot={shot}", "--window-size=1024,768",
+                 "--virtual-time-budget=5000", replay.resolve().as_uri()],
+                check=True, capture_output=True, timeout=BROWSER_TIMEOUT,
+            )
+            break
+        except subprocess.TimeoutExpired:
+            if attempt == BROWSER_ATTEMPTS - 1:
+                raise
     rgb = imread(shot)[..., :3]
     assert rgb.std() > 0.05, "blank screenshot"
 
