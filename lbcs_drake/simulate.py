@@ -300,20 +300,21 @@ class _RunMonitor:
             self._integrator.set_requested_minimum_step_size(h if safe else 0.0)
             self._minimum_on = safe
 
-    def _may_reject(self, t, full) -> bool:
-        """Whether the step that ended outside D may be redone: it started inside D, is longer
-        than MIN_REJECTED_STEP, and crossed an avoidance function L carries a barrier for."""
-        if self._good is None or t - self._good[0] < MIN_REJECTED_STEP:
-            return False
-        name, _ = potentials.worst_constraint(full, self._params)
-        return not unbounded_note(name, self._params)
+    def _rejection(self, t, full) -> tuple[bool, str]:
+        """For a step that ended outside D: whether to redo it, and else the message's note.
 
-    def _reject_note(self, t) -> str:
-        """For the message of a crossing that was not redone although rejection is on."""
-        if not self._reject or self._good is None or t - self._good[0] >= MIN_REJECTED_STEP:
-            return ""
-        return (f"; a step of {t - self._good[0]:.2g} s crossed it after "
-                f"{self.rejections} rejected steps")
+        It is redone when the rejection is on, the step started inside D, it crossed an
+        avoidance function L carries a barrier for, and it is at least MIN_REJECTED_STEP long;
+        a shorter one that crossed such a function is noted."""
+        if not self._reject or self._good is None:
+            return False, ""
+        name, _ = potentials.worst_constraint(full, self._params)
+        if unbounded_note(name, self._params):
+            return False, ""  # the scheme's own outcome (E5), which _left_domain explains
+        step = t - self._good[0]
+        if step >= MIN_REJECTED_STEP:
+            return True, ""
+        return False, f"; a step of {step:.2g} s crossed it after {self.rejections} rejected steps"
 
     def _accept_step(self, t, root_context) -> None:
         """Remembers the step's end as the restart of a rejection; lets the cap grow back
@@ -376,10 +377,11 @@ class _RunMonitor:
         lyapunov = ev.lyapunov
         if not ev.in_domain or not math.isfinite(lyapunov):
             full = self._controller.evaluation(controller_context)
-            if self._reject and self._may_reject(t, full):
+            redo, note = self._rejection(t, full)
+            if redo:
                 return self._reject_step(t)
             self._track_extrema(xs, ev)
-            return self._left_domain(t, full, self._reject_note(t))
+            return self._left_domain(t, full, note)
         self._track_extrema(xs, ev)
         if self._reject:
             self._accept_step(t, root_context)

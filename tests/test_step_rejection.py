@@ -75,15 +75,17 @@ def test_a_crossing_of_an_unbounded_corner_or_of_a_tiny_step_is_not_redone(coars
     x[3] = 1.5 * params.v_max  # across U1, a bounded barrier
     bounded = potentials.evaluate(x, params, 1)
     assert not bounded.in_domain
-    assert monitor._may_reject(2.0, bounded) is False  # no step inside D yet
+    assert monitor._rejection(2.0, bounded) == (False, "")  # no step inside D yet
     monitor._good = (1.0, x)
-    assert monitor._may_reject(2.0, bounded)
-    assert not monitor._may_reject(1.0 + 0.5 * MIN_REJECTED_STEP, bounded)
+    assert monitor._rejection(2.0, bounded) == (True, "")
+    redo, note = monitor._rejection(1.0 + 0.5 * MIN_REJECTED_STEP, bounded)
+    assert not redo and note.startswith("; a step of 5e-11 s crossed it after 0 rejected steps")
     # the run's last state: a left corner, for which L carries no barrier as printed (E5)
     unbounded = potentials.evaluate(result.state[-1], params, 1)
     name, value = potentials.worst_constraint(unbounded, params)
     assert value <= 0 and "left corner" in name, name
-    assert not monitor._may_reject(2.0, unbounded)
+    assert monitor._rejection(2.0, unbounded) == (False, "")
+    assert monitor._rejection(1.0 + 0.5 * MIN_REJECTED_STEP, unbounded) == (False, "")
 
 
 def test_with_no_crossing_the_rejection_changes_nothing():
