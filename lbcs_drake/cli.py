@@ -295,11 +295,11 @@ def _simulate(args) -> int:
 def _figure_worker(figures: bool):
     """A process that imports matplotlib while the run simulates, to draw its figures; None
     without figures, on one core, or where processes cannot be forked."""
-    if not figures or FIGURE_PROCESSES < 2:
+    if not figures:
         return None
     from lbcs_drake import plotting
 
-    return plotting.FigureWorker(FIGURE_PROCESSES) if plotting.FigureWorker.available() else None
+    return plotting.FigureWorker.start(FIGURE_PROCESSES)
 
 
 def _simulate_and_write(args, scenario, output_dir: Path, simulate, worker) -> int:

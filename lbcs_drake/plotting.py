@@ -456,6 +456,12 @@ class FigureWorker:
         """Whether processes can be forked here (not on Windows)."""
         return "fork" in multiprocessing.get_all_start_methods()
 
+    @classmethod
+    def start(cls, processes: int):
+        """A worker drawing with ``processes`` processes; None for fewer than two, or where
+        processes cannot be forked (the figures are then drawn in the caller)."""
+        return cls(processes) if processes > 1 and cls.available() else None
+
     def draw(self, result, output_dir, names, dpi: int = 120) -> None:
         """Starts drawing the figures ``names`` of :data:`FIGURES` into ``output_dir``."""
         with contextlib.suppress(OSError):  # a dead worker: :meth:`wait` then returns none
@@ -496,7 +502,6 @@ def _serve_figures(connection, processes: int) -> None:
     if job is None:
         return
     result, out, names, dpi = job
-    out.mkdir(parents=True, exist_ok=True)
     shares = [names[k::processes] for k in range(processes)]
     forks = []
     for share in shares[1:]:
@@ -533,8 +538,8 @@ def drawing_figures(result, output_dir, dpi: int = 120, processes: int = 1, work
     """
     out = Path(output_dir)
     names = _figure_names(result)
-    if worker is None and processes > 1 and len(names) > 1 and FigureWorker.available():
-        worker = FigureWorker(processes)
+    if worker is None and len(names) > 1:
+        worker = FigureWorker.start(processes)
     if worker is not None:
         worker.draw(result, out, names, dpi)
     try:
