@@ -607,15 +607,17 @@ def _warn_lbcs_only(s: Scenario) -> Iterator[tuple[str, str]]:
     and the step rejection (E21) act on LbCS's hybrid modes or its L, which CBF-QP has not."""
     if s.controller == "lbcs":
         return
-    set_ = {
-        "escape.mode": s.escape.mode != Escape().mode,
-        "damping.boost": s.damping.boost != Damping().boost,
-        "simulation.barrier_ratchet": s.simulation.barrier_ratchet != 0.0,
-        "simulation.minimum_step_size": s.simulation.minimum_step_size != 0.0,
-        "simulation.reject_crossing_steps": s.simulation.reject_crossing_steps,
+    sim = Simulation()
+    defaults = {
+        "escape.mode": (s.escape.mode, Escape().mode),
+        "damping.boost": (s.damping.boost, Damping().boost),
+        "simulation.barrier_ratchet": (s.simulation.barrier_ratchet, sim.barrier_ratchet),
+        "simulation.minimum_step_size": (s.simulation.minimum_step_size, sim.minimum_step_size),
+        "simulation.reject_crossing_steps": (s.simulation.reject_crossing_steps,
+                                             sim.reject_crossing_steps),
     }
-    for path, is_set in set_.items():
-        if is_set:
+    for path, (value, default) in defaults.items():
+        if value != default:
             yield path, f"applies to controller: lbcs only; ignored with controller: {s.controller}"
 
 

@@ -661,12 +661,12 @@ class _LbcsControllerBase:
         state.get_mutable_discrete_state(self._mode_index).SetFromVector(mode)
         book = state.get_mutable_discrete_state(self._book_index)
         book.SetAtIndex(SEGMENT, book.GetAtIndex(SEGMENT) + 1.0)
-        self._set_mark(book, t, after, self._state_port.Eval(context))
+        x = self._state_port.Eval(context)
+        self._set_mark(book, t, after, x)
         self._record(book, t, kind, before, after, landmark)
-        if self._latched and self.phase(context) == 1:
-            x = self._state_port.Eval(context)
-            if potentials.phase_of(x, self._params) == 2:  # the disc was reached meanwhile
-                self._latch(context, state)
+        if (self._latched and self.phase(context) == 1
+                and potentials.phase_of(x, self._params) == 2):  # the disc reached meanwhile
+            self._latch(context, state)
 
     def _descended_guard(self, context):
         level = context.get_discrete_state(self._mode_index).GetAtIndex(RETURN_LEVEL)
