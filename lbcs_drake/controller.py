@@ -494,20 +494,22 @@ class _LbcsControllerBase:
         params, fast = self._arguments_of(landmark, False)  # for its L, which δ leaves alone
         return self._evaluate(x, params, 1, fast)
 
-    def _calc_evaluation(self, context, abstract_value):
+    def _evaluate_in_force(self, context):
+        """The evaluation of the L in force (the nominal one or the escape's) at the state."""
         _, phase, params, fast, _, _ = self._in_force.Eval(context)
-        x = self._state_port.Eval(context)
-        abstract_value.set_value(self._evaluate(x, params, phase, fast))
+        return self._evaluate(self._state_port.Eval(context), params, phase, fast)
+
+    def _calc_evaluation(self, context, abstract_value):
+        abstract_value.set_value(self._evaluate_in_force(context))
 
     # ---- outputs ----
 
     def _calc_control(self, context, output):
-        _, phase, params, fast, _, _ = self._in_force.Eval(context)
-        if fast is None:  # the reference (and every other scalar type): the cache entry
+        if self._compiled:  # without the cache entry's callback, a fifth of a derivative's
+            # cost; the memo of _evaluate hands the cache entry (the monitor's) the same one
+            ev = self._evaluate_in_force(context)
+        else:  # the reference (and every other scalar type): the cache entry
             ev = self._evaluation.Eval(context)
-        else:  # compiled: without the cache entry's callback, a fifth of a derivative's cost;
-            # the memo of _evaluate hands the cache entry (the monitor's) the same evaluation
-            ev = self._evaluate(self._state_port.Eval(context), params, phase, fast)
         output.SetFromVector(ev.control)
 
     def _calc_lyapunov(self, context, output):
