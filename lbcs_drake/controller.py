@@ -345,8 +345,13 @@ class _LbcsControllerBase:
     def segment(self, context) -> tuple[int, float]:
         """(phase, segment): the phase port's value and the mode port's segment, from a cache
         entry of the discrete state (the run's monitor splits the stall window by it)."""
-        phase, segment, _ = self._segment.Eval(context)
-        return (self.phase(context) if phase is None else phase), segment
+        return self.segment_state(context)[0]
+
+    def segment_state(self, context) -> tuple[tuple[int, float], bool]:
+        """(:meth:`segment`, :meth:`escape_gave_up`) from one read of their cache entry (the
+        run's monitor reads both at every step)."""
+        phase, segment, gave_up = self._segment.Eval(context)
+        return ((self.phase(context) if phase is None else phase), segment), gave_up
 
     def escape_gave_up(self, context) -> bool:
         """Whether the escape's check has found a stall with the platform held that it cannot

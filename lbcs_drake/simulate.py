@@ -257,12 +257,18 @@ class _RunMonitor:
         self._state_port = self._plant.GetOutputPort("state")
         self._root = None  # the root context of the subcontexts below
         self._plant_context = self._controller_context = None
-        self._segment = getattr(self._controller, "segment", None) or self._segment_of
-        self._gave_up = getattr(self._controller, "escape_gave_up", None) or (
-            lambda controller_context: False)
+        # ((phase, segment), whether the escape gave up) of the controller's context
+        self._segment_state = getattr(self._controller, "segment_state", None)
+        if self._segment_state is None:  # the LbCS interface without the LbCS controller's
+            segment = getattr(self._controller, "segment", None) or self._segment_of
+            gave_up = getattr(self._controller, "escape_gave_up", None) or (
+                lambda controller_context: False)
+            self._segment_state = lambda context: (segment(context), gave_up(context))
         # the rejection of steps that cross a bounded barrier (ERRATA E21); LbCS only
         self._reject = bool(sim.reject_crossing_steps) and self._lbcs
         self._good = None  # (t, continuous state) at the last step that ended inside D
+        self._plant_state_is_all = (diagram.num_continuous_states()
+                                    == self._plant.num_continuous_states())
         self.rejected = None  # (t, continuous state, t of the rejected step's end), or None
         self.rejections = 0
         self.earlier_steps = self.earlier_evaluations = 0  # of the branches before a restart
@@ -286,16 +292,21 @@ class _RunMonitor:
         and (ii) the smallest avoidance function of every bounded family, falling at its rate
         over the last step, would lose less than a quarter of its value in h."""
         h = self._minimum_step
-        margins = ev.barrier_margins
-        last, self._last_margins = self._last_margins, (t, margins.copy())
-        safe = last is not None and t > last[0] and all(
-            abs(a) * h < 0.5 * (limit - abs(s))
-            for a, s, limit in zip(ev.control, x[3:5] + x[self._omega], self._speed_limits)
-        )
+        margins = ev.barrier_margins.tolist()  # Python floats: a handful, read one by one
+        last, self._last_margins = self._last_margins, (t, margins)
+        safe = last is not None and t > last[0]
         if safe:
-            with np.errstate(invalid="ignore"):  # an empty family's margin is inf
-                rates = (margins - last[1]) / (t - last[0])
-                safe = bool(np.all((-rates * h < 0.25 * margins) | ~np.isfinite(margins)))
+            speeds = x[3:5] + x[self._omega]
+            for a, s, limit in zip(ev.control.tolist(), speeds, self._speed_limits):
+                if not abs(a) * h < 0.5 * (limit - abs(s)):
+                    safe = False
+                    break
+        if safe:
+            dt = t - last[0]
+            for margin, before in zip(margins, last[1]):  # an empty family's margin is inf
+                if math.isfinite(margin) and not -((margin - before) / dt) * h < 0.25 * margin:
+                    safe = False
+                    break
         if safe != self._minimum_on:
             self._integrator.set_requested_minimum_step_size(h if safe else 0.0)
             self._minimum_on = safe
@@ -316,11 +327,15 @@ class _RunMonitor:
             return True, ""
         return False, f"; a step of {step:.2g} s crossed it after {self.rejections} rejected steps"
 
-    def _accept_step(self, t, root_context) -> None:
+    def _accept_step(self, t, root_context, x) -> None:
         """Remembers the step's end as the restart of a rejection; lets the cap grow back
-        (not at the restart itself, where ``Initialize`` calls the monitor again)."""
+        (not at the restart itself, where ``Initialize`` calls the monitor again). ``x``: the
+        plant's state (a copy), which is the whole continuous state when no other system has
+        one."""
         restart = self._good is not None and t <= self._good[0]
-        self._good = (t, root_context.get_continuous_state_vector().CopyToVector())
+        if not self._plant_state_is_all:
+            x = root_context.get_continuous_state_vector().CopyToVector()
+        self._good = (t, x)
         if self._step_cap < self._default_max_step and not restart:
             self._step_cap = min(2.0 * self._step_cap, self._default_max_step)
             self._integrator.set_maximum_step_size(self._step_cap)
@@ -384,13 +399,13 @@ class _RunMonitor:
             return self._left_domain(t, full, note)
         self._track_extrema(xs, ev)
         if self._reject:
-            self._accept_step(t, root_context)
+            self._accept_step(t, root_context, x)
         if self._minimum_step:
             self._limit_steps(t, xs, ev)
         if self._converged(xs, ev):
             return self._converge(t, x, ev)
-        stall = self._stalled(t, lyapunov, ev.dissipation, ev, self._segment(controller_context),
-                              self._gave_up(controller_context))
+        segment, gave_up = self._segment_state(controller_context)
+        stall = self._stalled(t, lyapunov, ev.dissipation, ev, segment, gave_up)
         if stall:
             return self._finish("stalled", stall + self._escape_note(controller_context))
         if time.perf_counter() > self._deadline:

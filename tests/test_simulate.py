@@ -282,7 +282,8 @@ def test_the_minimum_step_is_forced_only_where_no_barrier_can_be_reached_in_it()
     u = [0.0] * (P.n + 3)
 
     def step(t, x, u, margins):
-        monitor._limit_steps(t, x, types.SimpleNamespace(control=u, barrier_margins=margins))
+        ev = types.SimpleNamespace(control=np.array(u), barrier_margins=margins)  # as evaluated
+        monitor._limit_steps(t, x, ev)
         return integrator.minimum[-1] if integrator.minimum else None
 
     assert step(0.0, x, u, margins) is None  # no rate known yet: not forced

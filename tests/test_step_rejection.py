@@ -144,16 +144,22 @@ def test_the_maximum_step_halves_at_a_rejection_and_doubles_back_per_accepted_st
     integrator = Integrator()
     monitor.set_integrator(integrator)
     context = diagram.CreateDefaultContext()
-    monitor._accept_step(1.0, context)
+    x = context.get_continuous_state_vector().CopyToVector()
+    monitor._accept_step(1.0, context, x)
     assert integrator.maximum == 0.1  # nothing rejected yet: the configured maximum
     monitor._reject_step(1.08)  # a step of 0.08 s from t = 1 crossed
     assert monitor.rejected[0] == 1.0 and monitor.rejected[2] == 1.08
+    np.testing.assert_array_equal(monitor.rejected[1], x)  # the restart's state
     assert REJECTED_STEP_FRACTION == 0.5
     assert integrator.maximum == pytest.approx(0.04) and integrator.initial == integrator.maximum
-    monitor._accept_step(1.0, context)  # Initialize's call of the monitor at the restart
+    monitor._accept_step(1.0, context, x)  # Initialize's call of the monitor at the restart
     assert integrator.maximum == pytest.approx(0.04)
-    monitor._accept_step(1.03, context)
+    monitor._accept_step(1.03, context, x)
     assert integrator.maximum == pytest.approx(0.08)
-    monitor._accept_step(1.09, context)
+    monitor._accept_step(1.09, context, x)
     assert integrator.maximum == pytest.approx(0.1)  # back at the configured maximum
     assert monitor.rejections == 1
+    # where another system has continuous state too, the restart keeps the whole of it
+    monitor._plant_state_is_all = False
+    monitor._accept_step(1.1, context, x[:3])
+    np.testing.assert_array_equal(monitor._good[1], x)
