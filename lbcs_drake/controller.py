@@ -56,7 +56,7 @@ MARK_TIME, MARK_LYAPUNOV, ESCAPE_COUNT, SEGMENT, REFUSAL, RECORD_COUNT, MARK_X, 
     range(9))
 #: Elements of the damping boost's group, then its switch records from BOOST_RECORDS on.
 BOOSTED, BOOST_COUNT, BOOST_RECORD_COUNT, BOOST_RECORDS = range(4)
-#: How many kernel evaluations the controller remembers (:meth:`_evaluate`).
+#: How many kernel results the controller remembers (:meth:`_packed`).
 _MEMO_SIZE = 8
 #: Fields of one switch record.
 RECORD_FIELDS = ("time", "kind", "lyapunov_before", "lyapunov_after", "landmark_x",
@@ -456,15 +456,20 @@ class _LbcsControllerBase:
     def _evaluate(self, x, params, phase, fast):
         if fast is None:
             return potentials.law_evaluation(x, params, phase)
+        return kernel.KernelEvaluation(self._packed(x, phase, fast), fast.sizes)
+
+    def _packed(self, x, phase, fast):
+        """The kernel's packed result at x, from a memo of the latest states: the monitor's
+        evaluation at a step's end is the next step's first control."""
         key = (x.tobytes(), phase, id(fast))  # every `fast` lives as long as the controller
         memo = self._memo
-        ev = memo.get(key)
-        if ev is None:
-            ev = kernel.FastEvaluation(x, fast, phase)
+        out = memo.get(key)
+        if out is None:
+            out = kernel.evaluate_packed(x, fast, phase)
             if len(memo) >= _MEMO_SIZE:
                 del memo[next(iter(memo))]  # the oldest
-            memo[key] = ev
-        return ev
+            memo[key] = out
+        return out
 
     def _calc_in_force(self, context, abstract_value):
         nominal = self._phase_index(context)
@@ -510,12 +515,14 @@ class _LbcsControllerBase:
     # ---- outputs ----
 
     def _calc_control(self, context, output):
-        if self._compiled:  # without the cache entry's callback, a fifth of a derivative's
-            # cost; the memo of _evaluate hands the cache entry (the monitor's) the same one
-            ev = self._evaluate_in_force(context)
+        if self._compiled:  # without the cache entry's callback (a fifth of a derivative's
+            # cost) and without an evaluation object: the kernel's array, from the memo that
+            # the cache entry (the monitor's) shares
+            _, phase, _, fast, _, _ = self._in_force.Eval(context)
+            out = self._packed(self._state_port.Eval(context), phase, fast)
+            output.SetFromVector(out[: fast.sizes[0]])
         else:  # the reference (and every other scalar type): the cache entry
-            ev = self._evaluation.Eval(context)
-        output.SetFromVector(ev.control)
+            output.SetFromVector(self._evaluation.Eval(context).control)
 
     def _calc_lyapunov(self, context, output):
         ev = self.cached_evaluation(context)

@@ -655,8 +655,8 @@ class KernelEvaluation(LawEvaluation):
     __slots__ = ("_c", "_k", "_out")
 
     def __init__(self, out, sizes):
+        """``out``: :func:`evaluate_packed`'s read-only array; ``sizes``: FastParameters.sizes."""
         self._c, self._k = sizes
-        out.flags.writeable = False  # shared by the contexts whose state it is (a memo)
         self._out = out
         self.control = out[: self._c]
 
@@ -701,12 +701,20 @@ class KernelEvaluation(LawEvaluation):
         return self._out[self._k + _BARRIER_INFO]
 
 
+def evaluate_packed(x, fast: FastParameters, phase: int = 1) -> np.ndarray:
+    """The kernel's packed result at x (control | L, dL/dt, dissipation | clearance |
+    :data:`INFO`), read-only: a memo shares it between the contexts whose state it is. The
+    control is its first ``fast.sizes[0]`` entries."""
+    out = (_entry or _resolve())(np.ascontiguousarray(x, dtype=float), int(phase), fast.packed)
+    out.flags.writeable = False
+    return out
+
+
 def FastEvaluation(x, fast: FastParameters, phase: int = 1) -> KernelEvaluation:
     """The kernel's results at x as a :class:`potentials.LawEvaluation` (a
     :class:`KernelEvaluation`), the type the controller's outputs and the run's monitor read,
     with or without the kernel."""
-    out = (_entry or _resolve())(np.ascontiguousarray(x, dtype=float), int(phase), fast.packed)
-    return KernelEvaluation(out, fast.sizes)
+    return KernelEvaluation(evaluate_packed(x, fast, phase), fast.sizes)
 
 
 def dynamics_function():

@@ -145,7 +145,7 @@ def test_an_error_during_initialize_surfaces_with_its_message(monkeypatch, error
 
         return evaluate
 
-    monkeypatch.setattr(kernel, "FastEvaluation", refuse_once(kernel.FastEvaluation))
+    monkeypatch.setattr(kernel, "evaluate_packed", refuse_once(kernel.evaluate_packed))
     monkeypatch.setattr(potentials, "evaluate", refuse_once(potentials.evaluate))
     with pytest.raises(error, match="the kernel refused the start"):
         simulate(scenario, "scenario1")

@@ -178,7 +178,7 @@ def test_controller_evaluates_once_per_context(monkeypatch, compiled):
     params = LbcsParameters.from_scenario(scenario)
     controller = LbcsController(params, compiled=compiled)
     calls = []
-    module, name = (kernel, "FastEvaluation") if compiled else (potentials, "evaluate")
+    module, name = (kernel, "evaluate_packed") if compiled else (potentials, "evaluate")
     original = getattr(module, name)
     monkeypatch.setattr(module, name, lambda *a: calls.append(1) or original(*a))
     context = controller.CreateDefaultContext()
