@@ -14,7 +14,9 @@ Figures, not pass/fail:
 3. the integrator and accuracy trade-off on scenario 1 against a tight reference run;
 4. what a user waits for (the issue's table): ``import lbcs_drake.simulate``, scenario 1's
    first ``simulate`` in a fresh process (its ``wall_time_s`` and the whole process), scenario
-   1 warm, the whole ``lbcs-drake simulate`` command with figures and replay, and a sweep of
+   1 warm, beside it the floor of Drake's framework for as many steps
+   (``benchmarks/framework_floor.py``), the whole ``lbcs-drake simulate`` command with figures
+   and replay, and a sweep of
    scenario 1 on 2 workers with the cross-check on. Medians of several fresh processes; the
    load average is recorded, since other processes share the cores;
 5. the per-step cost in clutter: fields 67 and 53 of the escape study
@@ -268,6 +270,13 @@ def user_table(repeats: int, sweep_runs: int):
         for _ in range(max(3, repeats))
     )
     row("scenario 1, warm, to convergence, wall_time_s", warm, "s", "≤ 0.12 s")
+    from framework_floor import scenario1_floor  # benchmarks/ is this script's folder
+
+    floor = scenario1_floor(max(3, repeats))
+    row(f"the framework's floor for scenario 1's {floor['steps']} steps (two Python systems "
+        "that compute nothing, a monitor that does nothing)", floor["floor_wall_s"], "s", "—")
+    row("scenario 1 warm over that floor, measured beside it", floor["wall_s"] /
+        floor["floor_wall_s"], "×", "—")
     for mode in ("closest", "full"):
         result = simulate(scenario, "scenario1", crosscheck=False)
         from lbcs_drake.crosscheck import crosscheck_result
