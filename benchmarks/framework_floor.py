@@ -6,7 +6,9 @@ derivative, a Python monitor at every step, explicit RK3) with systems that comp
 
 No controller in Python can run faster than this in Drake's ``Simulator``: each derivative
 crosses from C++ into Python twice (the plant's derivative, the controller's output port),
-and each step once more (the monitor).
+and each step once more (the monitor). It also measures, interleaved, one diagram derivative
+of scenario 1 with our plant and with the same f(x, u) as Drake's C++ ``SymbolicVectorSystem``
+(what a plant outside Python would save).
 """
 
 from __future__ import annotations
@@ -18,7 +20,8 @@ import numpy as np
 from pydrake.systems.analysis import ResetIntegratorFromFlags, Simulator
 from pydrake.systems.framework import DiagramBuilder, EventStatus, LeafSystem
 
-from lbcs_drake import config
+from lbcs_drake import config, kinematics
+from lbcs_drake.diagram import add_lbcs_controller, build_diagram
 from lbcs_drake.simulate import simulate
 
 
@@ -97,6 +100,50 @@ def scenario1_floor(repeats: int = 3) -> dict:
     }
 
 
+def _symbolic_plant_diagram(scenario, params):
+    """Scenario 1's controller driving system (3) as a ``SymbolicVectorSystem`` (C++)."""
+    from pydrake.symbolic import MakeVectorVariable
+    from pydrake.systems.primitives import SymbolicVectorSystem
+
+    x = MakeVectorVariable(2 * params.n + 7, "x")
+    u = MakeVectorVariable(params.n + 3, "u")
+    builder = DiagramBuilder()
+    plant = builder.AddSystem(SymbolicVectorSystem(
+        state=x, input=u, dynamics=kinematics.dynamics(x, u, params.robot), output=x))
+    controller = add_lbcs_controller(builder, scenario, params=params)
+    builder.Connect(plant.get_output_port(0), controller.GetInputPort("state"))
+    builder.Connect(controller.GetOutputPort("control"), plant.get_input_port(0))
+    return builder.Build()
+
+
+def plant_comparison(states: int = 1000, rounds: int = 25) -> dict:
+    """Fastest µs per diagram derivative of scenario 1 at ``states`` fresh states near the start,
+    with our plant and with the symbolic one, in alternating rounds; they must agree."""
+    scenario = config.load_scenario()
+    ours, handles = build_diagram(scenario)
+    diagrams = {"ours": ours, "symbolic": _symbolic_plant_diagram(scenario, handles.params)}
+    x0 = ours.CreateDefaultContext().get_continuous_state_vector().CopyToVector()
+    rng = np.random.default_rng(0)
+    xs = [x0 + 1e-6 * rng.standard_normal(len(x0)) for _ in range(states)]
+    slots = {k: (d, d.CreateDefaultContext(), d.AllocateTimeDerivatives())
+             for k, d in diagrams.items()}
+    first = {}
+    for key, (diagram, context, derivatives) in slots.items():
+        context.SetContinuousState(xs[0])
+        diagram.CalcTimeDerivatives(context, derivatives)
+        first[key] = derivatives.CopyToVector()
+    np.testing.assert_allclose(first["symbolic"], first["ours"], rtol=1e-12, atol=1e-12)
+    best = dict.fromkeys(slots, np.inf)
+    for _ in range(rounds):
+        for key, (diagram, context, derivatives) in slots.items():
+            start = time.perf_counter()
+            for x in xs:
+                context.SetContinuousState(x)
+                diagram.CalcTimeDerivatives(context, derivatives)
+            best[key] = min(best[key], 1e6 * (time.perf_counter() - start) / states)
+    return best
+
+
 def main():
     f = scenario1_floor()
     print(f"scenario 1 warm: {f['steps']} steps, {f['evaluations']} evaluations, "
@@ -104,6 +151,9 @@ def main():
     print(f"the framework's floor for {f['steps']} steps ({f['floor_evaluations']} "
           f"evaluations): {f['floor_wall_s']:.3f} s ({f['floor_us_per_evaluation']:.1f} µs per "
           "evaluation)")
+    p = plant_comparison()
+    print(f"one diagram derivative of scenario 1: {p['ours']:.1f} µs with our plant, "
+          f"{p['symbolic']:.1f} µs with f(x, u) as a C++ SymbolicVectorSystem")
 
 
 if __name__ == "__main__":
