@@ -640,8 +640,9 @@ class FastParameters:
 
 
 def evaluate_fast(x, fast: FastParameters, phase: int = 1):
-    """(control, (L, dL/dt, dissipation), clearance, info) at x; ``info`` as :data:`INFO`."""
-    out = (_entry or _resolve())(np.ascontiguousarray(x, dtype=float), int(phase), fast.packed)
+    """(control, (L, dL/dt, dissipation), clearance, info) at x; ``info`` as :data:`INFO`:
+    read-only views of :func:`evaluate_packed`'s array."""
+    out = evaluate_packed(x, fast, phase)
     c, k = fast.sizes
     return out[:c], out[c : c + 3], out[c + 3 : k], out[k:]
 
