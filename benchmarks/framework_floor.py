@@ -81,7 +81,8 @@ def floor(states: int, inputs: int, steps: int, repeats: int = 3) -> tuple[float
 
 
 def scenario1_floor(repeats: int = 3) -> dict:
-    """Scenario 1 warm, and the floor for its steps: wall times and µs per evaluation."""
+    """The median of ``repeats`` warm runs of scenario 1, and the floor for its steps: wall
+    times and µs per evaluation."""
     scenario = config.load_scenario()
     simulate(scenario, "scenario1", crosscheck=False)  # load the kernel outside the measurement
     summaries = [simulate(scenario, "scenario1", crosscheck=False).summary

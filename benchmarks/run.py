@@ -264,19 +264,16 @@ def user_table(repeats: int, sweep_runs: int):
     whole, first = _fresh(_FIRST_RUN, repeats)
     row("scenario 1, first simulate in a fresh process, wall_time_s", first, "s", "≤ 0.25 s")
     row("scenario 1, first simulate in a fresh process, whole process", whole, "s", "—")
-    scenario = config.load_scenario()
-    warm = statistics.median(
-        simulate(scenario, "scenario1", crosscheck=False).summary["wall_time_s"]
-        for _ in range(max(3, repeats))
-    )
-    row("scenario 1, warm, to convergence, wall_time_s", warm, "s", "≤ 0.12 s")
     from framework_floor import scenario1_floor  # benchmarks/ is this script's folder
 
+    # the warm runs (their median) and the floor for as many steps, one beside the other
     floor = scenario1_floor(max(3, repeats))
+    row("scenario 1, warm, to convergence, wall_time_s", floor["wall_s"], "s", "≤ 0.12 s")
     row(f"the framework's floor for scenario 1's {floor['steps']} steps (two Python systems "
         "that compute nothing, a monitor that does nothing)", floor["floor_wall_s"], "s", "—")
     row("scenario 1 warm over that floor, measured beside it", floor["wall_s"] /
         floor["floor_wall_s"], "×", "—")
+    scenario = config.load_scenario()
     for mode in ("closest", "full"):
         result = simulate(scenario, "scenario1", crosscheck=False)
         from lbcs_drake.crosscheck import crosscheck_result
