@@ -21,10 +21,10 @@ from pathlib import Path
 import numpy as np
 from pydrake.systems.analysis import ApplySimulatorConfig, Simulator
 
-from lbcs_drake import barriers
-from lbcs_drake.cbf_qp import build_cbf_qp_diagram
+from lbcs_drake.model import barriers
+from lbcs_drake.systems.cbf_qp import build_cbf_qp_diagram
 from lbcs_drake.config import load_scenario
-from lbcs_drake.kinematics import end_effector
+from lbcs_drake.model.kinematics import end_effector
 
 PAPER = ("scenario1", "scenario2", "scenario3", "scenario3_tuned")
 

@@ -13,7 +13,7 @@ corner bounded: ``workspace: {bound_all_corners: true}``, ERRATA E5):
 - ``lbcs_escape``: law (13) with ``escape: {mode: landmark}`` (ERRATA E16);
 - ``cbf_qp``: the CBF-QP safety filter (``controller: cbf_qp``, docs/cbf_qp.md).
 
-Every run goes through ``lbcs_drake.sweep`` (one ``results.csv`` per controller and group under
+Every run goes through ``lbcs_drake.studies.sweep`` (one ``results.csv`` per controller and group under
 ``--out_dir``; ``--resume`` finishes them) and the same monitor, so the outcomes are decided
 alike: ``converged``, ``stalled`` (LbCS: L did not fall, ERRATA E12; CBF-QP, which has no L: at
 rest away from the goal, ``stall_kind`` ``at_rest``), ``constraint_violated``, ... The script
@@ -40,7 +40,7 @@ import yaml
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-from lbcs_drake import sweep
+from lbcs_drake.studies import sweep
 
 #: The contenders: name -> YAML merged over every scenario.
 CONTROLLERS = {
@@ -205,8 +205,9 @@ RIVALS = ("lbcs_escape", "cbf_qp")
 
 def rerun_wins(plans_by: dict, wins: dict, max_wall_time: float, figures_dir: Path) -> list[str]:
     """Runs both rivals again on each picked field, draws their paths; the doc's lines."""
-    from lbcs_drake import config, plotting
-    from lbcs_drake.simulate import simulate
+    from lbcs_drake import config
+    from lbcs_drake.views import plotting
+    from lbcs_drake.run.simulate import simulate
 
     lines = []
     for winner, workspace in wins.items():
@@ -266,7 +267,7 @@ def warm_up() -> None:
     import warnings
 
     from lbcs_drake import config
-    from lbcs_drake.simulate import simulate
+    from lbcs_drake.run.simulate import simulate
 
     for overrides in CONTROLLERS.values():
         with warnings.catch_warnings():

@@ -47,7 +47,8 @@ def _max_dissipation() -> float:
     import sys
 
     sys.path.insert(0, str(ROOT))
-    from lbcs_drake import config, potentials
+    from lbcs_drake import config
+    from lbcs_drake.model import potentials
 
     return potentials.LbcsParameters.from_scenario(config.load_scenario(None, "scenario1")).max_dissipation
 

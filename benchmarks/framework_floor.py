@@ -20,9 +20,10 @@ import numpy as np
 from pydrake.systems.analysis import ResetIntegratorFromFlags, Simulator
 from pydrake.systems.framework import DiagramBuilder, EventStatus, LeafSystem
 
-from lbcs_drake import config, kinematics
-from lbcs_drake.diagram import add_lbcs_controller, build_diagram
-from lbcs_drake.simulate import simulate
+from lbcs_drake import config
+from lbcs_drake.model import kinematics
+from lbcs_drake.systems.builders import add_lbcs_controller, build_diagram
+from lbcs_drake.run.simulate import simulate
 
 
 class _Plant(LeafSystem):

@@ -22,7 +22,7 @@ def _run(row: dict) -> dict:
     import warnings
 
     from lbcs_drake import config
-    from lbcs_drake.simulate import simulate
+    from lbcs_drake.run.simulate import simulate
 
     text = row["scenario_text"].rstrip().rstrip("}") + ", escape: {mode: landmark}}"
     with warnings.catch_warnings():

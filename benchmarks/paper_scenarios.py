@@ -10,7 +10,7 @@ import json
 from pathlib import Path
 
 from lbcs_drake.config import TWO_STEP_MODES, load_scenario
-from lbcs_drake.simulate import simulate
+from lbcs_drake.run.simulate import simulate
 
 SCENARIOS = ("scenario1", "scenario2", "scenario3", "scenario3_tuned")
 COLUMNS = [

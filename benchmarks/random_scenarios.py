@@ -33,7 +33,7 @@ MODES = config.TWO_STEP_MODES
 def run_one(args) -> dict:
     """Draws scenario k (re-drawing until feasible) and runs and checks it."""
     k, seed, duration = args
-    from lbcs_drake.simulate import simulate
+    from lbcs_drake.run.simulate import simulate
 
     rng = np.random.default_rng([seed, k])
     mode = MODES[k % len(MODES)]

@@ -12,7 +12,7 @@ Figures, not pass/fail:
    n = 2, 4, 8 links × 1, 8, 32 obstacles (half spheres, half rods);
 2. the paper's scenarios end to end, with the share of the wall time spent in our math;
 3. the integrator and accuracy trade-off on scenario 1 against a tight reference run;
-4. what a user waits for (the issue's table): ``import lbcs_drake.simulate``, scenario 1's
+4. what a user waits for (the issue's table): ``import lbcs_drake.run.simulate``, scenario 1's
    first ``simulate`` in a fresh process (its ``wall_time_s`` and the whole process), scenario
    1 warm, beside it the floor of Drake's framework for as many steps
    (``benchmarks/framework_floor.py``), the whole ``lbcs-drake simulate`` command with figures
@@ -41,10 +41,11 @@ from pathlib import Path
 import numpy as np
 from pydrake.autodiffutils import ExtractGradient, InitializeAutoDiff
 
-from lbcs_drake import config, kernel, potentials
-from lbcs_drake.diagram import build_diagram
-from lbcs_drake.kinematics import StateIndex
-from lbcs_drake.simulate import simulate
+from lbcs_drake import config
+from lbcs_drake.model import kernel, potentials
+from lbcs_drake.systems.builders import build_diagram
+from lbcs_drake.model.kinematics import StateIndex
+from lbcs_drake.run.simulate import simulate
 
 HERE = Path(__file__).resolve().parent
 
@@ -231,13 +232,13 @@ def _fresh(code: str, repeats: int):
 
 _FIRST_RUN = (
     "from lbcs_drake import config\n"
-    "from lbcs_drake.simulate import simulate\n"
+    "from lbcs_drake.run.simulate import simulate\n"
     "print(simulate(config.load_scenario(), 'scenario1').summary['wall_time_s'])\n"
 )
 
 
 def _sweep_runs_per_minute(runs: int, workers: int, crosscheck: str) -> float:
-    from lbcs_drake import sweep
+    from lbcs_drake.studies import sweep
 
     gains = ",".join(f"{10 + 0.05 * k:g}" for k in range(runs))
     plan = sweep.plan_sweep(grid=[f"gains.convergence={gains}"])
@@ -259,8 +260,8 @@ def user_table(repeats: int, sweep_runs: int):
         print(f"  {figure}: {value:.3g} {unit} (target {target}; load {rows[-1]['load_average']:.1f})",
               flush=True)
 
-    whole, _ = _fresh("import lbcs_drake.simulate\nprint(0)", repeats)
-    row("python -c 'import lbcs_drake.simulate'", whole, "s", "—")
+    whole, _ = _fresh("import lbcs_drake.run.simulate\nprint(0)", repeats)
+    row("python -c 'import lbcs_drake.run.simulate'", whole, "s", "—")
     whole, first = _fresh(_FIRST_RUN, repeats)
     row("scenario 1, first simulate in a fresh process, wall_time_s", first, "s", "≤ 0.25 s")
     row("scenario 1, first simulate in a fresh process, whole process", whole, "s", "—")
@@ -276,7 +277,7 @@ def user_table(repeats: int, sweep_runs: int):
     scenario = config.load_scenario()
     for mode in ("closest", "full"):
         result = simulate(scenario, "scenario1", crosscheck=False)
-        from lbcs_drake.crosscheck import crosscheck_result
+        from lbcs_drake.run.crosscheck import crosscheck_result
 
         start = time.perf_counter()
         crosscheck_result(result, mode=mode)

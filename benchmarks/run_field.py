@@ -18,7 +18,7 @@ import pstats
 from pathlib import Path
 
 from lbcs_drake.config import load_scenario
-from lbcs_drake.simulate import simulate
+from lbcs_drake.run.simulate import simulate
 
 HERE = Path(__file__).resolve().parent
 RESULTS = HERE.parent / "docs" / "sweeps" / "escape200_all_corners" / "results.csv"

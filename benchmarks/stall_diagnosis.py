@@ -5,7 +5,7 @@
 The studies are ``docs/sweeps/random200`` (the platform workspace functions H as printed,
 ERRATA E5) and ``docs/sweeps/random200_all_corners`` (all four corners bounded), both around
 scenario 1 with seed 1; their ``results.csv`` holds each field's ``scenario_text``. Every row
-whose outcome was ``stalled`` is run again and diagnosed (:mod:`lbcs_drake.diagnosis`):
+whose outcome was ``stalled`` is run again and diagnosed (:mod:`lbcs_drake.run.diagnosis`):
 the kind of the stall (ERRATA E16), |∇_(x0,y0) L| at the stall and the family that holds
 the robot. Scenario 3 with Table 2's gains (ERRATA E12) is added to the list.
 """
@@ -45,7 +45,7 @@ def run_one(job) -> dict:
     import numpy as np
 
     from lbcs_drake import config
-    from lbcs_drake.simulate import simulate
+    from lbcs_drake.run.simulate import simulate
 
     study, workspace, name, text, max_wall_time = job
     with warnings.catch_warnings():

@@ -25,7 +25,7 @@ from pathlib import Path
 
 import numpy as np
 
-from lbcs_drake import sweep
+from lbcs_drake.studies import sweep
 
 HERE = Path(__file__).resolve().parent
 

@@ -231,7 +231,7 @@ def _write_outputs(
         os.umask(umask)
         staging.chmod(0o777 & ~umask)  # mkdtemp's folder is private (0700); a folder is not
         if figures:
-            from lbcs_drake import plotting
+            from lbcs_drake.views import plotting
 
             # the figures in forked processes while the replay and the data are written here
             with plotting.drawing_figures(result, staging, processes=FIGURE_PROCESSES,
@@ -268,9 +268,9 @@ def _write_data_and_replay(result, folder: Path, replay: bool) -> None:
     """The summary, trajectory and scenario, and ``replay.html`` if asked for."""
     result.save(folder)
     if replay:
-        from lbcs_drake import visualization
+        from lbcs_drake.views import replay as replays
 
-        visualization.save_replay(result, folder / "replay.html")
+        replays.save_replay(result, folder / "replay.html")
 
 
 def _simulate(args) -> int:
@@ -282,7 +282,7 @@ def _simulate(args) -> int:
     if output_dir.exists() and not args.overwrite:
         _error(f"{output_dir} exists; pass --overwrite to replace it")
         return 2
-    from lbcs_drake.simulate import simulate
+    from lbcs_drake.run.simulate import simulate
 
     worker = _figure_worker(not args.no_figures)
     try:
@@ -297,7 +297,7 @@ def _figure_worker(figures: bool):
     without figures, on one core, or where processes cannot be forked."""
     if not figures:
         return None
-    from lbcs_drake import plotting
+    from lbcs_drake.views import plotting
 
     return plotting.FigureWorker.start(FIGURE_PROCESSES)
 
@@ -305,7 +305,7 @@ def _figure_worker(figures: bool):
 def _simulate_and_write(args, scenario, output_dir: Path, simulate, worker) -> int:
     meshcat = None
     if args.meshcat:
-        from lbcs_drake import visualization
+        from lbcs_drake.systems import visualization
 
         meshcat = visualization.start_meshcat()
         print(f"Meshcat: {meshcat.web_url()}", flush=True)
@@ -341,9 +341,9 @@ def _keep_serving(result, meshcat) -> None:
 
     Never blocks when standard input is not a terminal.
     """
-    from lbcs_drake import visualization
+    from lbcs_drake.views import replay
 
-    visualization.record_replay(result, meshcat)
+    replay.record_replay(result, meshcat)
     if not sys.stdin.isatty():
         return
     print(f"Meshcat is serving the replay at {meshcat.web_url()}; press Enter (or Ctrl-C) to quit.")
@@ -354,7 +354,7 @@ def _keep_serving(result, meshcat) -> None:
 
 
 def _diagram(args) -> int:
-    from lbcs_drake import rendering
+    from lbcs_drake.views import rendering
 
     if args.all:
         scenarios = config.load_scenarios(args.scenario_file or config.DEFAULT_SCENARIO_FILE)
@@ -368,14 +368,14 @@ def _diagram(args) -> int:
 
 
 def _gallery(args) -> int:
-    from lbcs_drake.gallery import run_gallery
+    from lbcs_drake.views.gallery import run_gallery
 
     run_gallery(args.output_dir, args.scenario_file, short=args.short, progress=True)
     return 0
 
 
 def _sweep(args) -> int:
-    from lbcs_drake import sweep
+    from lbcs_drake.studies import sweep
 
     try:
         plan = sweep.plan_sweep(args.scenario_file, args.scenario_name, args.scenario_text,
@@ -399,7 +399,7 @@ def _sweep(args) -> int:
 
 
 def _stability(args) -> int:
-    from lbcs_drake.stability import stability
+    from lbcs_drake.run.stability import stability
 
     scenario = config.load_scenario(args.scenario_file, args.scenario_name, args.scenario_text)
     print(f"{args.scenario_name}: " + stability(scenario).table())

@@ -154,7 +154,7 @@ CBF_QP_SOLVERS = ("clarabel", "osqp")  # bundled with pydrake
 
 @dataclasses.dataclass
 class CbfQpGains:
-    """The CBF-QP baseline (``controller: cbf_qp``, lbcs_drake.cbf_qp): nominal law and filter."""
+    """The CBF-QP baseline (``controller: cbf_qp``, lbcs_drake.systems.cbf_qp): nominal law and filter."""
 
     platform_gain: float = 1.0  # k_p, centre velocity asked per ft from e0 [1/s]
     speed_gain: float = 2.0  # k_v, ρ1, ρ2 per unit of speed and turn-rate error [1/s]
@@ -188,7 +188,7 @@ class Escape:
     the platform where L is lower, and returns to the pseudo-target when L has fallen below its
     value at the stall, at the landmark, or after ``max_duration``. Near the goal, where no
     pose has a lower L, it parks: backs up to a point behind the pseudo-target on the heading
-    line and comes in straight (lbcs_drake.escape).
+    line and comes in straight (lbcs_drake.model.escape).
     """
 
     mode: str = "none"  # none | landmark (ESCAPE_MODES); none: law (13) alone [-]
@@ -570,30 +570,30 @@ def _check_choices(s: Scenario) -> Iterator[tuple[str, str]]:
 
 
 def _check_start(s: Scenario) -> Iterator[tuple[str, str]]:
-    """x(0) in the domain D of section 6.1 (lbcs_drake.validation)."""
-    from lbcs_drake import validation  # lazily: it needs the potentials, which need NumPy
+    """x(0) in the domain D of section 6.1 (lbcs_drake.model.validation)."""
+    from lbcs_drake.model import validation  # lazily: it needs the potentials, which need NumPy
 
     yield from validation.start_problems(s)
 
 
 def _check_goal(s: Scenario) -> Iterator[tuple[str, str]]:
     """A reachable goal: workspace, a + Σℓ, 𝒩 (definition 4.1), obstacles (validation)."""
-    from lbcs_drake import validation
+    from lbcs_drake.model import validation
 
     yield from validation.goal_problems(s)
 
 
 def _warn_reach(s: Scenario) -> Iterator[tuple[str, str]]:
-    """A pose at the goal inside D (lbcs_drake.validation): a warning when none is found,
+    """A pose at the goal inside D (lbcs_drake.model.validation): a warning when none is found,
     or when the arm misses the target by more than the convergence tolerance (ERRATA E15)."""
-    from lbcs_drake import validation
+    from lbcs_drake.model import validation
 
     yield from validation.reach_problems(s)
 
 
 def _warn_energy(s: Scenario) -> Iterator[tuple[str, str]]:
     """A start whose L(0) takes long to shed at the speed limits (ERRATA E19, validation)."""
-    from lbcs_drake import validation
+    from lbcs_drake.model import validation
 
     yield from validation.energy_problems(s)
 
@@ -658,7 +658,7 @@ def validate(scenario: Scenario, where: str = "") -> None:
 
 
 def _check_cbf_qp(s: Scenario) -> Iterator[tuple[str, str]]:
-    """The controller's name and the CBF-QP section (lbcs_drake.cbf_qp)."""
+    """The controller's name and the CBF-QP section (lbcs_drake.systems.cbf_qp)."""
     if s.controller not in CONTROLLERS:
         yield "controller", f"must be one of {', '.join(CONTROLLERS)}, got {s.controller!r}"
     g = s.cbf_qp

@@ -67,7 +67,7 @@ scenario1:
       start_time: 0.0           # [s]
       target_realtime_rate: 0.0  # 0: as fast as possible
       publish_every_time_step: false
-  controller: lbcs              # lbcs | cbf_qp, the CBF-QP baseline (lbcs_drake.cbf_qp)
+  controller: lbcs              # lbcs | cbf_qp, the CBF-QP baseline (lbcs_drake.systems.cbf_qp)
   cbf_qp:                       # the CBF-QP baseline's gains (with controller: cbf_qp)
     platform_gain: 1.0
     speed_gain: 2.0
@@ -162,7 +162,7 @@ scenario2:
       start_time: 0.0
       target_realtime_rate: 0.0
       publish_every_time_step: false
-  controller: lbcs              # lbcs | cbf_qp, the CBF-QP baseline (lbcs_drake.cbf_qp)
+  controller: lbcs              # lbcs | cbf_qp, the CBF-QP baseline (lbcs_drake.systems.cbf_qp)
   cbf_qp:                       # the CBF-QP baseline's gains (with controller: cbf_qp)
     platform_gain: 1.0
     speed_gain: 2.0
@@ -261,7 +261,7 @@ scenario3:
       start_time: 0.0
       target_realtime_rate: 0.0
       publish_every_time_step: false
-  controller: lbcs              # lbcs | cbf_qp, the CBF-QP baseline (lbcs_drake.cbf_qp)
+  controller: lbcs              # lbcs | cbf_qp, the CBF-QP baseline (lbcs_drake.systems.cbf_qp)
   cbf_qp:                       # the CBF-QP baseline's gains (with controller: cbf_qp)
     platform_gain: 1.0
     speed_gain: 2.0
@@ -359,7 +359,7 @@ scenario3_tuned:
       start_time: 0.0
       target_realtime_rate: 0.0
       publish_every_time_step: false
-  controller: lbcs              # lbcs | cbf_qp, the CBF-QP baseline (lbcs_drake.cbf_qp)
+  controller: lbcs              # lbcs | cbf_qp, the CBF-QP baseline (lbcs_drake.systems.cbf_qp)
   cbf_qp:                       # the CBF-QP baseline's gains (with controller: cbf_qp)
     platform_gain: 1.0
     speed_gain: 2.0
@@ -460,7 +460,7 @@ scenario3_escape:
       start_time: 0.0
       target_realtime_rate: 0.0
       publish_every_time_step: false
-  controller: lbcs              # lbcs | cbf_qp, the CBF-QP baseline (lbcs_drake.cbf_qp)
+  controller: lbcs              # lbcs | cbf_qp, the CBF-QP baseline (lbcs_drake.systems.cbf_qp)
   cbf_qp:                       # the CBF-QP baseline's gains (with controller: cbf_qp)
     platform_gain: 1.0
     speed_gain: 2.0

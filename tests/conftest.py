@@ -8,7 +8,8 @@ import math
 import numpy as np
 import pytest
 
-from lbcs_drake import config, potentials
+from lbcs_drake import config
+from lbcs_drake.model import potentials
 
 
 def random_scenario(rng, n: int, spheres: int = 1, rods: int = 1, two_step: str = "exact"):

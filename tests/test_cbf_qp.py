@@ -10,8 +10,9 @@ import pytest
 from conftest import random_scenario, random_state
 from pydrake.systems.analysis import Simulator
 
-from lbcs_drake import barriers, config, nominal
-from lbcs_drake.cbf_qp import (
+from lbcs_drake.model import barriers, nominal
+from lbcs_drake import config
+from lbcs_drake.systems.cbf_qp import (
     INFEASIBLE,
     SOLVED,
     CbfQpController,
@@ -20,9 +21,9 @@ from lbcs_drake.cbf_qp import (
     build_cbf_qp_diagram,
 )
 from lbcs_drake.config import ScenarioError, load_scenario
-from lbcs_drake.controller import LbcsController
-from lbcs_drake.kinematics import dynamics, joint_positions
-from lbcs_drake.potentials import LbcsParameters, minimum_distances
+from lbcs_drake.systems.controller import LbcsController
+from lbcs_drake.model.kinematics import dynamics, joint_positions
+from lbcs_drake.model.potentials import LbcsParameters, minimum_distances
 
 
 def _settings(scenario, **gains):

@@ -217,9 +217,9 @@ class _FakeResult:
 
 
 def _fake_run(monkeypatch, on_save):
-    import lbcs_drake.simulate
+    import lbcs_drake.run.simulate
 
-    monkeypatch.setattr(lbcs_drake.simulate, "simulate", lambda *a, **k: _FakeResult(on_save))
+    monkeypatch.setattr(lbcs_drake.run.simulate, "simulate", lambda *a, **k: _FakeResult(on_save))
 
 
 def _interrupt():
@@ -240,7 +240,7 @@ def test_ctrl_c_while_writing_finishes_the_folder(tmp_path, capsys, monkeypatch)
 def test_a_second_ctrl_c_after_the_run_stopped_is_deferred(tmp_path, capsys, monkeypatch):
     """Ctrl-C twice: the first stops the run, the second (while simulate() collects the logs)
     must not lose them."""
-    import lbcs_drake.simulate
+    import lbcs_drake.run.simulate
 
     def fake_simulate(*args, **kwargs):
         try:
@@ -252,7 +252,7 @@ def test_a_second_ctrl_c_after_the_run_stopped_is_deferred(tmp_path, capsys, mon
         result.summary["outcome"] = "interrupted"
         return result
 
-    monkeypatch.setattr(lbcs_drake.simulate, "simulate", fake_simulate)
+    monkeypatch.setattr(lbcs_drake.run.simulate, "simulate", fake_simulate)
     out_dir = tmp_path / "out"
     code, out, err = _main(capsys, "--output_dir", out_dir, "--no_figures", "--no_replay")
     assert code == 130 and "finishing the output folder" in err and "interrupted" in out

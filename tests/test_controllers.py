@@ -10,10 +10,11 @@ import numpy as np
 import pytest
 from pydrake.systems.framework import BasicVector, LeafSystem
 
-from lbcs_drake import cli, config, potentials
-from lbcs_drake.diagram import build_diagram
-from lbcs_drake.kinematics import StateIndex, end_effector
-from lbcs_drake.simulate import LYAPUNOV_FIELDS, OUTCOMES, simulate
+from lbcs_drake import cli, config
+from lbcs_drake.model import potentials
+from lbcs_drake.systems.builders import build_diagram
+from lbcs_drake.model.kinematics import StateIndex, end_effector
+from lbcs_drake.run.simulate import LYAPUNOV_FIELDS, OUTCOMES, simulate
 
 
 class GoToGoal(LeafSystem):
@@ -182,7 +183,7 @@ def test_the_command_line_runs_cbf_qp_to_a_summary_and_figures(tmp_path, capsys)
 
 
 def test_a_sweep_over_the_controller_key_runs_both(tmp_path):
-    from lbcs_drake import sweep
+    from lbcs_drake.studies import sweep
 
     plan = sweep.plan_sweep(scenario_name="scenario1", scenario_text="{simulation: {duration: 1}}",
                             grid=["controller=lbcs,cbf_qp"])

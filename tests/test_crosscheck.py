@@ -1,4 +1,4 @@
-"""Drake's distance queries against the minimum-distance technique (lbcs_drake.crosscheck)."""
+"""Drake's distance queries against the minimum-distance technique (lbcs_drake.run.crosscheck)."""
 
 from __future__ import annotations
 
@@ -8,8 +8,10 @@ import numpy as np
 import pytest
 from conftest import random_scenario, random_state
 
-from lbcs_drake import config, crosscheck, kinematics
-from lbcs_drake.potentials import LbcsParameters
+from lbcs_drake import config
+from lbcs_drake.run import crosscheck
+from lbcs_drake.model import kinematics
+from lbcs_drake.model.potentials import LbcsParameters
 
 
 def _unit(v):
@@ -113,7 +115,7 @@ def test_a_mismatch_is_reported(rng, monkeypatch):
 @pytest.mark.parametrize("name", ["scenario1", "scenario2", "scenario3_tuned"])
 def test_along_paper_scenarios(name):
     """Along the first 20 s of each paper scenario (the full runs: see the note)."""
-    from lbcs_drake.simulate import simulate
+    from lbcs_drake.run.simulate import simulate
 
     scenario = config.load_scenario(None, name, "{simulation: {duration: 20.0, log_period: 0.2}}")
     result = simulate(scenario, name, crosscheck="full")
@@ -139,7 +141,7 @@ def test_select_samples_takes_each_closest_approach_its_neighbours_and_a_grid():
 
 @pytest.fixture(scope="module")
 def scenario1_run():
-    from lbcs_drake.simulate import simulate
+    from lbcs_drake.run.simulate import simulate
 
     scenario = config.load_scenario(None, "scenario1", "{simulation: {duration: 30.0}}")
     return simulate(scenario, "scenario1", crosscheck=False)

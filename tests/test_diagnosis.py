@@ -11,9 +11,11 @@ import numpy as np
 import pytest
 from conftest import random_scenario, random_state
 
-from lbcs_drake import config, diagnosis, potentials
-from lbcs_drake.potentials import LbcsParameters
-from lbcs_drake.simulate import simulate
+from lbcs_drake import config
+from lbcs_drake.run import diagnosis
+from lbcs_drake.model import potentials
+from lbcs_drake.model.potentials import LbcsParameters
+from lbcs_drake.run.simulate import simulate
 
 ELL0 = 5.0
 

@@ -1,4 +1,4 @@
-"""The builder functions of lbcs_drake.diagram, used as a Drake user would use them."""
+"""The builder functions of lbcs_drake.systems.builders, used as a Drake user would use them."""
 
 from __future__ import annotations
 
@@ -13,7 +13,7 @@ from pydrake.systems.framework import DiagramBuilder
 
 import lbcs_drake
 from lbcs_drake import config
-from lbcs_drake.diagram import build_diagram
+from lbcs_drake.systems.builders import build_diagram
 
 #: Past scenario 1's latched switch (25.4 s) [s].
 PAST_THE_SWITCH = 26.0

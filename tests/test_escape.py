@@ -9,8 +9,10 @@ import pytest
 from pydrake.autodiffutils import ExtractGradient, InitializeAutoDiff
 from pydrake.systems.analysis import Simulator
 
-from lbcs_drake import config, diagnosis, escape, potentials
-from lbcs_drake.controller import (
+from lbcs_drake import config
+from lbcs_drake.run import diagnosis
+from lbcs_drake.model import escape, potentials
+from lbcs_drake.systems.controller import (
     ARRIVAL,
     ESCAPE_START,
     ESCAPING,
@@ -20,9 +22,9 @@ from lbcs_drake.controller import (
     RETURN_LEVEL,
     LbcsController,
 )
-from lbcs_drake.diagram import build_diagram
-from lbcs_drake.kinematics import dynamics
-from lbcs_drake.simulate import simulate, unbounded_note
+from lbcs_drake.systems.builders import build_diagram
+from lbcs_drake.model.kinematics import dynamics
+from lbcs_drake.run.simulate import simulate, unbounded_note
 
 PAPER = config.DEFAULT_SCENARIO_FILE
 

@@ -1,12 +1,13 @@
-"""Tests of lbcs_drake.gallery: the gallery on shortened runs, into a temporary folder."""
+"""Tests of lbcs_drake.views.gallery: the gallery on shortened runs, into a temporary folder."""
 
 import json
 
 import numpy as np
 import pytest
 
-from lbcs_drake import cli, gallery
-from lbcs_drake.plotting import FIGURES
+from lbcs_drake import cli
+from lbcs_drake.views import gallery
+from lbcs_drake.views.plotting import FIGURES
 
 
 @pytest.fixture(scope="module")

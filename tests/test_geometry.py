@@ -1,4 +1,4 @@
-"""Tests of lbcs_drake.geometry against brute force.
+"""Tests of lbcs_drake.model.geometry against brute force.
 
 The truth is never the code's own output: every closest distance is the minimum over a dense
 grid of the sets' parameters, refined with scipy.optimize.minimize from the best grid point
@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 from scipy.optimize import lsq_linear, minimize
 
-from lbcs_drake import geometry, kinematics
+from lbcs_drake.model import geometry, kinematics
 
 ON_SET_TOL = 1e-9  # [ft] how far a returned point may be from its set
 ABOVE_TOL = 1e-9  # [ft] how far the returned distance may exceed the brute force

@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 from conftest import random_scenario, random_state
 
-from lbcs_drake import kernel, potentials
-from lbcs_drake.potentials import LbcsParameters
+from lbcs_drake.model import kernel, potentials
+from lbcs_drake.model.potentials import LbcsParameters
 
 pytestmark = pytest.mark.skipif(not kernel.AVAILABLE, reason="numba is not installed")
 
@@ -100,7 +100,7 @@ def test_the_first_call_in_a_fresh_process_needs_no_numba():
         pytest.skip("the kernel could not be compiled ahead of time here")
     code = (
         "import sys\n"
-        "from lbcs_drake import config, kernel, potentials\n"
+        "from lbcs_drake import config\nfrom lbcs_drake.model import kernel, potentials\n"
         "s = config.load_scenario(); p = potentials.LbcsParameters.from_scenario(s)\n"
         "kernel.evaluate_fast(p.initial_state(s), kernel.FastParameters(p))\n"
         "print(kernel.BACKEND, 'numba' in sys.modules)\n"
@@ -115,7 +115,7 @@ def test_the_first_call_in_a_fresh_process_needs_no_numba():
 @pytest.mark.parametrize("n", [1, 2, 3, 4])
 def test_compiled_dynamics_match_the_reference(n):
     """System (3) compiled (the double plant's) against the NumPy kinematics.dynamics."""
-    from lbcs_drake.kinematics import RobotGeometry, dynamics
+    from lbcs_drake.model.kinematics import RobotGeometry, dynamics
 
     rng = np.random.default_rng(3000 + n)
     f = kernel.dynamics_function()

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 from pydrake.autodiffutils import ExtractGradient, InitializeAutoDiff
 
-from lbcs_drake.kinematics import (
+from lbcs_drake.model.kinematics import (
     RobotGeometry,
     StateIndex,
     dynamics,

@@ -1,4 +1,4 @@
-"""Tests of lbcs_drake.plotting on hand-made SimulationResults (no simulation)."""
+"""Tests of lbcs_drake.views.plotting on hand-made SimulationResults (no simulation)."""
 
 import dataclasses
 import struct
@@ -8,10 +8,10 @@ import numpy as np
 import pytest
 from matplotlib.colors import to_rgba
 
-from lbcs_drake import plotting
+from lbcs_drake.views import plotting
 from lbcs_drake.config import Rod, Sphere, load_scenario
-from lbcs_drake.kinematics import RobotGeometry, end_effector_trajectory
-from lbcs_drake.simulate import SimulationResult
+from lbcs_drake.model.kinematics import RobotGeometry, end_effector_trajectory
+from lbcs_drake.run.simulate import SimulationResult
 
 FIGURE_NAMES = ["trajectory", "controls", "angles", "lyapunov", "clearance"]
 SWITCH_TIME = 80.0  # [s]
@@ -322,7 +322,8 @@ def test_stall_view_draws_the_gradient_and_its_largest_shares(n):
     from matplotlib.patches import Circle, Polygon
     from matplotlib.quiver import Quiver
 
-    from lbcs_drake import diagnosis, potentials
+    from lbcs_drake.run import diagnosis
+    from lbcs_drake.model import potentials
 
     result = make_result(n)
     params = potentials.LbcsParameters.from_scenario(result.scenario)
@@ -362,7 +363,7 @@ def test_controller_paths_draw_each_run_in_its_own_colour():
     run ended."""
     from matplotlib.patches import Polygon
 
-    from lbcs_drake.kinematics import platform_corners
+    from lbcs_drake.model.kinematics import platform_corners
 
     first, second = make_result(2), make_result(2)
     second.state[:, 1] += 1.5  # another path
@@ -391,7 +392,7 @@ def test_controller_paths_draw_each_run_in_its_own_colour():
 
 
 def test_log_axes_are_labelled_with_plain_text_powers_of_ten():
-    from lbcs_drake.plotting import _power_of_ten
+    from lbcs_drake.views.plotting import _power_of_ten
 
     assert [_power_of_ten(v) for v in (1e-3, 1.0, 100.0, 1e12)] == ["10⁻³", "10⁰", "10²", "10¹²"]
     assert _power_of_ten(3.0) == "3" and _power_of_ten(0.0) == ""

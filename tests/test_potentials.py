@@ -10,9 +10,10 @@ import pytest
 from conftest import random_scenario, random_state
 from pydrake.autodiffutils import ExtractGradient, InitializeAutoDiff
 
-from lbcs_drake import config, potentials
-from lbcs_drake.kinematics import dynamics
-from lbcs_drake.potentials import LbcsParameters, evaluate, lyapunov
+from lbcs_drake import config
+from lbcs_drake.model import potentials
+from lbcs_drake.model.kinematics import dynamics
+from lbcs_drake.model.potentials import LbcsParameters, evaluate, lyapunov
 
 # (mode, phase, where the platform is relative to the switch disc)
 CASES = [
@@ -149,7 +150,7 @@ def test_clearance_against_sampled_bodies(rng):
     _, params, x = _setup(rng, 3, "latched", False, spheres=2, rods=2)
     ev = evaluate(x, params)
     # sample every body densely
-    from lbcs_drake.kinematics import platform_sides
+    from lbcs_drake.model.kinematics import platform_sides
 
     s = np.linspace(-1, 1, 61)
     centers, half_u, half_e = platform_sides(x, params.robot)

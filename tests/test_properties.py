@@ -31,7 +31,7 @@ from hypothesis import HealthCheck, assume, given, settings
 from hypothesis import strategies as st
 
 from lbcs_drake import config
-from lbcs_drake.kinematics import (
+from lbcs_drake.model.kinematics import (
     RobotGeometry,
     StateIndex,
     joint_positions,
@@ -324,7 +324,7 @@ def check_run(result) -> dict:
 
 
 def _run_random(data, mode):
-    from lbcs_drake.simulate import simulate
+    from lbcs_drake.run.simulate import simulate
 
     scenario = random_scenario(HypothesisDraws(data), mode, duration=5.0)
     assume(scenario is not None)
@@ -351,7 +351,7 @@ def test_random_scenarios_never_hide_a_collision(mode, data):
 
 def test_the_checks_catch_a_penetration():
     """The checks themselves: a run faked to end in a rod, or with L rising, is caught."""
-    from lbcs_drake.simulate import simulate
+    from lbcs_drake.run.simulate import simulate
 
     scenario = config.load_scenario(text="{simulation: {duration: 0.2}}")
     result = simulate(scenario, "faked", crosscheck=False)

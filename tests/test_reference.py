@@ -9,8 +9,9 @@ from pathlib import Path
 
 import pytest
 
-from lbcs_drake import config, crosscheck
-from lbcs_drake.simulate import simulate
+from lbcs_drake import config
+from lbcs_drake.run import crosscheck
+from lbcs_drake.run.simulate import simulate
 
 REFERENCE = json.loads((Path(__file__).parent / "data" / "paper_reference.json").read_text())
 RUNS = REFERENCE["runs"]

@@ -1,12 +1,13 @@
-"""Tests of lbcs_drake.rendering: diagrams/ holds the diagrams the code builds."""
+"""Tests of lbcs_drake.views.rendering: diagrams/ holds the diagrams the code builds."""
 
 import shutil
 from pathlib import Path
 
 import pytest
 
-from lbcs_drake import cli, config, rendering
-from lbcs_drake.diagram import build_diagram
+from lbcs_drake import cli, config
+from lbcs_drake.views import rendering
+from lbcs_drake.systems.builders import build_diagram
 
 DIAGRAM_DIR = Path(__file__).resolve().parent.parent / "diagrams"
 SCENARIOS = list(config.load_scenarios(config.DEFAULT_SCENARIO_FILE))

@@ -12,8 +12,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from lbcs_drake import config, scene, visualization
-from lbcs_drake.simulate import simulate
+from lbcs_drake import config
+from lbcs_drake.systems import scene, visualization
+from lbcs_drake.views import replay as replays
+from lbcs_drake.run.simulate import simulate
 
 CHROMIUM = shutil.which("chromium") or "/usr/bin/chromium"
 
@@ -32,7 +34,7 @@ def short_run(meshcat):
 
 @pytest.fixture(scope="module")
 def replay(short_run, tmp_path_factory):
-    return visualization.save_replay(short_run, tmp_path_factory.mktemp("replay") / "replay.html")
+    return replays.save_replay(short_run, tmp_path_factory.mktemp("replay") / "replay.html")
 
 
 def _commands(html: str) -> list[bytes]:
@@ -72,7 +74,7 @@ def test_replay_frames_hold_the_phase():
         state = np.zeros((3, 11))
         phase = np.array([1.0, 2.0, 2.0])
 
-    times, _, phases = visualization._frames(Run, 2.0)
+    times, _, phases = replays._frames(Run, 2.0)
     np.testing.assert_allclose(times, [0, 0.5, 1, 1.5, 2])
     np.testing.assert_array_equal(phases, [1, 1, 2, 2, 2])
     assert visualization.clearance_rgba(0.0)[:2] == [1.0, 0.0]

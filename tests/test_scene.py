@@ -7,9 +7,10 @@ import pytest
 from conftest import random_scenario, random_state
 from pydrake.geometry import GeometrySet, Role
 
-from lbcs_drake import config, kinematics
-from lbcs_drake.diagram import build_diagram, build_scene_diagram
-from lbcs_drake.potentials import LbcsParameters
+from lbcs_drake import config
+from lbcs_drake.model import kinematics
+from lbcs_drake.systems.builders import build_diagram, build_scene_diagram
+from lbcs_drake.model.potentials import LbcsParameters
 
 
 @pytest.mark.parametrize("n", [1, 2, 3, 5])

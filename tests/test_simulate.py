@@ -7,9 +7,11 @@ import dataclasses
 import numpy as np
 import pytest
 
-from lbcs_drake import config, kernel, plant, potentials
-from lbcs_drake import simulate as simulate_module
-from lbcs_drake.simulate import OUTCOMES, simulate
+from lbcs_drake import config
+from lbcs_drake.model import kernel, potentials
+from lbcs_drake.systems import plant
+from lbcs_drake.run import simulate as simulate_module
+from lbcs_drake.run.simulate import OUTCOMES, simulate
 
 PAPER = config.DEFAULT_SCENARIO_FILE
 
@@ -182,7 +184,7 @@ def test_summary_fields():
 
 
 def test_ctrl_c_during_the_crosscheck_keeps_the_run(monkeypatch):
-    from lbcs_drake import crosscheck
+    from lbcs_drake.run import crosscheck
 
     def interrupted(result, **options):
         raise KeyboardInterrupt
@@ -227,7 +229,7 @@ def test_a_wall_time_limited_energetic_start_says_how_long_l_takes_to_shed():
     message repeats the least time law (13) needs."""
     import warnings
 
-    from lbcs_drake import validation
+    from lbcs_drake.model import validation
 
     base = config.load_scenario(PAPER, "scenario1")
     P = potentials.LbcsParameters.from_scenario(base)
@@ -257,7 +259,7 @@ def test_the_minimum_step_is_forced_only_where_no_barrier_can_be_reached_in_it()
     than a quarter of its value in h (ERRATA E7)."""
     import types
 
-    from lbcs_drake.diagram import build_diagram
+    from lbcs_drake.systems.builders import build_diagram
 
     scenario = config.load_scenario(PAPER, "scenario1", "{simulation: {minimum_step_size: 0.001}}")
     diagram, handles = build_diagram(scenario)

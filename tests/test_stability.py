@@ -1,5 +1,5 @@
 """Scalar conversion of the controller and the closed loop, the generic law (13), and the
-linearization at the goal (lbcs_drake.stability, ERRATA E17).
+linearization at the goal (lbcs_drake.run.stability, ERRATA E17).
 
 Truths: potentials.evaluate (the reference) for the generic law, central differences for
 every Jacobian, a closed-form inverse kinematics for the goal, Drake's own queries
@@ -14,12 +14,14 @@ from pydrake.autodiffutils import AutoDiffXd, ExtractGradient, ExtractValue, Ini
 from pydrake.systems.framework import InputPortSelection, OutputPortSelection
 from pydrake.systems.primitives import Linearize
 
-from lbcs_drake import cli, kernel, potentials, stability
+from lbcs_drake import cli
+from lbcs_drake.model import kernel, potentials
+from lbcs_drake.run import stability
 from lbcs_drake.config import load_scenario
-from lbcs_drake.controller import LbcsController, LbcsController_
-from lbcs_drake.diagram import build_diagram
-from lbcs_drake.escape import EscapeSettings
-from lbcs_drake.potentials import LbcsParameters
+from lbcs_drake.systems.controller import LbcsController, LbcsController_
+from lbcs_drake.systems.builders import build_diagram
+from lbcs_drake.model.escape import EscapeSettings
+from lbcs_drake.model.potentials import LbcsParameters
 
 #: (two_step, latched phase held): every mode of the closed loop
 MODES = [("exact", None), ("gain_scheduled", None), ("latched", 1), ("latched", 2)]

@@ -5,9 +5,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from lbcs_drake import config, potentials
-from lbcs_drake.diagram import build_diagram
-from lbcs_drake.simulate import (
+from lbcs_drake import config
+from lbcs_drake.model import potentials
+from lbcs_drake.systems.builders import build_diagram
+from lbcs_drake.run.simulate import (
     MIN_REJECTED_STEP,
     REJECTED_STEP_FRACTION,
     _final_branch,

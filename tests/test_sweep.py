@@ -1,4 +1,4 @@
-"""lbcs_drake.sweep and lbcs_drake.random_workspace: planning, the pools, resume, the fields."""
+"""lbcs_drake.studies.sweep and lbcs_drake.studies.fields: planning, the pools, resume, the fields."""
 
 from __future__ import annotations
 
@@ -11,8 +11,9 @@ import time
 import numpy as np
 import pytest
 
-from lbcs_drake import cli, config, random_workspace, sweep
-from lbcs_drake.sweep import TIMING_FIELDS, read_rows
+from lbcs_drake import cli, config
+from lbcs_drake.studies import fields as random_workspace, sweep
+from lbcs_drake.studies.sweep import TIMING_FIELDS, read_rows
 
 SHORT = "{simulation: {duration: 3.0}}"
 GRID = ["gains.convergence=10,15", "two_step=exact,latched"]
@@ -258,7 +259,7 @@ def test_max_wall_time_stops_a_run_and_keeps_it(tmp_path):
 def test_run_one_takes_the_run_s_crosscheck_mode():
     import dataclasses
 
-    from lbcs_drake import sweep
+    from lbcs_drake.studies import sweep
 
     plan = sweep.plan_sweep(scenario_text="{simulation: {duration: 2.0}}",
                             grid=["gains.convergence=10"])

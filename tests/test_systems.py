@@ -19,12 +19,13 @@ from pydrake.geometry import SceneGraph
 from pydrake.symbolic import Expression, MakeVectorVariable
 from pydrake.systems.analysis import Simulator
 
-from lbcs_drake import config, kernel, potentials
-from lbcs_drake.controller import LbcsController
-from lbcs_drake.diagram import build_diagram
-from lbcs_drake.kinematics import RobotGeometry
-from lbcs_drake.plant import MobileManipulatorPlant, MobileManipulatorPlant_
-from lbcs_drake.potentials import LbcsParameters
+from lbcs_drake import config
+from lbcs_drake.model import kernel, potentials
+from lbcs_drake.systems.controller import LbcsController
+from lbcs_drake.systems.builders import build_diagram
+from lbcs_drake.model.kinematics import RobotGeometry
+from lbcs_drake.systems.plant import MobileManipulatorPlant, MobileManipulatorPlant_
+from lbcs_drake.model.potentials import LbcsParameters
 
 
 def test_plant_derivatives_are_system_3():
@@ -162,7 +163,7 @@ def test_controller_output_dissipates_against_autodiff_gradient(rng, mode, compi
     lyap = controller.GetOutputPort("lyapunov").Eval(context)
     value = potentials.lyapunov(InitializeAutoDiff(x).ravel(), params, 1)
     gradient = ExtractGradient(np.array([value])).ravel()
-    from lbcs_drake.kinematics import dynamics
+    from lbcs_drake.model.kinematics import dynamics
 
     rate = gradient @ dynamics(x, u, params.robot)
     assert lyap[0] == pytest.approx(value.value(), rel=1e-12)

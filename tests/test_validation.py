@@ -1,4 +1,4 @@
-"""Tests of lbcs_drake.validation: the start in D, a reachable goal, the reach warning."""
+"""Tests of lbcs_drake.model.validation: the start in D, a reachable goal, the reach warning."""
 
 from __future__ import annotations
 
@@ -13,7 +13,8 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from lbcs_drake import config, potentials, validation
+from lbcs_drake import config
+from lbcs_drake.model import potentials, validation
 from lbcs_drake.config import ScenarioError, ScenarioWarning, load_scenario
 
 PAPER = config.DEFAULT_SCENARIO_FILE

@@ -4,10 +4,10 @@ Its hybrid states live in the Context and switch by Drake events only, so a user
 ``Simulator`` on the diagram behaves exactly as :func:`simulate.simulate`:
 
 - the latched two-step phase (ERRATA E11): a witness function on d − c;
-- the escape from nonholonomic stalls (ERRATA E16, :mod:`lbcs_drake.escape`), with
+- the escape from nonholonomic stalls (ERRATA E16, :mod:`lbcs_drake.model.escape`), with
   ``escape.mode: landmark``: a periodic unrestricted update checks progress and starts an
   escape; witness functions and the same check end it;
-- the damping boost for energetic starts (ERRATA E20, :mod:`lbcs_drake.damping`), with
+- the damping boost for energetic starts (ERRATA E20, :mod:`lbcs_drake.model.damping`), with
   ``damping.boost`` > 1: a periodic unrestricted update multiplies δ while L/D_max is large;
 - the barrier ratchet (ERRATA E13), with ``simulation.barrier_ratchet`` r > 0: per bounded
   family of avoidance functions, a witness on its smallest member minus r times its mark cuts
@@ -21,7 +21,7 @@ work on it and on the closed loop. The double controller evaluates with the comp
 when available; the AutoDiffXd one with the NumPy law :func:`potentials.control_law`, whose
 derivatives are exact. With ``fixed_phase`` (latched mode, no escape) the phase is a
 constant and the controller has no discrete state, so the closed loop can be linearized in
-each phase (:mod:`lbcs_drake.stability`).
+each phase (:mod:`lbcs_drake.run.stability`).
 """
 
 from __future__ import annotations
@@ -41,11 +41,11 @@ from pydrake.systems.framework import (
 )
 from pydrake.systems.scalar_conversion import TemplateSystem
 
-from lbcs_drake import damping, diagnosis, escape, kernel, potentials
-from lbcs_drake.damping import DampingSettings
-from lbcs_drake.escape import EscapeSettings
-from lbcs_drake.kinematics import StateIndex
-from lbcs_drake.potentials import LbcsParameters
+from lbcs_drake.model import damping, escape, kernel, potentials, stall
+from lbcs_drake.model.damping import DampingSettings
+from lbcs_drake.model.escape import EscapeSettings
+from lbcs_drake.model.kinematics import StateIndex
+from lbcs_drake.model.potentials import LbcsParameters
 
 #: Elements of the latched mode's discrete state.
 PHASE, SWITCH_TIME, LYAPUNOV_BEFORE, LYAPUNOV_AFTER = range(4)
@@ -86,11 +86,11 @@ class _LbcsControllerBase:
     switches it once, permanently, by an unrestricted update; an initialization event does the
     same when the run starts inside the disc.
 
-    With an escape (:mod:`lbcs_drake.escape`) two more discrete groups: the mode (escaping,
+    With an escape (:mod:`lbcs_drake.model.escape`) two more discrete groups: the mode (escaping,
     landmark, L*, start time), on which the evaluation depends, and the bookkeeping (progress
     mark, counts, the switch records), on which it does not. With the barrier ratchet one
     more group holds the marks of the bounded families. With the damping boost (ERRATA E20,
-    :mod:`lbcs_drake.damping`) one more: (boosted, entries, record count, the switch records);
+    :mod:`lbcs_drake.model.damping`) one more: (boosted, entries, record count, the switch records);
     the evaluation depends on it through the parameters in force.
 
     .. pydrake_system::
@@ -579,7 +579,7 @@ class _LbcsControllerBase:
             self._latch(context, state)
         return EventStatus.Succeeded()
 
-    # ---- the escape (ERRATA E16, lbcs_drake.escape) ----
+    # ---- the escape (ERRATA E16, lbcs_drake.model.escape) ----
 
     @staticmethod
     def _set_mark(book, time, lyapunov, x):
@@ -623,8 +623,8 @@ class _LbcsControllerBase:
             refusal = escape.REFUSED_CAP
         else:
             gradient = potentials.evaluate(x, self._params, self._phase_index(context)).gradient
-            forces = diagnosis.rest_forces(gradient, x, self._params.robot.axle_distance)
-            kind = diagnosis.stall_kind(forces)  # about the platform; the arm may creep (E7)
+            forces = stall.rest_forces(gradient, x, self._params.robot.axle_distance)
+            kind = stall.stall_kind(forces)  # about the platform; the arm may creep (E7)
             if kind == "critical_point":
                 refusal = escape.REFUSED_CRITICAL
             elif not escape.platform_held(x, mark_xy, self._params):
@@ -708,7 +708,7 @@ class _LbcsControllerBase:
             self._end_escape(context, state, "return_arrived")
         return EventStatus.Succeeded()
 
-    # ---- the damping boost (ERRATA E20, lbcs_drake.damping) ----
+    # ---- the damping boost (ERRATA E20, lbcs_drake.model.damping) ----
 
     def _check_damping(self, context, state):
         """The periodic check: enter or leave the boost by the drain time of the L in force."""

@@ -24,7 +24,7 @@ from pathlib import Path
 
 import numpy as np
 
-from lbcs_drake.kinematics import RobotGeometry, joint_positions, platform_corners
+from lbcs_drake.model.kinematics import RobotGeometry, joint_positions, platform_corners
 
 #: The paper's colours and line styles, by index: black, blue, red, dashed red, dashed blue.
 PAPER_STYLES = (("black", "-"), ("blue", "-"), ("red", "-"), ("red", "--"), ("blue", "--"))
@@ -689,7 +689,7 @@ def radial_lyapunov(scenario, offsets, direction=None, two_step: str = "exact", 
     Returns:
         (K,) L at each offset; NaN where the state is outside the domain D.
     """
-    from lbcs_drake import potentials
+    from lbcs_drake.model import potentials
 
     P = potentials.LbcsParameters.from_scenario(dataclasses.replace(scenario, two_step=two_step))
     e0 = P.pseudo_target
@@ -951,8 +951,8 @@ def plot_stall(result, families: int = 4, radius: float | None = None):
     """
     from matplotlib.patches import Rectangle
 
-    from lbcs_drake import diagnosis
-    from lbcs_drake.potentials import LbcsParameters
+    from lbcs_drake.run import diagnosis
+    from lbcs_drake.model.potentials import LbcsParameters
 
     params = LbcsParameters.from_scenario(result.scenario)
     x = result.state[-1]
@@ -1024,7 +1024,7 @@ def plot_controller_paths(results: dict, title: str = ""):
     """
     from matplotlib.patches import Polygon
 
-    from lbcs_drake.potentials import LbcsParameters
+    from lbcs_drake.model.potentials import LbcsParameters
 
     fig, ax = _pyplot().subplots(figsize=(8.5, 8.0))
     first = next(iter(results.values()))

@@ -4,7 +4,7 @@ A field is drawn from ``numpy.random.default_rng([seed, index])``, so workspace 
 seed is the same whatever the number of workspaces drawn (10 workspaces are the first 10 of
 200). Obstacles are drawn one at a time: a candidate is kept when the scenario with it still
 passes :func:`config.validate` — the start inside the domain D, the pseudo-target disc and the
-target clear of every obstacle (``lbcs_drake.validation``) — and raises no
+target clear of every obstacle (``lbcs_drake.model.validation``) — and raises no
 :class:`config.ScenarioWarning` (a pose at the goal inside D exists). Coordinates are rounded
 to 0.01 ft before the check, so the YAML text of a field loads to exactly the field checked.
 """

@@ -3,8 +3,8 @@
 :func:`build_closed_loop` is system (3) and law (13) alone (no loggers, no escape, no barrier
 ratchet), with the latched mode's phase fixed when asked (``fixed_phase``), so that the
 controller has no discrete state: Drake's ``Linearize`` refuses a context with continuous and
-discrete state together. Both blocks convert to AutoDiffXd (:mod:`lbcs_drake.plant`,
-:mod:`lbcs_drake.controller`), so :func:`linearize` is Drake's ``Linearize`` on exact
+discrete state together. Both blocks convert to AutoDiffXd (:mod:`lbcs_drake.systems.plant`,
+:mod:`lbcs_drake.systems.controller`), so :func:`linearize` is Drake's ``Linearize`` on exact
 derivatives, in every mode: ``exact``, ``gain_scheduled`` and each phase of ``latched``.
 
 :func:`stability` runs a scenario (or takes a state), refines the state it reached to an
@@ -30,10 +30,10 @@ from pydrake.systems.framework import (
 )
 from pydrake.systems.primitives import FirstOrderTaylorApproximation
 
-from lbcs_drake.controller import LbcsController
-from lbcs_drake.kinematics import StateIndex
-from lbcs_drake.plant import MobileManipulatorPlant
-from lbcs_drake.potentials import LbcsParameters
+from lbcs_drake.systems.controller import LbcsController
+from lbcs_drake.model.kinematics import StateIndex
+from lbcs_drake.systems.plant import MobileManipulatorPlant
+from lbcs_drake.model.potentials import LbcsParameters
 
 
 class ClosedLoop(typing.NamedTuple):
@@ -215,7 +215,7 @@ def analyse(loop: ClosedLoop, x, newton_steps: int = 5, zero_tolerance: float = 
 
 def _final_state(scenario, max_wall_time):
     """Runs the scenario (no figures, no cross-check): (its final state, its outcome)."""
-    from lbcs_drake.simulate import simulate
+    from lbcs_drake.run.simulate import simulate
 
     result = simulate(scenario, "stability", crosscheck="off", max_wall_time=max_wall_time)
     return result.state[-1], result.summary["outcome"]

@@ -21,7 +21,7 @@ import os
 
 import numpy as np
 
-from lbcs_drake.potentials import LawEvaluation
+from lbcs_drake.model.potentials import LawEvaluation
 
 #: Compiled functions by name, with their numba options; compiled by :func:`_jit`.
 _COMPILED: dict[str, dict] = {}
@@ -822,9 +822,9 @@ def _build_aot_locked(folder, name):
         if path is not None:  # another process built it meanwhile
             return path
         env = dict(os.environ, **{KERNEL_ENV: "jit"})
-        package_root = str(Path(__file__).resolve().parent.parent)
+        package_root = str(Path(__file__).resolve().parents[2])
         env["PYTHONPATH"] = os.pathsep.join(filter(None, [package_root, env.get("PYTHONPATH")]))
-        code = f"from lbcs_drake.kernel import build_aot; build_aot({str(folder)!r}, {name!r})"
+        code = f"from lbcs_drake.model.kernel import build_aot; build_aot({str(folder)!r}, {name!r})"
         try:
             done = subprocess.run([sys.executable, "-c", code], check=False, env=env,
                                   capture_output=True, text=True, timeout=900)

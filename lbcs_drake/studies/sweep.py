@@ -4,7 +4,7 @@ A sweep is planned, then run:
 
 - :func:`plan_sweep` turns ``--grid KEY=V1,V2,...`` options (dotted scenario keys, values
   parsed as YAML scalars; the cartesian product) and ``--random_workspaces N --seed S``
-  (:mod:`lbcs_drake.random_workspace`) into a list of :class:`Run`. Every run is loaded and
+  (:mod:`lbcs_drake.studies.fields`) into a list of :class:`Run`. Every run is loaded and
   validated here, so an unknown key or an infeasible scenario is a one-line
   :class:`config.ScenarioError` before any run starts.
 - :func:`run_sweep` sends the runs to a local process pool or to a Dask distributed cluster
@@ -39,8 +39,9 @@ from pathlib import Path
 
 import yaml
 
-from lbcs_drake import config, plotting
-from lbcs_drake.plotting import save_figure
+from lbcs_drake import config
+from lbcs_drake.views import plotting
+from lbcs_drake.views.plotting import save_figure
 
 RESULTS = "results.csv"
 #: The outcome of a run stopped by ``max_wall_time``.
@@ -182,7 +183,7 @@ def plan_sweep(
         SweepError: for a malformed or repeated --grid key, or two identical runs.
         config.ScenarioError: for an unknown key or an infeasible scenario.
     """
-    from lbcs_drake import random_workspace
+    from lbcs_drake.studies import fields as random_workspace
 
     path = str(Path(scenario_file or config.DEFAULT_SCENARIO_FILE).resolve())
     name = scenario_name or config.DEFAULT_SCENARIO_NAME
@@ -235,7 +236,7 @@ def run_one(run: Run) -> dict:
         scenario = config.load_scenario(run.scenario_file, run.scenario_name, run.scenario_text)
     if run_id(run.scenario_name, scenario) != run.run_id:
         raise SweepError(f"run {run.run_id}: {run.scenario_file} changed since the sweep began")
-    from lbcs_drake.simulate import simulate
+    from lbcs_drake.run.simulate import simulate
 
     result = simulate(
         scenario, run.scenario_name, progress=False, max_wall_time=run.max_wall_time,
@@ -683,7 +684,7 @@ def _heatmap(out: Path, plan: Plan, rows: list[dict], labels: list[list[str]]) -
             if here:
                 image[j, i] = 0.45 + 0.55 * np.array(to_rgb(_OUTCOME_COLOURS[here[0]["outcome"]]))
         ax.imshow(image, origin="lower", aspect="auto")
-        from lbcs_drake.simulate import OUTCOMES
+        from lbcs_drake.run.simulate import OUTCOMES
 
         found = {here[0]["outcome"] for here in cells.values() if here}
         present = [o for o in OUTCOMES if o in found]
@@ -723,7 +724,7 @@ def _heatmap(out: Path, plan: Plan, rows: list[dict], labels: list[list[str]]) -
 
 def _workspace_figures(out: Path, plan: Plan, rows: list[dict]) -> list[Path]:
     """The outcome counts and the distribution of the minimum clearance."""
-    from lbcs_drake.simulate import OUTCOMES
+    from lbcs_drake.run.simulate import OUTCOMES
 
     plt = _pyplot()
     counts = collections.Counter(r["outcome"] for r in rows)

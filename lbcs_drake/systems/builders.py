@@ -5,7 +5,7 @@ The builder functions add one block each to a user's ``DiagramBuilder`` from a s
 SceneGraph), :func:`add_lbcs_controller` (law (13)), :func:`add_controller` (the one the
 scenario's ``controller`` key names: LbCS or the CBF-QP baseline) and, once the diagram is built,
 :func:`make_simulator` (the scenario's ``SimulatorConfig`` and the accuracy the latched switch's
-witness function needs). :func:`build_diagram` and :func:`lbcs_drake.simulate.simulate` use
+witness function needs). :func:`build_diagram` and :func:`lbcs_drake.run.simulate.simulate` use
 them too, so a hand-built loop runs exactly as ``simulate`` does.
 
 Geometry is optional. The default diagram has no SceneGraph, so the simulation's derivative
@@ -17,7 +17,7 @@ is the plant and the SceneGraph alone, for replaying logged states (cross-check,
 Any controller closes the loop in :func:`build_diagram`: a system with an input port ``state``
 (2n+7) and an output port ``control`` (n+3). Every one of its outputs named in
 :data:`LOGGED_SIGNALS` or :data:`OPTIONAL_SIGNALS` is logged and exported; the run's monitor
-(:mod:`lbcs_drake.simulate`) needs nothing else.
+(:mod:`lbcs_drake.run.simulate`) needs nothing else.
 """
 
 from __future__ import annotations
@@ -29,13 +29,13 @@ from pydrake.systems.analysis import ApplySimulatorConfig, Simulator
 from pydrake.systems.framework import Diagram, DiagramBuilder
 from pydrake.systems.primitives import LogVectorOutput, VectorLogSink
 
-from lbcs_drake.controller import LbcsController
-from lbcs_drake.damping import DampingSettings
-from lbcs_drake.escape import EscapeSettings
-from lbcs_drake.kinematics import StateIndex
-from lbcs_drake.plant import MobileManipulatorPlant
-from lbcs_drake.potentials import LbcsParameters
-from lbcs_drake.scene import EnvironmentIds, register_environment
+from lbcs_drake.systems.controller import LbcsController
+from lbcs_drake.model.damping import DampingSettings
+from lbcs_drake.model.escape import EscapeSettings
+from lbcs_drake.model.kinematics import StateIndex
+from lbcs_drake.systems.plant import MobileManipulatorPlant
+from lbcs_drake.model.potentials import LbcsParameters
+from lbcs_drake.systems.scene import EnvironmentIds, register_environment
 
 #: The logged signals: the plant's state and the LbCS controller's outputs.
 LOGGED_SIGNALS = ("state", "control", "lyapunov", "clearance", "phase", "mode")
@@ -141,7 +141,7 @@ def add_controller(
         builder: the DiagramBuilder.
         scenario: a ``config.Scenario``; ``controller: lbcs`` (default) adds law (13) as
             :func:`add_lbcs_controller` does, ``controller: cbf_qp`` the CBF-QP baseline
-            (:class:`lbcs_drake.cbf_qp.CbfQpController`, with the ``cbf_qp`` section).
+            (:class:`lbcs_drake.systems.cbf_qp.CbfQpController`, with the ``cbf_qp`` section).
         name: the controller's name in the diagram.
         params: the scenario's :class:`LbcsParameters`, if the caller has them already.
 
@@ -150,7 +150,7 @@ def add_controller(
     """
     params = LbcsParameters.from_scenario(scenario) if params is None else params
     if getattr(scenario, "controller", "lbcs") == "cbf_qp":
-        from lbcs_drake.cbf_qp import CbfQpController, CbfQpSettings
+        from lbcs_drake.systems.cbf_qp import CbfQpController, CbfQpSettings
 
         return builder.AddNamedSystem(
             name, CbfQpController(CbfQpSettings.from_scenario(scenario, params))
@@ -214,7 +214,7 @@ def _add_geometry(builder, scenario, params, meshcat, publish_period):
     environment = register_environment(scene_graph, params)
     visualizer = overlay = None
     if meshcat is not None:
-        from lbcs_drake import visualization
+        from lbcs_drake.systems import visualization
 
         # illustration geometry to Meshcat, and the minimum-distance technique's pairs
         visualizer, overlay = visualization.add_live_view(

@@ -40,8 +40,8 @@ import math
 
 import numpy as np
 
-from lbcs_drake import kernel, potentials
-from lbcs_drake.potentials import LbcsParameters
+from lbcs_drake.model import kernel, potentials
+from lbcs_drake.model.potentials import LbcsParameters
 
 #: Landmark directions around the platform, evenly spaced.
 DIRECTIONS = 16

@@ -7,7 +7,7 @@ The plant is a Drake system template (:class:`pydrake.systems.scalar_conversion.
 ``ToSymbolic()`` and ``Clone()`` work. The ``geometry_pose`` output exists only for double (the
 SceneGraph here is double-only): a plant built with a ``scene_graph`` converts only to double.
 
-The double plant evaluates f(x, u) with the compiled dynamics of :mod:`lbcs_drake.kernel` when
+The double plant evaluates f(x, u) with the compiled dynamics of :mod:`lbcs_drake.model.kernel` when
 it is available (the ahead-of-time module that holds the controller's kernel); the NumPy
 :func:`kinematics.dynamics` is the reference the tests hold it to, and the one AutoDiffXd and
 Expression run. The ``state`` output is Drake's own state output port (no Python per call).
@@ -21,8 +21,9 @@ from pydrake.geometry import FramePoseVector
 from pydrake.systems.framework import BasicVector_, LeafSystem_
 from pydrake.systems.scalar_conversion import TemplateSystem
 
-from lbcs_drake import kernel, scene
-from lbcs_drake.kinematics import RobotGeometry, StateIndex, dynamics
+from lbcs_drake.model import kernel
+from lbcs_drake.systems import scene
+from lbcs_drake.model.kinematics import RobotGeometry, StateIndex, dynamics
 
 
 def _geometry_error() -> RuntimeError:
@@ -43,7 +44,7 @@ def MobileManipulatorPlant_(T):
         Input ``control`` (n+3): the accelerations (ρ1, ρ2, σ0..σn).
         Output ``state``: x itself (no direct feedthrough from ``control``).
         Output ``geometry_pose`` (double only, when constructed with a ``scene_graph``): the
-        FramePoseVector of the platform, base and link frames (:mod:`lbcs_drake.scene`), for
+        FramePoseVector of the platform, base and link frames (:mod:`lbcs_drake.systems.scene`), for
         ``scene_graph.get_source_pose_port(plant.geometry.source)``.
 
         .. pydrake_system::

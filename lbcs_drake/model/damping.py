@@ -27,7 +27,7 @@ from __future__ import annotations
 
 import dataclasses
 
-from lbcs_drake.potentials import LbcsParameters
+from lbcs_drake.model.potentials import LbcsParameters
 
 #: The boost is entered at most this many times per run (finite switching).
 MAX_BOOSTS = 8

@@ -53,8 +53,8 @@ import math
 
 import numpy as np
 
-from lbcs_drake import geometry, kernel
-from lbcs_drake.kinematics import (
+from lbcs_drake.model import geometry, kernel
+from lbcs_drake.model.kinematics import (
     CORNER_NAMES,
     RobotGeometry,
     dynamics,
@@ -63,7 +63,7 @@ from lbcs_drake.kinematics import (
     link_directions,
     platform_corners,
 )
-from lbcs_drake.potentials import LbcsParameters, body_names, minimum_distances
+from lbcs_drake.model.potentials import LbcsParameters, body_names, minimum_distances
 
 #: The step of the directional finite difference of ḣ, in units of the state [-].
 FD_STEP = 1e-5

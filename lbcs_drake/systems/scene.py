@@ -1,7 +1,7 @@
 """Geometry registration: the robot and the scenario's world as SceneGraph geometry.
 
 The shapes are the bodies of the minimum-distance technique (section 5.2), so that Drake's
-distance queries can check our closest points (:mod:`lbcs_drake.crosscheck`):
+distance queries can check our closest points (:mod:`lbcs_drake.run.crosscheck`):
 
 - the platform: a box of length ℓ0 + 2ε, width w, from the ground to the height a — the
   safety box whose four side faces the technique uses;
@@ -42,7 +42,7 @@ from pydrake.geometry import (
 )
 from pydrake.math import RigidTransform, RollPitchYaw, RotationMatrix
 
-from lbcs_drake.kinematics import RobotGeometry, joint_positions, link_directions
+from lbcs_drake.model.kinematics import RobotGeometry, joint_positions, link_directions
 
 #: Radius of the link capsules [ft]: thin, so that the link is nearly its segment.
 LINK_RADIUS = 0.1

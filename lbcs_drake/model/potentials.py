@@ -31,8 +31,8 @@ import math
 
 import numpy as np
 
-from lbcs_drake import geometry
-from lbcs_drake.kinematics import (
+from lbcs_drake.model import geometry
+from lbcs_drake.model.kinematics import (
     CORNER_NAMES,
     SIDE_NAMES,
     RobotGeometry,

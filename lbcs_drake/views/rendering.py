@@ -1,7 +1,7 @@
 """Renders the system diagram of a scenario (``Diagram.GetGraphvizString``) to .dot and .svg.
 
 ``diagrams/`` holds the rendered diagrams of the paper's scenarios; a test rebuilds the .dot
-text from :func:`lbcs_drake.diagram.build_diagram` and compares, so the committed files are
+text from :func:`lbcs_drake.systems.builders.build_diagram` and compares, so the committed files are
 the ones the code builds. Drake names each block in the Graphviz text by its system id, a
 process-wide counter (``s1``, ``cluster8diagram``, ...); :func:`graphviz_text` renumbers the
 ids 1, 2, ... in creation order, so the text does not depend on how many systems the process
@@ -63,7 +63,7 @@ def _sorted_edges(text: str) -> str:
 
 def scenario_graphviz(scenario) -> str:
     """The normalised Graphviz text of the default diagram of a scenario."""
-    from lbcs_drake.diagram import build_diagram
+    from lbcs_drake.systems.builders import build_diagram
 
     diagram, _ = build_diagram(scenario)
     return graphviz_text(diagram)

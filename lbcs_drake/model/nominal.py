@@ -34,7 +34,7 @@ import math
 
 import numpy as np
 
-from lbcs_drake.kinematics import joint_positions, link_direction_derivatives
+from lbcs_drake.model.kinematics import joint_positions, link_direction_derivatives
 
 
 @dataclasses.dataclass(frozen=True)

@@ -1,10 +1,10 @@
 """Drake's distance queries as a cross-check of the minimum-distance technique (ERRATA E6).
 
-For a state, the plant poses its geometry in a SceneGraph (:mod:`lbcs_drake.scene`) and
+For a state, the plant poses its geometry in a SceneGraph (:mod:`lbcs_drake.systems.scene`) and
 ``QueryObject.ComputeSignedDistancePairwiseClosestPoints`` gives the signed distance of every
 robot body × obstacle pair (robot–robot pairs are filtered out). Our value for the pair is the
 minimum-distance technique's: the distance from the body to the obstacle's axis minus the
-obstacle's radius (:mod:`lbcs_drake.geometry`), with the platform's four side faces merged
+obstacle's radius (:mod:`lbcs_drake.model.geometry`), with the platform's four side faces merged
 into the box they bound. Drake's is corrected by the link capsule's radius (our links are
 segments): ours = Drake's + r_link for a link, Drake's for the platform.
 
@@ -50,8 +50,8 @@ import dataclasses
 
 import numpy as np
 
-from lbcs_drake import potentials
-from lbcs_drake.potentials import body_names
+from lbcs_drake.model import potentials
+from lbcs_drake.model.potentials import body_names
 
 #: Largest accepted |ours − Drake's| for a sphere pair [ft].
 SPHERE_TOLERANCE = 1e-9
@@ -161,7 +161,7 @@ class DistanceCrosscheck:
     """
 
     def __init__(self, scenario):
-        from lbcs_drake.diagram import build_scene_diagram
+        from lbcs_drake.systems.builders import build_scene_diagram
 
         self._diagram, handles = build_scene_diagram(scenario)
         self._plant, self._scene_graph = handles.plant, handles.scene_graph

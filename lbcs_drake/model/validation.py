@@ -23,8 +23,8 @@ from collections.abc import Iterator
 
 import numpy as np
 
-from lbcs_drake import potentials
-from lbcs_drake.kinematics import CORNER_NAMES, SIDE_NAMES, StateIndex
+from lbcs_drake.model import potentials
+from lbcs_drake.model.kinematics import CORNER_NAMES, SIDE_NAMES, StateIndex
 
 _WALLS = (  # (name, axis, side): side −1 is the lower wall −η, +1 the upper wall +η
     ("x = −η1", 0, -1),

@@ -54,10 +54,10 @@ from pydrake.systems.framework import (
     WitnessFunctionDirection,
 )
 
-from lbcs_drake import barriers, nominal
-from lbcs_drake.kinematics import RobotGeometry, StateIndex
-from lbcs_drake.plant import MobileManipulatorPlant
-from lbcs_drake.potentials import LbcsParameters
+from lbcs_drake.model import barriers, nominal
+from lbcs_drake.model.kinematics import RobotGeometry, StateIndex
+from lbcs_drake.systems.plant import MobileManipulatorPlant
+from lbcs_drake.model.potentials import LbcsParameters
 
 #: Values of the ``qp_status`` output.
 SOLVED, INFEASIBLE, SOLVER_FAILED = 0, 1, 2

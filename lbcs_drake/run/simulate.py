@@ -37,11 +37,12 @@ import numpy as np
 from pydrake.systems.analysis import InitializeParams
 from pydrake.systems.framework import EventStatus
 
-from lbcs_drake import diagnosis, kernel, potentials
-from lbcs_drake.diagram import OPTIONAL_SIGNALS, build_diagram, make_simulator
-from lbcs_drake.escape import STALL_RELATIVE_FALL  # ERRATA E12; the escape's check shares it
-from lbcs_drake.kinematics import CORNER_NAMES, StateIndex, end_effector_trajectory
-from lbcs_drake.validation import ENERGETIC_START_TIME  # ERRATA E19
+from lbcs_drake.run import diagnosis
+from lbcs_drake.model import kernel, potentials
+from lbcs_drake.systems.builders import OPTIONAL_SIGNALS, build_diagram, make_simulator
+from lbcs_drake.model.escape import STALL_RELATIVE_FALL  # ERRATA E12; the escape's check shares it
+from lbcs_drake.model.kinematics import CORNER_NAMES, StateIndex, end_effector_trajectory
+from lbcs_drake.model.validation import ENERGETIC_START_TIME  # ERRATA E19
 
 #: The summary's L fields, null for a controller without a ``lyapunov`` output.
 LYAPUNOV_FIELDS = (
@@ -593,13 +594,13 @@ def simulate(
         meshcat: a ``pydrake.geometry.Meshcat`` to show the run live (SceneGraph and the
             visualizer then run in the loop); None for the fast diagram without geometry.
         crosscheck: compare the minimum distances with Drake's along the logged states, after
-            the run (:mod:`lbcs_drake.crosscheck`); a mismatch is added to the message.
+            the run (:mod:`lbcs_drake.run.crosscheck`); a mismatch is added to the message.
             ``"closest"`` (or True): every obstacle's closest approach and a sparse grid;
             ``"full"``: every logged state; False or ``"off"``: none.
         max_wall_time: end the run with outcome ``wall_time_limit`` after this many seconds
             of wall time [s]; None or 0: no limit.
         controller: a system with an input port ``state`` and an output port ``control``,
-            not yet in any builder (:func:`lbcs_drake.diagram.build_diagram`); None: the one
+            not yet in any builder (:func:`lbcs_drake.systems.builders.build_diagram`); None: the one
             the scenario's ``controller`` key names (``lbcs`` or ``cbf_qp``). Without a
             ``lyapunov`` output the L fields of the summary are null (``lyapunov_available``
             false) and a stall is detected from the motion.
@@ -685,7 +686,7 @@ def _crosscheck_mode(crosscheck) -> str:
 
 def _add_crosscheck(result: SimulationResult, mode: str = "closest") -> None:
     """Drake's distance queries against ours along the logs, into the summary (item 4)."""
-    from lbcs_drake.crosscheck import crosscheck_result
+    from lbcs_drake.run.crosscheck import crosscheck_result
 
     report = crosscheck_result(result, mode=mode)
     result.summary.update(report.summary_fields())
