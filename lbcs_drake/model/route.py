@@ -1,0 +1,335 @@
+"""A route for the platform through the free space of the floor plan: a grid search.
+
+The platform's safety box stands from the floor to the arm's anchor height a. An obstacle it
+can meet leaves a *footprint* on the floor plan: a sphere whose lowest point is below a leaves
+a disc (its cross-section at height a, or its full radius when its centre is lower), a rod
+leaves the floor projection of its part below a + r, as a capsule of its radius. Grown by what
+the platform needs beside its centre line — its half-width w/2 plus the safety margin ε —
+the footprints and the walls bound the free space of the platform's centre.
+
+:func:`plan_route` searches that space on a grid (8-connected, Dijkstra, compiled with numba)
+for the shortest path from start to goal that also keeps away from the footprints where it
+can (a cost that grows near them), and thins the path into waypoints a straight line apart.
+Where no path exists it says which obstacles close the passage: those whose footprints bound
+the region reachable from the start.
+
+Pure NumPy and numba, no Drake systems.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import heapq
+import math
+import time
+
+import numpy as np
+
+#: Grid cell size [ft]: a quarter of a foot resolves a passage with 0.2 ft to spare.
+RESOLUTION = 0.25
+#: Extra cost of a step in a cell with no slack, relative to one in open space [-]; it falls
+#: linearly to zero at :data:`COMFORT` feet of slack, so a route keeps to the middle of a gap.
+PROXIMITY_COST = 4.0
+COMFORT = 2.0  # [ft]
+#: The longest leg between two waypoints [ft].
+MAX_LEG = 8.0
+
+
+@dataclasses.dataclass(frozen=True)
+class Footprint:
+    """An obstacle's footprint on the floor plan: the capsule of radius ``radius`` round the
+    segment a–b (a disc when a = b) [ft]."""
+
+    name: str  # "sphere k" or "rod k", 1-based as in the summary's clearances
+    a: tuple[float, float]
+    b: tuple[float, float]
+    radius: float
+
+
+@dataclasses.dataclass(frozen=True)
+class Route:
+    """The result of :func:`plan_route`.
+
+    Attributes:
+        waypoints: (K, 2) the platform centre's waypoints after the start, the goal last;
+            empty when there is no route.
+        length: the grid path's length [ft] (inf when there is none).
+        clearance: the smallest slack along the path: distance to the nearest footprint
+            or wall beyond what the platform needs [ft].
+        plan_time: wall time of the search [s].
+        blocked_by: no route: the obstacles that close the passage ("walls" among them when
+            the walls do); empty when there is a route.
+        reason: no route: why, in words; "" when there is one.
+    """
+
+    waypoints: np.ndarray
+    length: float
+    clearance: float
+    plan_time: float
+    blocked_by: tuple[str, ...] = ()
+    reason: str = ""
+
+    @property
+    def found(self) -> bool:
+        return len(self.waypoints) > 0
+
+
+def footprints(params, *, height: float | None = None) -> list[Footprint]:
+    """The footprints of the obstacles the platform's box (floor to height a) can meet.
+
+    Args:
+        params: an :class:`lbcs_drake.model.potentials.LbcsParameters` (or anything with its
+            obstacle arrays and ``robot.base_height``).
+        height: the box's height; default a.
+    """
+    a = float(params.robot.base_height if height is None else height)
+    out = []
+    for k, (c, r) in enumerate(zip(params.sphere_centers, params.sphere_radii)):
+        above = float(c[2]) - a  # how far the centre is above the box's top
+        if float(c[2]) + r <= 0.0 or above >= r:
+            continue  # under the floor, or wholly above the box
+        radius = float(r) if above <= 0.0 else math.sqrt(r * r - above * above)
+        out.append(Footprint(f"sphere {k + 1}", (c[0], c[1]), (c[0], c[1]), radius))
+    for k, (p, q, r) in enumerate(zip(params.rod_starts, params.rod_ends, params.rod_radii)):
+        part = _below(np.asarray(p, float), np.asarray(q, float), a + float(r))
+        if part is None:
+            continue
+        (ax, ay), (bx, by) = part
+        out.append(Footprint(f"rod {k + 1}", (ax, ay), (bx, by), float(r)))
+    return out
+
+
+def _below(p, q, top: float):
+    """The floor projection of the part of segment p–q with z ≤ top, or None."""
+    if p[2] > q[2]:
+        p, q = q, p
+    if p[2] > top:
+        return None
+    if q[2] > top:  # cut where the segment rises through the top
+        s = (top - p[2]) / (q[2] - p[2])
+        q = p + s * (q - p)
+    return (float(p[0]), float(p[1])), (float(q[0]), float(q[1]))
+
+
+def needed_clearance(params) -> float:
+    """What the platform needs beside its centre line: w/2 + ε [ft]."""
+    return float(params.robot.half_width + params.robot.safety_margin)
+
+
+@dataclasses.dataclass(frozen=True)
+class FloorPlan:
+    """The grid over the workspace's floor: the slack of every cell centre [ft] — its
+    distance to the nearest footprint or wall minus :func:`needed_clearance` — and which
+    footprint (index, or −1 for a wall) is nearest."""
+
+    origin: np.ndarray  # (x, y) of cell (0, 0)'s centre [ft]
+    resolution: float  # [ft]
+    slack: np.ndarray  # (rows along y, columns along x) [ft]
+    nearest: np.ndarray  # (rows, columns) int: footprint index, −1 a wall
+    prints: tuple[Footprint, ...]
+    eta: tuple[float, float]  # (η1, η2): the walls' half-extents [ft]
+    need: float  # w/2 + ε: what the slack is measured beyond [ft]
+
+    def cell(self, xy) -> tuple[int, int]:
+        """The (row, column) of the cell whose centre is nearest to xy, clipped to the grid."""
+        col = int(round((xy[0] - self.origin[0]) / self.resolution))
+        row = int(round((xy[1] - self.origin[1]) / self.resolution))
+        rows, cols = self.slack.shape
+        return min(max(row, 0), rows - 1), min(max(col, 0), cols - 1)
+
+    def centre(self, row, col) -> np.ndarray:
+        return self.origin + self.resolution * np.array([col, row], dtype=float)
+
+    def slack_at(self, points) -> np.ndarray:
+        """The exact slack at points (K, 2) [ft] (not the grid's)."""
+        points = np.atleast_2d(np.asarray(points, float))
+        return _slack(points, self.prints, self.eta, self.need)[0]
+
+
+def _slack(points, prints, eta, need):
+    """(slack, nearest) of points (K, 2): distance to the nearest footprint or wall minus
+    ``need``, and that footprint's index (−1 a wall)."""
+    x, y = points[:, 0], points[:, 1]
+    best = np.minimum.reduce([eta[0] - x, eta[0] + x, eta[1] - y, eta[1] + y])
+    nearest = np.full(len(points), -1)
+    for i, f in enumerate(prints):
+        a, b = np.asarray(f.a), np.asarray(f.b)
+        d = b - a
+        dd = float(d @ d)
+        t = np.zeros(len(points)) if dd == 0.0 else np.clip(((points - a) @ d) / dd, 0.0, 1.0)
+        dist = np.hypot(*(points - (a + t[:, None] * d)).T) - f.radius
+        closer = dist < best
+        best = np.where(closer, dist, best)
+        nearest = np.where(closer, i, nearest)
+    return best - need, nearest
+
+
+def floor_plan(params, resolution: float = RESOLUTION) -> FloorPlan:
+    """The grid of the workspace's floor and the slack of every cell (see :class:`FloorPlan`)."""
+    eta = (float(params.eta[0]), float(params.eta[1]))
+    need = needed_clearance(params)
+    prints = tuple(footprints(params))
+    xs = np.arange(-eta[0], eta[0] + 0.5 * resolution, resolution)
+    ys = np.arange(-eta[1], eta[1] + 0.5 * resolution, resolution)
+    gx, gy = np.meshgrid(xs, ys)
+    slack, nearest = _slack(np.column_stack([gx.ravel(), gy.ravel()]), prints, eta, need)
+    return FloorPlan(np.array([xs[0], ys[0]]), resolution, slack.reshape(gx.shape),
+                     nearest.reshape(gx.shape), prints, eta, need)
+
+
+def plan_route(params, start, goal, *, resolution: float = RESOLUTION,
+               max_leg: float = MAX_LEG, plan: FloorPlan | None = None) -> Route:
+    """The platform centre's route from ``start`` to ``goal`` (x, y) [ft] through free space.
+
+    Args:
+        params: the scheme's parameters (obstacles, workspace, robot).
+        start, goal: (x, y) of the platform centre [ft].
+        resolution: the grid's cell size [ft].
+        max_leg: the longest straight leg between two waypoints [ft].
+        plan: a floor plan already built for these parameters (else built here).
+
+    Returns:
+        A :class:`Route`; without a route, ``blocked_by`` and ``reason`` say why.
+    """
+    clock = time.perf_counter()
+    plan = floor_plan(params, resolution) if plan is None else plan
+    free = plan.slack >= 0.0
+    start, goal = np.asarray(start, float)[:2], np.asarray(goal, float)[:2]
+    for label, point in (("start", start), ("goal", goal)):
+        slack = float(plan.slack_at(point)[0])
+        if slack < 0.0:
+            name = _nearest_name(plan, point)
+            return _no_route(clock, (name,), f"the platform has no room at its {label} "
+                             f"({_xy(point)}): {name} is {-slack:.2f} ft too close")
+    s, g = plan.cell(start), plan.cell(goal)
+    free[s] = free[g] = True  # the exact check above admits them
+    weight = 1.0 + PROXIMITY_COST * np.clip(1.0 - plan.slack / COMFORT, 0.0, 1.0)
+    distance, parent = _dijkstra(free, weight, s[0] * free.shape[1] + s[1])
+    target = g[0] * free.shape[1] + g[1]
+    if not math.isfinite(distance.ravel()[target]):
+        from_goal, _ = _dijkstra(free, weight, target)
+        blocked = _blocking(plan, np.isfinite(distance), np.isfinite(from_goal))
+        names = ", ".join(blocked)
+        return _no_route(clock, blocked, f"no way for the platform from {_xy(start)} to "
+                         f"{_xy(goal)} with w/2 + ε = {plan.need:.2f} ft beside it: "
+                         f"closed by {names}")
+    cells = _path(parent, target, free.shape[1])
+    points = np.array([plan.centre(r, c) for r, c in cells])
+    points[0], points[-1] = start, goal
+    waypoints = _thin(plan, points, max_leg)
+    length = float(np.sum(np.hypot(*np.diff(points, axis=0).T)))
+    clearance = float(np.min(plan.slack[tuple(np.array(cells).T)]))
+    return Route(waypoints, length, clearance, time.perf_counter() - clock)
+
+
+def _xy(point) -> str:
+    return f"({point[0]:.2f}, {point[1]:.2f})"
+
+
+def _nearest_name(plan: FloorPlan, point) -> str:
+    k = int(_slack(np.atleast_2d(point), plan.prints, plan.eta, plan.need)[1][0])
+    return "the walls" if k < 0 else plan.prints[k].name
+
+
+def _no_route(clock, blocked, reason) -> Route:
+    return Route(np.zeros((0, 2)), math.inf, math.nan, time.perf_counter() - clock,
+                 tuple(blocked), reason)
+
+
+def _blocking(plan: FloorPlan, from_start: np.ndarray, from_goal: np.ndarray):
+    """What separates the region reached from the start from the one reached from the goal:
+    the footprints (and walls) nearest to the blocked cells bordering both."""
+
+    def rim(reached):
+        near = np.zeros_like(reached)
+        for dr, dc in ((1, 0), (-1, 0), (0, 1), (0, -1)):
+            near |= np.roll(reached, (dr, dc), axis=(0, 1))
+        return set(plan.nearest[near & ~reached & (plan.slack < 0.0)].tolist())
+
+    ids = sorted(rim(from_start) & rim(from_goal)) or sorted(rim(from_goal))
+    return tuple(("the walls" if k < 0 else plan.prints[k].name) for k in ids)
+
+
+def _path(parent, target, cols) -> list[tuple[int, int]]:
+    cells = []
+    k = target
+    while k >= 0:
+        cells.append(divmod(int(k), cols))
+        k = parent[k]
+    return cells[::-1]
+
+
+def _segment_free(plan: FloorPlan, p, q) -> bool:
+    """Whether the straight leg p–q keeps a non-negative slack (sampled at a tenth of a cell)."""
+    count = max(2, int(math.ceil(np.hypot(*(q - p)) / (0.1 * plan.resolution))) + 1)
+    s = np.linspace(0.0, 1.0, count)[:, None]
+    return bool(np.all(plan.slack_at(p + s * (q - p)) >= 0.0))
+
+
+def _thin(plan: FloorPlan, points, max_leg: float) -> np.ndarray:
+    """Waypoints along the path: from each one, the farthest path point reachable in a
+    straight free leg of at most ``max_leg``; the goal last."""
+    out, i = [], 0
+    last = len(points) - 1
+    while i < last:
+        j = last
+        while j > i + 1 and (np.hypot(*(points[j] - points[i])) > max_leg
+                             or not _segment_free(plan, points[i], points[j])):
+            j -= 1
+        out.append(points[j])
+        i = j
+    return np.array(out).reshape(-1, 2)
+
+
+def _dijkstra(free, weight, source):
+    search = _compiled_dijkstra() or _dijkstra_python
+    rows, cols = free.shape
+    distance, parent = search(free.ravel(), weight.ravel().astype(float), rows, cols, source)
+    return distance.reshape(rows, cols), parent
+
+
+def _dijkstra_python(free, weight, rows, cols, source):
+    """8-connected Dijkstra over the free cells; a step costs its length times the mean
+    weight of its two cells."""
+    n = rows * cols
+    distance = np.full(n, np.inf)
+    parent = np.full(n, -1, dtype=np.int64)
+    distance[source] = 0.0
+    heap = [(0.0, source)]
+    diagonal = math.sqrt(2.0)
+    steps = ((1, 0, 1.0), (-1, 0, 1.0), (0, 1, 1.0), (0, -1, 1.0), (1, 1, diagonal),
+             (1, -1, diagonal), (-1, 1, diagonal), (-1, -1, diagonal))
+    while heap:
+        d, k = heapq.heappop(heap)
+        if d > distance[k]:
+            continue
+        r = k // cols
+        c = k - r * cols
+        for dr, dc, length in steps:
+            rr, cc = r + dr, c + dc
+            if rr < 0 or rr >= rows or cc < 0 or cc >= cols:
+                continue
+            j = rr * cols + cc
+            if not free[j]:
+                continue
+            nd = d + length * 0.5 * (weight[k] + weight[j])
+            if nd < distance[j]:
+                distance[j] = nd
+                parent[j] = k
+                heapq.heappush(heap, (nd, j))
+    return distance, parent
+
+
+_COMPILED_SEARCH = []
+
+
+def _compiled_dijkstra():
+    """:func:`_dijkstra_python` compiled by numba (cached on disk), or None without numba."""
+    if not _COMPILED_SEARCH:
+        try:
+            import numba
+        except ImportError:
+            _COMPILED_SEARCH.append(None)
+        else:
+            _COMPILED_SEARCH.append(numba.njit(cache=True)(_dijkstra_python))
+    return _COMPILED_SEARCH[0]

@@ -1,0 +1,135 @@
+"""The platform's route through the floor plan (lbcs_drake.model.route): footprints against
+closed forms, routes against brute-force distances, and the verdict when the way is closed."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import numpy as np
+import pytest
+
+from lbcs_drake import config
+from lbcs_drake.model import route
+from lbcs_drake.model.potentials import LbcsParameters
+
+
+def _params(spheres=(), rods=(), **workspace) -> LbcsParameters:
+    s = config.load_scenario(name="scenario1")
+    s = dataclasses.replace(
+        s, spheres=[config.Sphere(center=list(c), radius=r) for c, r in spheres],
+        rods=[config.Rod(start=list(a), end=list(b), radius=r) for a, b, r in rods],
+        workspace=dataclasses.replace(s.workspace, **workspace),
+    )
+    return LbcsParameters.from_scenario(s)
+
+
+def _post(x, y, radius=0.5, height=6.0):
+    return ((x, y, 0.0), (x, y, height), radius)
+
+
+def _brute_slack(params, points) -> np.ndarray:
+    """The slack at points, one obstacle at a time by the closed form of a point–segment
+    distance in the plane, and the walls."""
+    need = params.robot.axle_length / 2 + params.robot.safety_margin
+    out = []
+    for p in points:
+        best = min(params.eta[0] - abs(p[0]), params.eta[1] - abs(p[1]))
+        for f in route.footprints(params):
+            a, b = np.array(f.a), np.array(f.b)
+            t = 0.0 if np.allclose(a, b) else np.clip((p - a) @ (b - a) / ((b - a) @ (b - a)),
+                                                      0, 1)
+            best = min(best, float(np.linalg.norm(p - (a + t * (b - a)))) - f.radius)
+        out.append(best - need)
+    return np.array(out)
+
+
+def test_footprints_of_spheres_and_rods_match_their_cross_sections():
+    a = 1.0  # scenario 1's base height
+    params = _params(
+        spheres=[((0, 0, 0.5), 2.0),  # centre below the box's top: full radius
+                 ((5, 0, 2.0), 1.5),  # centre 1 ft above the top: sqrt(1.5² − 1²)
+                 ((-5, 0, 4.0), 1.0)],  # wholly above the box: no footprint
+        rods=[_post(3, 3, 0.4),
+              ((0, -5, 0.5), (4, -5, 0.5), 0.3),  # a low bar: its whole projection
+              ((0, 8, 0.0), (0, 12, 4.0), 0.2),  # a slanted rod: the part below a + r
+              ((0, -8, 5.0), (4, -8, 5.0), 0.3)],  # a high bar: none
+    )
+    prints = {f.name: f for f in route.footprints(params)}
+    assert sorted(prints) == ["rod 1", "rod 2", "rod 3", "sphere 1", "sphere 2"]
+    assert prints["sphere 1"].radius == pytest.approx(2.0)
+    assert prints["sphere 2"].radius == pytest.approx(math.sqrt(1.5**2 - 1.0**2))
+    assert prints["rod 2"].a == pytest.approx((0, -5)) and prints["rod 2"].b == pytest.approx((4, -5))
+    # z rises 1 ft per ft along the slanted rod: it leaves the box's reach at z = a + r
+    assert prints["rod 3"].b == pytest.approx((0, 8 + a + 0.2))
+
+
+def test_a_route_through_a_gap_in_a_wall_of_posts_keeps_its_clearance():
+    # a wall of posts across the workspace at x = 0 with one gap near y = 12
+    posts = [_post(0.0, y) for y in np.arange(-19.5, 20.0, 1.0) if abs(y - 12.0) > 3.5]
+    params = _params(rods=posts)
+    r = route.plan_route(params, (-15.0, -10.0), (15.0, -10.0))
+    assert r.found, r.reason
+    assert np.allclose(r.waypoints[-1], (15.0, -10.0))
+    legs = np.vstack([[-15.0, -10.0], r.waypoints])
+    # every leg is free by the brute-force distances, sampled finely
+    samples = np.vstack([p + s * (q - p) for p, q in zip(legs[:-1], legs[1:])
+                         for s in np.linspace(0, 1, 200)[:, None]])
+    assert _brute_slack(params, samples).min() >= -1e-9
+    # the route goes through the gap, and is longer than the straight line
+    crossing = samples[np.argmin(np.abs(samples[:, 0]))]
+    assert abs(crossing[1] - 12.0) < 2.5
+    assert r.length > 30.0
+    assert max(np.linalg.norm(np.diff(legs, axis=0), axis=1)) <= route.MAX_LEG + 1e-9
+
+
+def test_a_walled_off_goal_has_no_route_and_names_the_wall():
+    # a ring of posts round the goal, too tight for the platform to pass between them, with
+    # room for the platform between the ring and the walls
+    centre = np.array([6.0, -6.0])
+    ring = [_post(*(centre + 5.0 * np.array([math.cos(a), math.sin(a)])), radius=0.6)
+            for a in np.linspace(0, 2 * math.pi, 24, endpoint=False)]
+    params = _params(rods=ring)
+    r = route.plan_route(params, (-15.0, 10.0), centre)
+    assert not r.found and math.isinf(r.length)
+    # the ring separates the two regions, the walls do not
+    assert set(r.blocked_by) == {f"rod {k + 1}" for k in range(24)}
+    assert "closed by" in r.reason
+    # six posts fewer open the ring wide enough (a 7.9 ft chord): a route again
+    opened = _params(rods=ring[:5] + ring[11:])
+    assert route.plan_route(opened, (-15.0, 10.0), centre).found
+
+
+def test_a_goal_with_no_room_for_the_platform_is_named():
+    params = _params(rods=[_post(10.5, -10.0, radius=1.0)])
+    r = route.plan_route(params, (-15.0, 10.0), (10.0, -10.0))
+    assert not r.found and r.blocked_by == ("rod 1",)
+    assert "no room at its goal" in r.reason
+
+
+def test_the_compiled_search_and_the_python_search_agree():
+    posts = [_post(x, y) for x, y in np.random.default_rng(3).uniform(-15, 15, (40, 2))]
+    plan = route.floor_plan(_params(rods=posts))
+    free = plan.slack >= 0
+    weight = 1.0 + route.PROXIMITY_COST * np.clip(1.0 - plan.slack / route.COMFORT, 0, 1)
+    rows, cols = free.shape
+    source = int(np.flatnonzero(free.ravel())[0])
+    args = (free.ravel(), weight.ravel(), rows, cols, source)
+    compiled = route._compiled_dijkstra()
+    if compiled is None:
+        pytest.skip("numba is not installed")
+    d1, _ = compiled(*args)
+    d2, _ = route._dijkstra_python(*args)
+    np.testing.assert_allclose(d1, d2, rtol=1e-12)
+
+
+def test_the_grid_slack_is_the_brute_force_slack_at_the_cell_centres():
+    posts = [_post(x, y, r) for (x, y), r in zip(np.random.default_rng(5).uniform(-15, 15, (8, 2)),
+                                                np.linspace(0.3, 1.2, 8))]
+    params = _params(rods=posts, spheres=[((2, 2, 0.8), 1.5)])
+    plan = route.floor_plan(params, resolution=1.0)
+    rows, cols = plan.slack.shape
+    cells = [(r, c) for r in range(0, rows, 7) for c in range(0, cols, 5)]
+    points = np.array([plan.centre(r, c) for r, c in cells])
+    np.testing.assert_allclose([plan.slack[c] for c in cells], _brute_slack(params, points),
+                               atol=1e-12)
