@@ -25,7 +25,7 @@ import numpy as np
 from lbcs_drake import config
 
 #: Where ``lbcs-drake gallery`` writes by default.
-DEFAULT_GALLERY_DIR = Path(__file__).resolve().parent.parent / "docs" / "figures"
+DEFAULT_GALLERY_DIR = Path(__file__).resolve().parents[2] / "docs" / "figures"
 #: The simulated duration of every run with ``short=True`` (smoke tests, CI) [s].
 SHORT_DURATION = 3.0
 #: The figure resolution [dots per inch]; keeps docs/figures small.

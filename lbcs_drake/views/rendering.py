@@ -16,7 +16,7 @@ import subprocess
 from pathlib import Path
 
 #: Where ``lbcs-drake diagram`` writes by default: the repository's diagrams/ folder.
-DEFAULT_DIAGRAM_DIR = Path(__file__).resolve().parent.parent / "diagrams"
+DEFAULT_DIAGRAM_DIR = Path(__file__).resolve().parents[2] / "diagrams"
 
 # A system id in Drake's Graphviz text: `digraph _8`, `cluster8diagram`, `clusters8out`, `s8`.
 _ID = re.compile(r"\b(digraph _|clusters|cluster|s)(\d+)")
