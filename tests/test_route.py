@@ -131,5 +131,30 @@ def test_the_grid_slack_is_the_brute_force_slack_at_the_cell_centres():
     rows, cols = plan.slack.shape
     cells = [(r, c) for r in range(0, rows, 7) for c in range(0, cols, 5)]
     points = np.array([plan.centre(r, c) for r, c in cells])
-    np.testing.assert_allclose([plan.slack[c] for c in cells], _brute_slack(params, points),
-                               atol=1e-12)
+    brute = np.minimum(_brute_slack(params, points), route.SLACK_CAP)
+    np.testing.assert_allclose([plan.slack[c] for c in cells], brute, atol=1e-12)
+    assert (brute < route.SLACK_CAP).any() and (brute == route.SLACK_CAP).any()
+
+
+def test_corridor_maps_have_walls_a_passage_and_are_the_same_for_a_seed():
+    from lbcs_drake.studies import fields
+
+    base = config.load_scenario(name="scenario1")
+    c = fields.CorridorConfig()
+    a = fields.draw_corridor(base, 1, 0)
+    assert a == fields.draw_corridor(base, 1, 0)
+    assert a != fields.draw_corridor(base, 1, 1)
+    posts = np.array([r.start for r in a.rods])
+    assert 150 <= len(posts) <= 300
+    assert all(r.start[:2] == r.end[:2] and r.radius == c.post_radius for r in a.rods)
+    # a wall of touching posts along each long side, both ends open
+    hy = a.workspace.half_width
+    for side in (-1, 1):
+        wall = np.sort(posts[np.isclose(posts[:, 1], side * (hy - 0.5 * c.cell), atol=0.01), 0])
+        assert len(wall) >= a.workspace.half_length * 2 / c.cell - 1
+        assert np.diff(wall).max() <= 2 * c.post_radius + 1e-9
+    ends = np.abs(posts[:, 0]) > a.workspace.half_length - c.open_ends + c.cell
+    assert not (ends & (np.abs(posts[:, 1]) < hy - c.cell)).any()
+    params = LbcsParameters.from_scenario(a)
+    way = route.plan_route(params, a.start.position, a.goal.pseudo_target)
+    assert way.found and way.plan_time < 5.0

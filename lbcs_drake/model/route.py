@@ -33,6 +33,9 @@ PROXIMITY_COST = 4.0
 COMFORT = 2.0  # [ft]
 #: The longest leg between two waypoints [ft].
 MAX_LEG = 8.0
+#: The floor plan stores the slack up to this much [ft]: beyond it a cell is free and costs
+#: what open space costs, so each footprint is measured only in a window round it.
+SLACK_CAP = COMFORT + 1.0
 
 
 @dataclasses.dataclass(frozen=True)
@@ -119,8 +122,9 @@ def needed_clearance(params) -> float:
 @dataclasses.dataclass(frozen=True)
 class FloorPlan:
     """The grid over the workspace's floor: the slack of every cell centre [ft] — its
-    distance to the nearest footprint or wall minus :func:`needed_clearance` — and which
-    footprint (index, or −1 for a wall) is nearest."""
+    distance to the nearest footprint or wall minus :func:`needed_clearance`, capped at
+    :data:`SLACK_CAP` — and which footprint (index, or −1 for a wall or none within the cap)
+    is nearest."""
 
     origin: np.ndarray  # (x, y) of cell (0, 0)'s centre [ft]
     resolution: float  # [ft]
@@ -165,16 +169,34 @@ def _slack(points, prints, eta, need):
 
 
 def floor_plan(params, resolution: float = RESOLUTION) -> FloorPlan:
-    """The grid of the workspace's floor and the slack of every cell (see :class:`FloorPlan`)."""
+    """The grid of the workspace's floor and the slack of every cell (see :class:`FloorPlan`),
+    capped at :data:`SLACK_CAP`: each footprint is measured in the window of cells it can
+    bring below the cap, so the cost grows with the obstacles' area, not their number times
+    the floor's."""
     eta = (float(params.eta[0]), float(params.eta[1]))
     need = needed_clearance(params)
     prints = tuple(footprints(params))
     xs = np.arange(-eta[0], eta[0] + 0.5 * resolution, resolution)
     ys = np.arange(-eta[1], eta[1] + 0.5 * resolution, resolution)
     gx, gy = np.meshgrid(xs, ys)
-    slack, nearest = _slack(np.column_stack([gx.ravel(), gy.ravel()]), prints, eta, need)
-    return FloorPlan(np.array([xs[0], ys[0]]), resolution, slack.reshape(gx.shape),
-                     nearest.reshape(gx.shape), prints, eta, need)
+    walls = np.minimum.reduce([eta[0] - gx, eta[0] + gx, eta[1] - gy, eta[1] + gy])
+    slack = np.minimum(walls - need, SLACK_CAP)
+    nearest = np.full(slack.shape, -1)
+    for i, f in enumerate(prints):
+        reach = f.radius + need + SLACK_CAP
+        lo = np.minimum(f.a, f.b) - reach
+        hi = np.maximum(f.a, f.b) + reach
+        c0, c1 = np.searchsorted(xs, [lo[0], hi[0]])
+        r0, r1 = np.searchsorted(ys, [lo[1], hi[1]])
+        if c0 >= c1 or r0 >= r1:
+            continue
+        window = np.column_stack([gx[r0:r1, c0:c1].ravel(), gy[r0:r1, c0:c1].ravel()])
+        d, _ = _slack(window, (f,), (np.inf, np.inf), need)
+        d = d.reshape(r1 - r0, c1 - c0)
+        closer = d < slack[r0:r1, c0:c1]
+        slack[r0:r1, c0:c1] = np.where(closer, d, slack[r0:r1, c0:c1])
+        nearest[r0:r1, c0:c1] = np.where(closer, i, nearest[r0:r1, c0:c1])
+    return FloorPlan(np.array([xs[0], ys[0]]), resolution, slack, nearest, prints, eta, need)
 
 
 def plan_route(params, start, goal, *, resolution: float = RESOLUTION,

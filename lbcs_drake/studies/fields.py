@@ -114,6 +114,96 @@ def draw_field(
             return field
 
 
+@dataclasses.dataclass
+class CorridorConfig:
+    """A corridor map, made the way navigation benchmarks make theirs: a random occupancy grid
+    smoothed by a cellular automaton, a vertical post on every occupied cell, walls of posts
+    along the two long sides, both ends open. Sizes in feet."""
+
+    length: float = 142.0  # along x [ft]
+    width: float = 56.0  # along y [ft]
+    cell: float = 1.7  # the grid's cell, one post per occupied cell [ft]
+    post_radius: float = 0.86  # [ft]
+    fill: float = 0.12  # chance that a cell starts occupied [-]
+    smoothing: int = 2  # cellular-automaton steps [-]
+    birth: int = 4  # an empty cell with at least this many occupied neighbours fills [-]
+    survival: int = 2  # an occupied cell with fewer occupied neighbours empties [-]
+    open_ends: float = 12.0  # the clear strip at each end, start and goal in it [ft]
+    safety_margin: float = 0.25  # the robot's ε in these maps [ft]
+    attempts: int = 40  # maps drawn before giving up on one with a passage [-]
+
+
+def occupancy(rng, c: CorridorConfig) -> np.ndarray:
+    """The smoothed occupancy grid (rows along y, columns along x), walls in the first and
+    last rows, the two end strips clear."""
+    rows = int(round(c.width / c.cell))
+    cols = int(round(c.length / c.cell))
+    grid = rng.uniform(size=(rows, cols)) < c.fill
+    for _ in range(c.smoothing):
+        padded = np.pad(grid, 1).astype(int)
+        neighbours = sum(np.roll(np.roll(padded, dr, 0), dc, 1)
+                         for dr in (-1, 0, 1) for dc in (-1, 0, 1) if dr or dc)[1:-1, 1:-1]
+        grid = np.where(grid, neighbours >= c.survival, neighbours >= c.birth)
+    ends = int(math.ceil(c.open_ends / c.cell))
+    grid[:, :ends] = grid[:, -ends:] = False
+    grid[0, :] = grid[-1, :] = True
+    return grid
+
+
+def corridor_scenario(scenario: config.Scenario, grid: np.ndarray,
+                      c: CorridorConfig) -> config.Scenario:
+    """The scenario in the corridor map of ``grid``: the workspace round it, a post on every
+    occupied cell, the start at the left end heading along x, the pseudo-target at the right
+    end and the end-effector target a short reach beyond it."""
+    rows, cols = grid.shape
+    hx, hy = 0.5 * cols * c.cell, 0.5 * rows * c.cell
+    height = scenario.workspace.height
+    posts = [
+        config.Rod(start=_round([x, y, 0.0]), end=_round([x, y, height]), radius=c.post_radius)
+        for r, k in zip(*np.nonzero(grid))
+        for x, y in [(-hx + (k + 0.5) * c.cell, -hy + (r + 0.5) * c.cell)]
+    ]
+    goal = scenario.goal
+    reach = np.subtract(goal.end_effector_target[:2], goal.pseudo_target[:2])
+    pseudo = np.array([hx - 0.5 * c.open_ends, 0.0])
+    return dataclasses.replace(
+        scenario,
+        workspace=dataclasses.replace(scenario.workspace, half_length=round(hx, 2),
+                                      half_width=round(hy, 2), bound_all_corners=True),
+        robot=dataclasses.replace(scenario.robot, safety_margin=c.safety_margin),
+        start=dataclasses.replace(scenario.start, position=_round([-hx + 0.5 * c.open_ends, 0.0]),
+                                  heading_deg=0.0),
+        goal=dataclasses.replace(
+            goal, pseudo_target=_round(pseudo),
+            end_effector_target=_round([*(pseudo + reach), goal.end_effector_target[2]])),
+        spheres=[], rods=posts,
+    )
+
+
+def draw_corridor(scenario: config.Scenario, seed: int, index: int,
+                  corridor_config: CorridorConfig | None = None) -> config.Scenario:
+    """Corridor map ``index`` of ``seed`` (see :class:`CorridorConfig`), kept only when the
+    platform has a way from the start to the pseudo-target (:func:`route.plan_route`) and the
+    scenario is feasible (:func:`is_feasible`).
+
+    Raises:
+        ValueError: no such map in ``attempts`` draws (the configuration is too dense).
+    """
+    from lbcs_drake.model import route
+    from lbcs_drake.model.potentials import LbcsParameters
+
+    c = corridor_config or CorridorConfig()
+    rng = np.random.default_rng([seed, index])
+    for _ in range(c.attempts):
+        candidate = corridor_scenario(scenario, occupancy(rng, c), c)
+        params = LbcsParameters.from_scenario(candidate)
+        way = route.plan_route(params, candidate.start.position, candidate.goal.pseudo_target)
+        if way.found and is_feasible(candidate):
+            return candidate
+    raise ValueError(f"no corridor map with a passage in {c.attempts} draws (seed {seed}, "
+                     f"map {index}): lower fill or smoothing")
+
+
 def obstacles_text(scenario: config.Scenario) -> str:
     """The spheres and rods of ``scenario`` as one line of YAML, e.g. for ``--scenario_text``."""
     data = {
