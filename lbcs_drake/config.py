@@ -220,6 +220,19 @@ class Damping:
 
 
 @dataclasses.dataclass
+class Barriers:
+    """Obstacles that act where they are (ERRATA E22).
+
+    With ``range`` R > 0 each body–obstacle term of L (12) is multiplied by a cut-off χ of the
+    pair's clearance c: χ = 1 for c ≤ R/2 (the paper's term, unchanged near contact), χ = 0
+    for c ≥ R, a C² quintic between. L stays a smooth Lyapunov function on the same domain D,
+    law (13) its gradient law, and the compiled kernel skips the obstacles out of range.
+    """
+
+    range: float = 0.0  # clearance beyond which an obstacle's terms vanish; 0: the paper's L [ft]
+
+
+@dataclasses.dataclass
 class Scenario:
     robot: Robot = field(default_factory=Robot)
     limits: Limits = field(default_factory=Limits)
@@ -235,6 +248,7 @@ class Scenario:
     cbf_qp: CbfQpGains = field(default_factory=CbfQpGains)  # used with controller: cbf_qp
     escape: Escape = field(default_factory=Escape)
     damping: Damping = field(default_factory=Damping)  # ERRATA E20
+    barriers: Barriers = field(default_factory=Barriers)  # ERRATA E22
 
 
 def scenario_n(scenario: Scenario) -> int:
@@ -543,6 +557,8 @@ def _check_numbers(s: Scenario) -> Iterator[tuple[str, str]]:
         yield "simulation.minimum_step_size", f"must be at least 0 (0: none), got {minimum}"
     if not 0.0 <= (ratchet := s.simulation.barrier_ratchet) < 1.0:
         yield "simulation.barrier_ratchet", f"must be in [0, 1), got {ratchet}"
+    if (cut := s.barriers.range) < 0.0:
+        yield "barriers.range", f"must be at least 0 (0: none, the paper's L), got {cut}"
     if s.escape.max_escapes < 1:
         yield "escape.max_escapes", f"must be positive, got {s.escape.max_escapes}"
     if s.damping.boost < 1.0:
@@ -603,8 +619,9 @@ _warn_energy.category = EnergeticStartWarning
 
 def _warn_lbcs_only(s: Scenario) -> Iterator[tuple[str, str]]:
     """The options of the LbCS controller and its run, set for another controller: the
-    escape (E16), the damping boost (E20), the barrier ratchet (E13), the minimum step (E7)
-    and the step rejection (E21) act on LbCS's hybrid modes or its L, which CBF-QP has not."""
+    escape (E16), the damping boost (E20), the barrier ratchet (E13), the minimum step (E7),
+    the step rejection (E21) and the barrier range (E22) act on LbCS's hybrid modes or its L,
+    which CBF-QP has not."""
     if s.controller == "lbcs":
         return
     sim = Simulation()
@@ -615,6 +632,7 @@ def _warn_lbcs_only(s: Scenario) -> Iterator[tuple[str, str]]:
         "simulation.minimum_step_size": (s.simulation.minimum_step_size, sim.minimum_step_size),
         "simulation.reject_crossing_steps": (s.simulation.reject_crossing_steps,
                                              sim.reject_crossing_steps),
+        "barriers.range": (s.barriers.range, Barriers().range),
     }
     for path, (value, default) in defaults.items():
         if value != default:

@@ -201,6 +201,16 @@ def _closest_points(joints, centers, half_u, half_e, lengths, sph_c, rod_a, rod_
     Returns (body points, obstacle points, distances): (n+4, q+m, 3), (n+4, q+m, 3),
     (n+4, q+m), spheres' columns, then rods'.
     """
+    count = sph_c.shape[0] + rod_a.shape[0]
+    return _closest_points_of(joints, centers, half_u, half_e, lengths, sph_c, rod_a, rod_b,
+                              np.ones(count, dtype=np.bool_), np.zeros(count))
+
+
+@_compiled()
+def _closest_points_of(joints, centers, half_u, half_e, lengths, sph_c, rod_a, rod_b, active,
+                       bound):
+    """:func:`_closest_points` for the obstacles marked ``active`` only; every body's
+    distance to an inactive obstacle j is set to ``bound[j]``, its points to NaN."""
     n = lengths.shape[0]
     q = sph_c.shape[0]
     m = rod_a.shape[0]
@@ -209,6 +219,8 @@ def _closest_points(joints, centers, half_u, half_e, lengths, sph_c, rod_a, rod_
     obst_p = np.empty((nb, q + m, 3))
     dist = np.empty((nb, q + m))
     for j in range(q):
+        if not active[j]:
+            continue
         o0, o1, o2 = sph_c[j, 0], sph_c[j, 1], sph_c[j, 2]
         for k in range(4):
             body_p[k, j, 0], body_p[k, j, 1], body_p[k, j, 2] = _point_rectangle_s(
@@ -227,6 +239,8 @@ def _closest_points(joints, centers, half_u, half_e, lengths, sph_c, rod_a, rod_
             obst_p[b, j, 0], obst_p[b, j, 1], obst_p[b, j, 2] = o0, o1, o2
     for jr in range(m):
         j = q + jr
+        if not active[j]:
+            continue
         ra0, ra1, ra2 = rod_a[jr, 0], rod_a[jr, 1], rod_a[jr, 2]
         rb0, rb1, rb2 = rod_b[jr, 0], rod_b[jr, 1], rod_b[jr, 2]
         for k in range(4):
@@ -249,6 +263,12 @@ def _closest_points(joints, centers, half_u, half_e, lengths, sph_c, rod_a, rod_
             obst_p[4 + i, j, 2] = ra2 + t * rd2
     for b in range(nb):
         for j in range(q + m):
+            if not active[j]:
+                dist[b, j] = bound[j]
+                for kk in range(3):
+                    body_p[b, j, kk] = np.nan
+                    obst_p[b, j, kk] = np.nan
+                continue
             d0 = body_p[b, j, 0] - obst_p[b, j, 0]
             d1 = body_p[b, j, 1] - obst_p[b, j, 1]
             d2_ = body_p[b, j, 2] - obst_p[b, j, 2]
@@ -257,8 +277,49 @@ def _closest_points(joints, centers, half_u, half_e, lengths, sph_c, rod_a, rod_
 
 
 @_compiled()
+def _near_obstacles(x0, y0, reach, sph_c, sph_r, rod_a, rod_b, rod_r, cut):
+    """(active, bound) per obstacle for the barrier range ``cut`` (ERRATA E22): ``bound`` a
+    lower bound on every body's distance to the obstacle — the floor-plan distance from the
+    platform centre to the obstacle (a rod's projected segment) less ``reach``, the farthest
+    any body point is from that centre in the plan — and ``active`` where the clearance it
+    bounds, bound − radius, is below ``cut``: only those can have a term in L."""
+    q = sph_c.shape[0]
+    m = rod_a.shape[0]
+    active = np.empty(q + m, dtype=np.bool_)
+    bound = np.empty(q + m)
+    for j in range(q):
+        d = math.sqrt((sph_c[j, 0] - x0) ** 2 + (sph_c[j, 1] - y0) ** 2) - reach
+        bound[j] = d
+        active[j] = d - sph_r[j] < cut
+    for jr in range(m):
+        a0, a1 = rod_a[jr, 0], rod_a[jr, 1]
+        e0, e1 = rod_b[jr, 0] - a0, rod_b[jr, 1] - a1
+        ee = e0 * e0 + e1 * e1
+        s = 0.0
+        if ee > 0.0:
+            s = _clip(((x0 - a0) * e0 + (y0 - a1) * e1) / ee, 0.0, 1.0)
+        d = math.sqrt((a0 + s * e0 - x0) ** 2 + (a1 + s * e1 - y0) ** 2) - reach
+        bound[q + jr] = d
+        active[q + jr] = d - rod_r[jr] < cut
+    return active, bound
+
+
+@_compiled(inline="always")
+def _cutoff(clearance, cut):
+    """χ and dχ/dc (potentials.cutoff): 1 up to cut/2, 0 from cut on, C² between."""
+    half = 0.5 * cut
+    s = (clearance - half) / half
+    if s <= 0.0:
+        return 1.0, 0.0
+    if s >= 1.0:
+        return 0.0, 0.0
+    return (1.0 - s * s * s * (10.0 - 15.0 * s + 6.0 * s * s),
+            -30.0 * s * s * (1.0 - s) * (1.0 - s) / half)
+
+
+@_compiled()
 def _kernel(x, phase, mode, geom, lengths, limits, theta0, e0, ea, eta, bound_all,
-            sph_c, sph_r, rod_a, rod_b, rod_r, gains):
+            sph_c, sph_r, rod_a, rod_b, rod_r, gains, cut):
     n = lengths.shape[0]
     q = sph_r.shape[0]
     m = rod_r.shape[0]
@@ -350,8 +411,19 @@ def _kernel(x, phase, mode, geom, lengths, limits, theta0, e0, ea, eta, bound_al
 
     # closest points (8), (9)
     nb = n + 4
-    body_p, obst_p, dist = _closest_points(joints, centers, half_u, half_e, lengths, sph_c,
-                                           rod_a, rod_b)
+    if cut > 0.0:  # ERRATA E22: only the obstacles within reach of the cut-off
+        reach = math.sqrt(half_len * half_len + half_wid * half_wid)
+        arm = 0.0
+        for i in range(n):
+            arm += lengths[i]
+        reach = max(reach, arm)
+        active, bound = _near_obstacles(x0, y0, reach, sph_c, sph_r, rod_a, rod_b, rod_r, cut)
+        body_p, obst_p, dist = _closest_points_of(joints, centers, half_u, half_e, lengths,
+                                                  sph_c, rod_a, rod_b, active, bound)
+    else:
+        active = np.ones(q + m, dtype=np.bool_)
+        body_p, obst_p, dist = _closest_points(joints, centers, half_u, half_e, lengths, sph_c,
+                                               rod_a, rod_b)
     radii = np.empty(q + m)
     radii[:q] = sph_r
     radii[q:] = rod_r
@@ -385,7 +457,11 @@ def _kernel(x, phase, mode, geom, lengths, limits, theta0, e0, ea, eta, bound_al
     for b in range(nb):
         for j in range(q + m):
             gain = zeta if j < q else xi
-            A += gain / WR[b, j]
+            if cut > 0.0:
+                if active[j]:
+                    A += gain * _cutoff(dist[b, j] - radii[j], cut)[0] / WR[b, j]
+            else:
+                A += gain / WR[b, j]
             if j < q:
                 mins[2] = min(mins[2], WR[b, j])
             else:
@@ -420,7 +496,15 @@ def _kernel(x, phase, mode, geom, lengths, limits, theta0, e0, ea, eta, bound_al
     for b in range(nb):
         for j in range(q + m):
             gain = zeta if j < q else xi
-            wgt = -gain * G / (WR[b, j] * WR[b, j])
+            if cut > 0.0:  # ∇(χ/W) = (χ'/(W d) − χ/W²)(p − o), ERRATA E22
+                if not active[j]:
+                    continue
+                chi, dchi = _cutoff(dist[b, j] - radii[j], cut)
+                if chi == 0.0:
+                    continue
+                wgt = gain * G * (dchi / (WR[b, j] * dist[b, j]) - chi / (WR[b, j] * WR[b, j]))
+            else:
+                wgt = -gain * G / (WR[b, j] * WR[b, j])
             g0 = wgt * (body_p[b, j, 0] - obst_p[b, j, 0])
             g1 = wgt * (body_p[b, j, 1] - obst_p[b, j, 1])
             g2 = wgt * (body_p[b, j, 2] - obst_p[b, j, 2])
@@ -572,9 +656,10 @@ def _kernel_packed(x, phase, packed):
     rod_r = packed[k : k + m]
     k += m
     gains = packed[k : k + 9]
+    cut = packed[k + 9]
     control, lyap, clearance, info = _kernel(x, phase, mode, geom, lengths, limits, theta0, e0,
                                              ea, eta, bound_all, sph_c, sph_r, rod_a, rod_b,
-                                             rod_r, gains)
+                                             rod_r, gains, cut)
     # one array to box on the way back, too: control | lyap | clearance | info
     out = np.empty(control.size + 3 + clearance.size + info.size)
     out[: control.size] = control
@@ -628,12 +713,14 @@ class FastParameters:
             np.array([P.convergence, P.angle_restoring, P.velocity_limits, P.joint_limits,
                       P.sphere_avoidance, P.rod_avoidance, P.arm_workspace,
                       P.platform_workspace, P.end_effector_attraction]),
+            float(getattr(P, "barrier_range", 0.0)),
         )
-        mode, geom, lengths, *rest, bound_all, sph_c, sph_r, rod_a, rod_b, rod_r, gains = self.args
+        (mode, geom, lengths, *rest, bound_all, sph_c, sph_r, rod_a, rod_b, rod_r, gains,
+         cut) = self.args
         #: the same, packed for :func:`_kernel_packed`
         self.packed = np.concatenate([
             [mode, len(lengths), len(sph_r), len(rod_r), float(bound_all)], geom, lengths,
-            *rest, sph_c.ravel(), sph_r, rod_a.ravel(), rod_b.ravel(), rod_r, gains,
+            *rest, sph_c.ravel(), sph_r, rod_a.ravel(), rod_b.ravel(), rod_r, gains, [cut],
         ]).astype(float)
         #: where the packed result splits: (n + 3, n + 6 + q + m)
         self.sizes = (len(lengths) + 3, len(lengths) + 6 + len(sph_r) + len(rod_r))

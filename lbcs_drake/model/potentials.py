@@ -83,6 +83,9 @@ class LbcsParameters:
     platform_workspace: float  # μ
     end_effector_attraction: float  # h (latched, phase 2)
     two_step: str  # one of TWO_STEP_MODES
+    #: obstacle terms cut off smoothly beyond this clearance (ERRATA E22); 0: the paper's L
+    #: (12), every obstacle everywhere [ft]
+    barrier_range: float = 0.0
 
     @property
     def n(self) -> int:
@@ -147,6 +150,7 @@ class LbcsParameters:
             platform_workspace=float(g.platform_workspace),
             end_effector_attraction=float(g.end_effector_attraction),
             two_step=scenario.two_step,
+            barrier_range=float(getattr(getattr(scenario, "barriers", None), "range", 0.0)),
         )
 
     def initial_state(self, scenario) -> np.ndarray:
@@ -231,6 +235,29 @@ class Evaluation:
 def body_names(n: int) -> list[str]:
     """Names of the n+4 bodies of the minimum-distance technique."""
     return list(SIDE_NAMES) + [f"link {i}" for i in range(1, n + 1)]
+
+
+def cutoff(clearance, barrier_range: float):
+    """χ and dχ/dc of the obstacle terms' cut-off (ERRATA E22) at clearance c [ft]: 1 up to
+    c = R/2, 0 from c = R on, the quintic smoothstep between (C² everywhere).
+
+    Written with NumPy operations only (AutoDiffXd arrays too).
+    """
+    half = 0.5 * barrier_range
+    s = (clearance - half) / half
+    s = np.where(s < 0.0, 0.0 * s, np.where(s > 1.0, 0.0 * s + 1.0, s))
+    chi = 1.0 - s * s * s * (10.0 - 15.0 * s + 6.0 * s * s)
+    dchi = -30.0 * s * s * (1.0 - s) * (1.0 - s) / half
+    return chi, dchi
+
+
+def _obstacle_terms(points, radii, W, barrier_range: float):
+    """(χ/W, its derivative's coefficient k) per body–obstacle pair: the pair's term of A and
+    the factor of (p_body − p_obstacle) in its gradient, ∇(χ/W) = k (p_body − p_obstacle)
+    with k = χ'/(W d) − χ/W² (ERRATA E22)."""
+    d = points.distance
+    chi, dchi = cutoff(d - radii, barrier_range)
+    return chi / W, dchi / (W * d) - chi / W**2
 
 
 def _weights(h_c_mode: str, phase: int, d2: float, P: LbcsParameters):
@@ -333,6 +360,8 @@ class _Terms:
     B: np.ndarray
     H: np.ndarray
     n_corners: int
+    sphere_terms: np.ndarray  # (n+4, q): each pair's 1/W (χ/W with a barrier range)
+    rod_terms: np.ndarray  # (n+4, m): 1/R, or χ/R
     A: object
     L: object
     spheres: geometry.ClosestPoints
@@ -388,11 +417,16 @@ def _terms(x, P: LbcsParameters, phase: int) -> _Terms:
     H = np.concatenate([corners + P.eta[:2], P.eta[:2] - corners], axis=1)[:, [0, 2, 1, 3]]
     n_corners = 4 if P.bound_all_corners else 2
 
+    if P.barrier_range > 0.0:  # ERRATA E22: each pair's term fades out beyond the range
+        sphere_terms = _obstacle_terms(sph, P.sphere_radii, W, P.barrier_range)[0]
+        rod_terms = _obstacle_terms(rod, P.rod_radii, R, P.barrier_range)[0]
+    else:
+        sphere_terms, rod_terms = 1.0 / W, 1.0 / R
     A = (
         P.velocity_limits * np.sum(1.0 / U)
         + P.joint_limits * np.sum(1.0 / S)
-        + P.sphere_avoidance * np.sum(1.0 / W)
-        + P.rod_avoidance * np.sum(1.0 / R)
+        + P.sphere_avoidance * np.sum(sphere_terms)
+        + P.rod_avoidance * np.sum(rod_terms)
         + P.arm_workspace * np.sum(1.0 / B)
         + P.platform_workspace * np.sum(1.0 / H[:n_corners])
     )
@@ -405,7 +439,8 @@ def _terms(x, P: LbcsParameters, phase: int) -> _Terms:
         + G * A
     )
     return _Terms(joints, sides, corners, dxy, d2, e_E, E2, h, k3, dh_dd2, dk3_dd2, dtheta,
-                  sum_dtheta2, G, U, S, rel, W, R, B, H, n_corners, A, L, sph, rod)
+                  sum_dtheta2, G, U, S, rel, W, R, B, H, n_corners, sphere_terms, rod_terms, A,
+                  L, sph, rod)
 
 
 def lyapunov(x, P: LbcsParameters, phase: int = 1):
@@ -451,8 +486,14 @@ def _law(x, P: LbcsParameters, t: _Terms):
     grad[idx.omega] = omega * denominators[2:]
 
     # point forces: G ∇A for the obstacle and workspace terms, (1 + A) ∇(h/2 E²) at p_WE
-    gW = (-zeta * G / W**2)[..., None] * (sph.body_points - sph.obstacle_points)
-    gR = (-xi * G / R**2)[..., None] * (rod.body_points - rod.obstacle_points)
+    if P.barrier_range > 0.0:  # ERRATA E22
+        kW = _obstacle_terms(sph, P.sphere_radii, W, P.barrier_range)[1]
+        kR = _obstacle_terms(rod, P.rod_radii, R, P.barrier_range)[1]
+        gW = (zeta * G * kW)[..., None] * (sph.body_points - sph.obstacle_points)
+        gR = (xi * G * kR)[..., None] * (rod.body_points - rod.obstacle_points)
+    else:
+        gW = (-zeta * G / W**2)[..., None] * (sph.body_points - sph.obstacle_points)
+        gR = (-xi * G / R**2)[..., None] * (rod.body_points - rod.obstacle_points)
     inv_B2 = 1.0 / B**2
     end_g = -vsig * G * (inv_B2[:, 0::2] - inv_B2[:, 1::2])
     end_g[-1] += (1.0 + A) * h * e_E

@@ -104,8 +104,8 @@ def _shares(t, x, P: potentials.LbcsParameters):
     avoidance = [
         P.velocity_limits * np.sum(1.0 / t.U),
         P.joint_limits * np.sum(1.0 / t.S),
-        *(P.sphere_avoidance * np.sum(1.0 / t.W, axis=0)),
-        *(P.rod_avoidance * np.sum(1.0 / t.R, axis=0)),
+        *(P.sphere_avoidance * np.sum(t.sphere_terms, axis=0)),
+        *(P.rod_avoidance * np.sum(t.rod_terms, axis=0)),
         P.arm_workspace * np.sum(1.0 / t.B),
         P.platform_workspace * np.sum(1.0 / t.H[: t.n_corners]),
     ]
