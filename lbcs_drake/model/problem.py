@@ -1,0 +1,106 @@
+"""The resolved problem: a scenario turned, once, into the numbers every block of a run reads.
+
+A ``config.Scenario`` is what a file says; a :class:`Problem` is what the run computes with:
+law (13)'s :class:`~lbcs_drake.model.potentials.LbcsParameters` (the robot's geometry among
+them), x(0), the settings of every mode group of the controller (the escape, ERRATA E16; the
+damping boost, E20; the barrier ratchet, E13; the two-step mode, E11, and a phase held for
+good) and the run's own settings (duration, tolerances, the integrator's configuration).
+:func:`resolve` builds it at the top of a run and everything downstream — the builders, the
+monitor, the cross-check — takes it, so ``LbcsParameters.from_scenario`` runs once per run.
+
+Duck-typed on the scenario (this floor does not import ``config``): :func:`resolve` reads the
+attributes a ``config.Scenario`` has. Pure Python; no Drake systems.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+
+from lbcs_drake.model.damping import DampingSettings
+from lbcs_drake.model.escape import EscapeSettings
+from lbcs_drake.model.kinematics import RobotGeometry
+from lbcs_drake.model.potentials import LbcsParameters
+
+
+@dataclasses.dataclass(frozen=True)
+class RunSettings:
+    """What the run itself needs of ``config.Simulation``, as the scenario gives it."""
+
+    duration: float  # longest simulated time [s]
+    convergence_tolerance: float  # distance counted as arrived [ft], speeds [ft/s], [rad/s]
+    stall_time: float  # time without progress within one mode that is a stall (E12) [s]
+    log_period: float  # sampling period of the logs [s]
+    minimum_step_size: float  # the smallest step where no barrier is in reach (E7); 0: none [s]
+    reject_crossing_steps: bool  # redo a step that ends across a bounded barrier (E21)
+    simulator_config: object  # Drake's ``SimulatorConfig`` (integrator, accuracy, steps)
+
+    @classmethod
+    def from_config(cls, simulation) -> RunSettings:
+        """From a ``config.Simulation``; the values are kept as given."""
+        return cls(**{f.name: getattr(simulation, f.name) for f in dataclasses.fields(cls)})
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class Problem:
+    """A scenario resolved for a run (:func:`resolve`). Read-only: share it, do not copy it."""
+
+    scenario: object  # the ``config.Scenario`` it was resolved from (saved beside the run)
+    params: LbcsParameters  # law (13)'s numbers, the robot's geometry among them
+    initial_state: np.ndarray  # x(0), the start pose at rest, (2n+7,), read-only
+    controller: str  # the scenario's ``controller`` key: "lbcs" or "cbf_qp"
+    escape: EscapeSettings  # the escape (ERRATA E16)
+    damping: DampingSettings  # the damping boost (ERRATA E20)
+    barrier_ratchet: float  # the ratchet's ratio r (ERRATA E13); 0: off [-]
+    fixed_phase: int | None  # the latched mode's phase held for good; None: switched
+    run: RunSettings  # the run's own settings
+
+    @property
+    def robot(self) -> RobotGeometry:
+        """The robot's dimensions (those of :attr:`params`)."""
+        return self.params.robot
+
+    @property
+    def two_step(self) -> str:
+        """The two-step mode (ERRATA E11), one of ``potentials.TWO_STEP_MODES``."""
+        return self.params.two_step
+
+    @property
+    def n(self) -> int:
+        return self.params.n
+
+
+def resolve(scenario, *, params: LbcsParameters | None = None,
+            fixed_phase: int | None = None) -> Problem:
+    """The scenario's :class:`Problem`; a Problem is returned as it is.
+
+    Args:
+        scenario: a ``config.Scenario``, or a :class:`Problem`.
+        params: the scenario's :class:`LbcsParameters` if the caller has them already (they
+            are used instead of ``LbcsParameters.from_scenario``, and x(0) is built from them).
+        fixed_phase: the latched mode's phase to hold for good (1 or 2); None: switched.
+
+    Returns:
+        The :class:`Problem`.
+    """
+    if isinstance(scenario, Problem):
+        if (params is None or params is scenario.params) and fixed_phase is None:
+            return scenario
+        return resolve(scenario.scenario, params=scenario.params if params is None else params,
+                       fixed_phase=scenario.fixed_phase if fixed_phase is None else fixed_phase)
+    params = LbcsParameters.from_scenario(scenario) if params is None else params
+    initial_state = params.initial_state(scenario)
+    initial_state.setflags(write=False)
+    simulation = scenario.simulation
+    return Problem(
+        scenario=scenario,
+        params=params,
+        initial_state=initial_state,
+        controller=getattr(scenario, "controller", "lbcs"),
+        escape=EscapeSettings.from_config(scenario.escape),
+        damping=DampingSettings.from_config(scenario.damping),
+        barrier_ratchet=simulation.barrier_ratchet,
+        fixed_phase=fixed_phase,
+        run=RunSettings.from_config(simulation),
+    )
