@@ -1,7 +1,8 @@
-"""The resolved problem (lbcs_drake.model.problem) against the scenario's own values."""
+"""The resolved problem (lbcs_drake.model.problem): a scenario converted once per run."""
 
 from __future__ import annotations
 
+import collections
 import dataclasses
 import math
 
@@ -101,3 +102,55 @@ def test_a_problem_resolves_to_itself_and_takes_given_parameters(scenario, monke
     assert problem.fixed_phase is None  # frozen: resolve made a new one
     with pytest.raises(dataclasses.FrozenInstanceError):
         problem.barrier_ratchet = 0.0
+
+
+def _count_conversions(monkeypatch) -> collections.Counter:
+    """Wraps the scenario's conversions with counters."""
+    counts = collections.Counter()
+    cls = potentials.LbcsParameters
+    from_scenario = cls.from_scenario.__func__
+
+    def counted_from_scenario(klass, scenario):
+        counts["LbcsParameters.from_scenario"] += 1
+        return from_scenario(klass, scenario)
+
+    init = kinematics.RobotGeometry.__init__
+
+    def counted_init(self, *args, **kwargs):
+        counts["RobotGeometry"] += 1
+        init(self, *args, **kwargs)
+
+    monkeypatch.setattr(cls, "from_scenario", classmethod(counted_from_scenario))
+    monkeypatch.setattr(kinematics.RobotGeometry, "__init__", counted_init)
+    for settings in (EscapeSettings, DampingSettings):
+        original = settings.from_config.__func__
+
+        def counted(klass, section, original=original):
+            counts[f"{klass.__name__}.from_config"] += 1
+            return original(klass, section)
+
+        monkeypatch.setattr(settings, "from_config", classmethod(counted))
+    return counts
+
+
+def test_the_builders_convert_a_scenario_once_each_and_a_problem_never(monkeypatch):
+    from pydrake.systems.framework import DiagramBuilder
+
+    from lbcs_drake.systems import builders
+
+    scenario = config.load_scenario(PAPER, "scenario1")
+    counts = _count_conversions(monkeypatch)
+    builder = DiagramBuilder()
+    builders.add_mobile_manipulator(builder, scenario)
+    builders.add_lbcs_controller(builder, scenario)
+    assert counts["LbcsParameters.from_scenario"] == 2  # each resolves the scenario it is given
+    counts.clear()
+    problem = resolve(scenario)
+    diagram, handles = builders.build_diagram(problem)
+    builders.make_simulator(diagram, problem)
+    builders.build_scene_diagram(problem)
+    builder = DiagramBuilder()
+    builders.add_mobile_manipulator(builder, problem)
+    builders.add_controller(builder, problem)
+    assert handles.problem is problem and handles.params is problem.params
+    assert counts["LbcsParameters.from_scenario"] == 1 and counts["RobotGeometry"] == 1

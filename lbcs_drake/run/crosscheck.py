@@ -52,6 +52,7 @@ import numpy as np
 
 from lbcs_drake.model import potentials
 from lbcs_drake.model.potentials import body_names
+from lbcs_drake.model.problem import resolve
 
 #: Largest accepted |ours − Drake's| for a sphere pair [ft].
 SPHERE_TOLERANCE = 1e-9
@@ -157,7 +158,7 @@ class DistanceCrosscheck:
     """A plant + SceneGraph diagram of a scenario, queried state by state.
 
     Args:
-        scenario: a ``config.Scenario``.
+        scenario: a ``config.Scenario``, or its resolved ``problem.Problem``.
     """
 
     def __init__(self, scenario):
@@ -322,22 +323,25 @@ def select_samples(clearance, neighbours: int = CLOSEST_NEIGHBOURS,
 
 
 def crosscheck_states(scenario, states) -> CrosscheckReport:
-    """Drake's distances against ours at every state of a (T, 2n+7) array."""
-    if not (scenario.spheres or scenario.rods):
+    """Drake's distances against ours at every state of a (T, 2n+7) array, for a
+    ``config.Scenario`` or its resolved ``problem.Problem``."""
+    problem = resolve(scenario)
+    if not problem.params.num_obstacles:
         return CrosscheckReport(len(np.atleast_2d(states)), 0, 0.0, 0.0, 0.0, 0, 0, "")
-    return DistanceCrosscheck(scenario).compare(states)
+    return DistanceCrosscheck(problem).compare(states)
 
 
-def crosscheck_result(result, mode: str = "full") -> CrosscheckReport:
+def crosscheck_result(result, mode: str = "full", *, problem=None) -> CrosscheckReport:
     """The cross-check along a run's logged states (a ``simulate.SimulationResult``): every
-    one (``full``) or :func:`select_samples`' (``closest``)."""
+    one (``full``) or :func:`select_samples`' (``closest``). ``problem``: the run's resolved
+    scenario, if at hand (default: ``result.scenario``, resolved here)."""
     if mode not in MODES:
         raise ValueError(f"cross-check mode must be one of {', '.join(MODES)}, got {mode!r}")
     states = np.atleast_2d(result.state)
     if mode == "closest":
         index = select_samples(result.clearance)
         states = states[index]
-    report = crosscheck_states(result.scenario, states)
+    report = crosscheck_states(result.scenario if problem is None else problem, states)
     report.mode, report.logged = mode, len(result.state)
     if mode == "closest" and report.worst:
         # name the sample by its index in the run, as full mode does

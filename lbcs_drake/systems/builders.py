@@ -8,6 +8,11 @@ scenario's ``controller`` key names: LbCS or the CBF-QP baseline) and, once the 
 witness function needs). :func:`build_diagram` and :func:`lbcs_drake.run.simulate.simulate` use
 them too, so a hand-built loop runs exactly as ``simulate`` does.
 
+Each takes a ``config.Scenario`` or the scenario's resolved
+:class:`~lbcs_drake.model.problem.Problem` (:func:`lbcs_drake.model.problem.resolve`): given a
+scenario, a builder resolves it itself; given the problem, it converts nothing, so a run
+that resolves its scenario once hands the same problem to every builder.
+
 Geometry is optional. The default diagram has no SceneGraph, so the simulation's derivative
 evaluations never pay for it; ``scene_graph=True`` adds one (the plant's ``geometry_pose``
 into it, the scenario's world as anchored geometry), and a ``meshcat`` adds a
@@ -29,12 +34,11 @@ from pydrake.systems.analysis import ApplySimulatorConfig, Simulator
 from pydrake.systems.framework import Diagram, DiagramBuilder
 from pydrake.systems.primitives import LogVectorOutput, VectorLogSink
 
-from lbcs_drake.systems.controller import LbcsController
-from lbcs_drake.model.damping import DampingSettings
-from lbcs_drake.model.escape import EscapeSettings
 from lbcs_drake.model.kinematics import StateIndex
-from lbcs_drake.systems.plant import MobileManipulatorPlant
 from lbcs_drake.model.potentials import LbcsParameters
+from lbcs_drake.model.problem import Problem, resolve
+from lbcs_drake.systems.controller import LbcsController
+from lbcs_drake.systems.plant import MobileManipulatorPlant
 from lbcs_drake.systems.scene import EnvironmentIds, register_environment
 
 #: The logged signals: the plant's state and the LbCS controller's outputs.
@@ -56,6 +60,7 @@ class DiagramHandles(typing.NamedTuple):
     environment: EnvironmentIds | None = None
     visualizer: object = None  # the MeshcatVisualizer, with a meshcat
     overlay: object = None  # the visualization.ClosestPointOverlay, with a meshcat
+    problem: Problem | None = None  # the resolved scenario the diagram was built from
 
 
 class SceneHandles(typing.NamedTuple):
@@ -67,6 +72,7 @@ class SceneHandles(typing.NamedTuple):
     params: LbcsParameters
     visualizer: object = None
     overlay: object = None
+    problem: Problem | None = None  # the resolved scenario the diagram was built from
 
 
 def add_mobile_manipulator(
@@ -77,20 +83,20 @@ def add_mobile_manipulator(
 
     Args:
         builder: the DiagramBuilder.
-        scenario: a ``config.Scenario``.
+        scenario: a ``config.Scenario``, or its resolved :class:`Problem`.
         scene_graph: a SceneGraph already in ``builder``; if given, the robot's geometry is
             registered with it and the plant's ``geometry_pose`` is connected to it.
         name: the plant's name in the diagram.
         params: the scenario's :class:`LbcsParameters`, if the caller has them already;
-            default ``LbcsParameters.from_scenario(scenario)``.
+            default those of ``resolve(scenario)``.
 
     Returns:
         The :class:`MobileManipulatorPlant` (input ``control``, output ``state``).
     """
-    params = LbcsParameters.from_scenario(scenario) if params is None else params
+    problem = resolve(scenario, params=params)
     plant = builder.AddNamedSystem(
         name,
-        MobileManipulatorPlant(params.robot, params.initial_state(scenario), scene_graph=scene_graph),
+        MobileManipulatorPlant(problem.robot, problem.initial_state, scene_graph=scene_graph),
     )
     if scene_graph is not None:
         # the robot's frames posed in the scene graph
@@ -109,24 +115,26 @@ def add_lbcs_controller(
 
     Args:
         builder: the DiagramBuilder.
-        scenario: a ``config.Scenario``.
+        scenario: a ``config.Scenario``, or its resolved :class:`Problem`.
         name: the controller's name in the diagram.
         params: the scenario's :class:`LbcsParameters`, if the caller has them already;
-            default ``LbcsParameters.from_scenario(scenario)``.
+            default those of ``resolve(scenario)``.
 
     Returns:
         The :class:`LbcsController` (input ``state``; outputs ``control``, ``lyapunov``,
-        ``clearance``, ``phase``, ``mode``), with the scenario's escape (``escape``) and
-        barrier ratchet (``simulation.barrier_ratchet``).
+        ``clearance``, ``phase``, ``mode``), with the scenario's escape (``escape``), damping
+        boost (``damping``), barrier ratchet (``simulation.barrier_ratchet``) and the
+        problem's fixed phase, if any.
     """
-    params = LbcsParameters.from_scenario(scenario) if params is None else params
+    problem = resolve(scenario, params=params)
     return builder.AddNamedSystem(
         name,
         LbcsController(
-            params,
-            escape_settings=EscapeSettings.from_config(scenario.escape),
-            barrier_ratchet=scenario.simulation.barrier_ratchet,
-            damping_settings=DampingSettings.from_config(scenario.damping),
+            problem.params,
+            escape_settings=problem.escape,
+            barrier_ratchet=problem.barrier_ratchet,
+            fixed_phase=problem.fixed_phase,
+            damping_settings=problem.damping,
         ),
     )
 
@@ -139,23 +147,24 @@ def add_controller(
 
     Args:
         builder: the DiagramBuilder.
-        scenario: a ``config.Scenario``; ``controller: lbcs`` (default) adds law (13) as
-            :func:`add_lbcs_controller` does, ``controller: cbf_qp`` the CBF-QP baseline
-            (:class:`lbcs_drake.systems.cbf_qp.CbfQpController`, with the ``cbf_qp`` section).
+        scenario: a ``config.Scenario`` (or its resolved :class:`Problem`); ``controller:
+            lbcs`` (default) adds law (13) as :func:`add_lbcs_controller` does, ``controller:
+            cbf_qp`` the CBF-QP baseline (:class:`lbcs_drake.systems.cbf_qp.CbfQpController`,
+            with the ``cbf_qp`` section).
         name: the controller's name in the diagram.
         params: the scenario's :class:`LbcsParameters`, if the caller has them already.
 
     Returns:
         The controller (input ``state``, output ``control`` and the others it has).
     """
-    params = LbcsParameters.from_scenario(scenario) if params is None else params
-    if getattr(scenario, "controller", "lbcs") == "cbf_qp":
+    problem = resolve(scenario, params=params)
+    if problem.controller == "cbf_qp":
         from lbcs_drake.systems.cbf_qp import CbfQpController, CbfQpSettings
 
         return builder.AddNamedSystem(
-            name, CbfQpController(CbfQpSettings.from_scenario(scenario, params))
+            name, CbfQpController(CbfQpSettings.from_scenario(problem.scenario, problem.params))
         )
-    return add_lbcs_controller(builder, scenario, name, params=params)
+    return add_lbcs_controller(builder, problem, name)
 
 
 def controller_outputs(controller) -> list[str]:
@@ -193,23 +202,25 @@ def make_simulator(diagram: Diagram, scenario) -> Simulator:
 
     Args:
         diagram: the built diagram.
-        scenario: a ``config.Scenario``.
+        scenario: a ``config.Scenario``, or its resolved :class:`Problem`.
 
     Returns:
         The Simulator, not yet initialized.
     """
     simulator = Simulator(diagram)
-    config = scenario.simulation.simulator_config
+    settings = scenario.run if isinstance(scenario, Problem) else scenario.simulation
+    config = settings.simulator_config
     ApplySimulatorConfig(config, simulator)
     simulator.get_mutable_context().SetAccuracy(config.accuracy)
     return simulator
 
 
-def _add_geometry(builder, scenario, params, meshcat, publish_period):
+def _add_geometry(builder, problem: Problem, meshcat, publish_period):
     """The plant with its geometry, a SceneGraph with the world, and an optional visualizer."""
+    params = problem.params
     scene_graph = builder.AddNamedSystem("scene_graph", SceneGraph())
     # the robot, system (3), starting at the scenario's pose at rest, posing its geometry
-    plant = add_mobile_manipulator(builder, scenario, scene_graph, params=params)
+    plant = add_mobile_manipulator(builder, problem, scene_graph)
     # the world: walls, spheres and rods as anchored geometry
     environment = register_environment(scene_graph, params)
     visualizer = overlay = None
@@ -228,21 +239,22 @@ def build_scene_diagram(scenario, meshcat=None, publish_period: float = 0.1):
     input is left unconnected: the diagram is for setting states and querying geometry).
 
     Args:
-        scenario: a ``config.Scenario``.
+        scenario: a ``config.Scenario``, or its resolved :class:`Problem`.
         meshcat: an optional ``pydrake.geometry.Meshcat`` for a MeshcatVisualizer.
         publish_period: the visualizer's period [s].
 
     Returns:
         (diagram, SceneHandles).
     """
-    params = LbcsParameters.from_scenario(scenario)
+    problem = resolve(scenario)
     builder = DiagramBuilder()
     plant, scene_graph, environment, visualizer, overlay = _add_geometry(
-        builder, scenario, params, meshcat, publish_period
+        builder, problem, meshcat, publish_period
     )
     diagram = builder.Build()
     diagram.set_name("lbcs_scene")
-    return diagram, SceneHandles(plant, scene_graph, environment, params, visualizer, overlay)
+    return diagram, SceneHandles(plant, scene_graph, environment, problem.params, visualizer,
+                                 overlay, problem)
 
 
 def build_diagram(
@@ -252,7 +264,7 @@ def build_diagram(
     """Wires system (3) and a controller in a DiagramBuilder, with a logger on every signal.
 
     Args:
-        scenario: a ``config.Scenario``.
+        scenario: a ``config.Scenario``, or its resolved :class:`Problem`.
         log_period: the loggers' publish period [s]; defaults to the scenario's
             ``simulation.log_period``.
         scene_graph: add a SceneGraph with the robot's and the world's geometry.
@@ -269,19 +281,20 @@ def build_diagram(
         ValueError: the controller lacks the ``state`` input or the ``control`` output, or
             their sizes do not fit the robot.
     """
-    params = LbcsParameters.from_scenario(scenario)
-    period = scenario.simulation.log_period if log_period is None else log_period
+    problem = resolve(scenario)
+    params = problem.params
+    period = problem.run.log_period if log_period is None else log_period
     builder = DiagramBuilder()
 
     geometry = None, None, None, None
     if scene_graph or meshcat is not None:
-        plant, *geometry = _add_geometry(builder, scenario, params, meshcat, period)
+        plant, *geometry = _add_geometry(builder, problem, meshcat, period)
     else:
         # the robot, system (3), starting at the scenario's pose at rest
-        plant = add_mobile_manipulator(builder, scenario, params=params)
+        plant = add_mobile_manipulator(builder, problem)
     if controller is None:
         # the scenario's controller: the Lyapunov-based law (13), or the CBF-QP baseline
-        controller = add_controller(builder, scenario, params=params)
+        controller = add_controller(builder, problem)
     else:
         _check_controller(controller, params)
         if not controller.get_name():
@@ -309,4 +322,4 @@ def build_diagram(
 
     diagram = builder.Build()
     diagram.set_name("lbcs_mobile_manipulator")
-    return diagram, DiagramHandles(plant, controller, loggers, params, *geometry)
+    return diagram, DiagramHandles(plant, controller, loggers, params, *geometry, problem)
