@@ -201,16 +201,6 @@ def _closest_points(joints, centers, half_u, half_e, lengths, sph_c, rod_a, rod_
     Returns (body points, obstacle points, distances): (n+4, q+m, 3), (n+4, q+m, 3),
     (n+4, q+m), spheres' columns, then rods'.
     """
-    count = sph_c.shape[0] + rod_a.shape[0]
-    return _closest_points_of(joints, centers, half_u, half_e, lengths, sph_c, rod_a, rod_b,
-                              np.ones(count, dtype=np.bool_), np.zeros(count))
-
-
-@_compiled()
-def _closest_points_of(joints, centers, half_u, half_e, lengths, sph_c, rod_a, rod_b, active,
-                       bound):
-    """:func:`_closest_points` for the obstacles marked ``active`` only; every body's
-    distance to an inactive obstacle j is set to ``bound[j]``, its points to NaN."""
     n = lengths.shape[0]
     q = sph_c.shape[0]
     m = rod_a.shape[0]
@@ -219,8 +209,6 @@ def _closest_points_of(joints, centers, half_u, half_e, lengths, sph_c, rod_a, r
     obst_p = np.empty((nb, q + m, 3))
     dist = np.empty((nb, q + m))
     for j in range(q):
-        if not active[j]:
-            continue
         o0, o1, o2 = sph_c[j, 0], sph_c[j, 1], sph_c[j, 2]
         for k in range(4):
             body_p[k, j, 0], body_p[k, j, 1], body_p[k, j, 2] = _point_rectangle_s(
@@ -239,8 +227,6 @@ def _closest_points_of(joints, centers, half_u, half_e, lengths, sph_c, rod_a, r
             obst_p[b, j, 0], obst_p[b, j, 1], obst_p[b, j, 2] = o0, o1, o2
     for jr in range(m):
         j = q + jr
-        if not active[j]:
-            continue
         ra0, ra1, ra2 = rod_a[jr, 0], rod_a[jr, 1], rod_a[jr, 2]
         rb0, rb1, rb2 = rod_b[jr, 0], rod_b[jr, 1], rod_b[jr, 2]
         for k in range(4):
@@ -263,12 +249,6 @@ def _closest_points_of(joints, centers, half_u, half_e, lengths, sph_c, rod_a, r
             obst_p[4 + i, j, 2] = ra2 + t * rd2
     for b in range(nb):
         for j in range(q + m):
-            if not active[j]:
-                dist[b, j] = bound[j]
-                for kk in range(3):
-                    body_p[b, j, kk] = np.nan
-                    obst_p[b, j, kk] = np.nan
-                continue
             d0 = body_p[b, j, 0] - obst_p[b, j, 0]
             d1 = body_p[b, j, 1] - obst_p[b, j, 1]
             d2_ = body_p[b, j, 2] - obst_p[b, j, 2]
@@ -411,19 +391,24 @@ def _kernel(x, phase, mode, geom, lengths, limits, theta0, e0, ea, eta, bound_al
 
     # closest points (8), (9)
     nb = n + 4
-    if cut > 0.0:  # ERRATA E22: only the obstacles within reach of the cut-off
+    q_all, m_all = q, m
+    sph_r_all, rod_r_all = sph_r, rod_r
+    active, bound = np.ones(0, dtype=np.bool_), np.zeros(0)
+    near_s, near_r = np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.int64)
+    if cut > 0.0:  # ERRATA E22: only the obstacles within reach of the cut-off, compacted
         reach = math.sqrt(half_len * half_len + half_wid * half_wid)
         arm = 0.0
         for i in range(n):
             arm += lengths[i]
         reach = max(reach, arm)
         active, bound = _near_obstacles(x0, y0, reach, sph_c, sph_r, rod_a, rod_b, rod_r, cut)
-        body_p, obst_p, dist = _closest_points_of(joints, centers, half_u, half_e, lengths,
-                                                  sph_c, rod_a, rod_b, active, bound)
-    else:
-        active = np.ones(q + m, dtype=np.bool_)
-        body_p, obst_p, dist = _closest_points(joints, centers, half_u, half_e, lengths, sph_c,
-                                               rod_a, rod_b)
+        near_s = np.nonzero(active[:q])[0]
+        near_r = np.nonzero(active[q:])[0]
+        sph_c, sph_r = sph_c[near_s], sph_r[near_s]
+        rod_a, rod_b, rod_r = rod_a[near_r], rod_b[near_r], rod_r[near_r]
+        q, m = near_s.shape[0], near_r.shape[0]
+    body_p, obst_p, dist = _closest_points(joints, centers, half_u, half_e, lengths, sph_c,
+                                           rod_a, rod_b)
     radii = np.empty(q + m)
     radii[:q] = sph_r
     radii[q:] = rod_r
@@ -458,8 +443,7 @@ def _kernel(x, phase, mode, geom, lengths, limits, theta0, e0, ea, eta, bound_al
         for j in range(q + m):
             gain = zeta if j < q else xi
             if cut > 0.0:
-                if active[j]:
-                    A += gain * _cutoff(dist[b, j] - radii[j], cut)[0] / WR[b, j]
+                A += gain * _cutoff(dist[b, j] - radii[j], cut)[0] / WR[b, j]
             else:
                 A += gain / WR[b, j]
             if j < q:
@@ -477,6 +461,12 @@ def _kernel(x, phase, mode, geom, lengths, limits, theta0, e0, ea, eta, bound_al
                 A += mu / H[k, r]
                 min_h_bounded = min(min_h_bounded, H[k, r])
             mins[5] = min(mins[5], H[k, r])
+    if cut > 0.0:  # the obstacles out of range: W and R at the bound on their distance
+        for j in range(q_all + m_all):
+            if not active[j]:
+                r = sph_r_all[j] if j < q_all else rod_r_all[j - q_all]
+                family = 2 if j < q_all else 3
+                mins[family] = min(mins[family], 0.5 * (bound[j] ** 2 - r * r))
     for k in range(6):
         if not mins[k] > 0.0:
             in_domain = False
@@ -497,8 +487,6 @@ def _kernel(x, phase, mode, geom, lengths, limits, theta0, e0, ea, eta, bound_al
         for j in range(q + m):
             gain = zeta if j < q else xi
             if cut > 0.0:  # ∇(χ/W) = (χ'/(W d) − χ/W²)(p − o), ERRATA E22
-                if not active[j]:
-                    continue
                 chi, dchi = _cutoff(dist[b, j] - radii[j], cut)
                 if chi == 0.0:
                     continue
@@ -607,6 +595,17 @@ def _kernel(x, phase, mode, geom, lengths, limits, theta0, e0, ea, eta, bound_al
         for b in range(nb):
             best = min(best, dist[b, j] - radii[j])
         clearance[j] = best
+    if cut > 0.0:  # in the scenario's order; out of range: the bound, at least the range
+        compact = clearance
+        clearance = np.empty(q_all + m_all)
+        for j in range(q_all):
+            clearance[j] = bound[j] - sph_r_all[j]
+        for j in range(m_all):
+            clearance[q_all + j] = bound[q_all + j] - rod_r_all[j]
+        for k in range(q):
+            clearance[near_s[k]] = compact[k]
+        for k in range(m):
+            clearance[q_all + near_r[k]] = compact[q + k]
 
     lyap = np.empty(3)
     lyap[0], lyap[1], lyap[2] = L, rate, dissipation
