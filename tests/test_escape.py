@@ -12,7 +12,8 @@ from pydrake.systems.analysis import Simulator
 from lbcs_drake import config
 from lbcs_drake.run import diagnosis
 from lbcs_drake.model import escape, potentials
-from lbcs_drake.systems.controller import (
+from lbcs_drake.systems.controller import LbcsController
+from lbcs_drake.systems.modes.escape import (
     ARRIVAL,
     ESCAPE_START,
     ESCAPING,
@@ -20,7 +21,7 @@ from lbcs_drake.systems.controller import (
     LANDMARK_Y,
     LYAPUNOV_STAR,
     RETURN_LEVEL,
-    LbcsController,
+    Escape,
 )
 from lbcs_drake.systems.builders import build_diagram
 from lbcs_drake.model.kinematics import dynamics
@@ -159,7 +160,8 @@ def _escaping_simulator(scenario, landmark_offset, return_level, arrival=0.5):
     mode[ESCAPE_START] = 0.0
     mode[RETURN_LEVEL] = return_level(mode[LYAPUNOV_STAR])
     mode[ARRIVAL] = arrival
-    context.SetDiscreteState(controller._mode_index, mode)
+    (group,) = [g for g in controller.mode_groups if isinstance(g, Escape)]
+    context.SetDiscreteState(group.mode_index, mode)
     return simulator, handles
 
 

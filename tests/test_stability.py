@@ -19,6 +19,8 @@ from lbcs_drake.model import kernel, potentials
 from lbcs_drake.run import stability
 from lbcs_drake.config import load_scenario
 from lbcs_drake.systems.controller import LbcsController, LbcsController_
+from lbcs_drake.systems.modes.escape import SEGMENT, Escape
+from lbcs_drake.systems.modes.latch import PHASE, Latch
 from lbcs_drake.systems.builders import build_diagram
 from lbcs_drake.model.escape import EscapeSettings
 from lbcs_drake.model.potentials import LbcsParameters
@@ -168,16 +170,18 @@ def test_segment_is_the_phase_port_and_the_modes_segment(two_step, escape, phase
     for inside in (False, True, False):
         controller.GetInputPort("state").FixValue(context, _moving_state(P, scenario, rng, inside))
         assert controller.segment(context) == ports()
+        groups = {type(group): group for group in controller.mode_groups}
         if two_step == "latched" and phase is None:  # the latched phase switches
-            latched = context.get_discrete_state(0).CopyToVector()
-            latched[0] = 3.0 - latched[0]
-            context.SetDiscreteState(0, latched)
+            index = groups[Latch].index
+            latched = context.get_discrete_state(index).CopyToVector()
+            latched[PHASE] = 3.0 - latched[PHASE]
+            context.SetDiscreteState(index, latched)
             assert controller.segment(context) == ports()
         if escape:  # the escape's segment moves
-            book = context.get_discrete_state(context.num_discrete_state_groups() - 1)
-            values = book.CopyToVector()
-            values[3] += 1.0  # SEGMENT
-            context.SetDiscreteState(context.num_discrete_state_groups() - 1, values)
+            index = groups[Escape].book_index
+            values = context.get_discrete_state(index).CopyToVector()
+            values[SEGMENT] += 1.0
+            context.SetDiscreteState(index, values)
             assert controller.segment(context) == ports()
 
 
