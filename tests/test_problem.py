@@ -133,6 +133,25 @@ def _count_conversions(monkeypatch) -> collections.Counter:
     return counts
 
 
+@pytest.mark.parametrize("controller,crosscheck", [
+    ("lbcs", "closest"), ("lbcs", "full"), ("cbf_qp", "closest"),
+])
+def test_one_simulate_converts_the_scenario_once(monkeypatch, controller, crosscheck):
+    from lbcs_drake.run.simulate import simulate
+
+    scenario = config.load_scenario(  # loading checks the scenario: before the counting
+        PAPER, "scenario1", f"{{controller: {controller}, simulation: {{duration: 0.5}}}}"
+    )
+    counts = _count_conversions(monkeypatch)
+    result = simulate(scenario, crosscheck=crosscheck)
+    assert result.summary["distance_crosscheck_mode"] == crosscheck  # the cross-check ran
+    assert result.summary["controller"] == controller
+    assert counts == {
+        "LbcsParameters.from_scenario": 1, "RobotGeometry": 1,
+        "EscapeSettings.from_config": 1, "DampingSettings.from_config": 1,
+    }, counts
+
+
 def test_the_builders_convert_a_scenario_once_each_and_a_problem_never(monkeypatch):
     from pydrake.systems.framework import DiagramBuilder
 

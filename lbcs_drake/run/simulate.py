@@ -42,6 +42,7 @@ from lbcs_drake.model import kernel, potentials
 from lbcs_drake.systems.builders import OPTIONAL_SIGNALS, build_diagram, make_simulator
 from lbcs_drake.model.escape import STALL_RELATIVE_FALL  # ERRATA E12; the escape's check shares it
 from lbcs_drake.model.kinematics import CORNER_NAMES, StateIndex, end_effector_trajectory
+from lbcs_drake.model.problem import resolve
 from lbcs_drake.model.validation import ENERGETIC_START_TIME  # ERRATA E19
 
 #: The summary's L fields, null for a controller without a ``lyapunov`` output.
@@ -588,7 +589,8 @@ def simulate(
     """Runs a scenario to its outcome, with the scenario's controller or the caller's.
 
     Args:
-        scenario: a ``config.Scenario``.
+        scenario: a ``config.Scenario`` (or its resolved
+            :class:`~lbcs_drake.model.problem.Problem`).
         scenario_name: the name recorded in the summary.
         progress: print a progress line with the simulated time on stderr.
         meshcat: a ``pydrake.geometry.Meshcat`` to show the run live (SceneGraph and the
@@ -609,8 +611,10 @@ def simulate(
         The :class:`SimulationResult`, with the summary of the run.
     """
     mode = _crosscheck_mode(crosscheck)  # a bad mode fails before the run, not after
-    diagram, handles = build_diagram(scenario, meshcat=meshcat, controller=controller)
-    simulator = make_simulator(diagram, scenario)  # with the accuracy the witness needs
+    problem = resolve(scenario)  # the scenario's one conversion; every block below shares it
+    scenario = problem.scenario
+    diagram, handles = build_diagram(problem, meshcat=meshcat, controller=controller)
+    simulator = make_simulator(diagram, problem)  # with the accuracy the witness needs
     root = simulator.get_mutable_context()
     monitor = _RunMonitor(diagram, handles, scenario, progress, max_wall_time)
     integrator = simulator.get_mutable_integrator()
@@ -661,7 +665,7 @@ def simulate(
             result.summary["stall_kind"] = STALL_AT_REST
     if mode != "off":
         try:
-            _add_crosscheck(result, mode)
+            _add_crosscheck(result, mode, problem)
         except KeyboardInterrupt:  # the run itself is complete: keep it, say what is missing
             result.summary["distance_crosscheck_ok"] = None
             result.summary["message"] += "; distance cross-check skipped (interrupted)"
@@ -684,11 +688,11 @@ def _crosscheck_mode(crosscheck) -> str:
     return crosscheck
 
 
-def _add_crosscheck(result: SimulationResult, mode: str = "closest") -> None:
+def _add_crosscheck(result: SimulationResult, mode: str = "closest", problem=None) -> None:
     """Drake's distance queries against ours along the logs, into the summary (item 4)."""
     from lbcs_drake.run.crosscheck import crosscheck_result
 
-    report = crosscheck_result(result, mode=mode)
+    report = crosscheck_result(result, mode=mode, problem=problem)
     result.summary.update(report.summary_fields())
     if not report.ok:
         result.summary["message"] += "; " + report.message()
