@@ -74,11 +74,14 @@ autosummary_ignore_module_all = True  # the subpackages are not in __all__
 autodoc_default_options = {"members": True, "show-inheritance": True}
 autodoc_member_order = "bysource"
 autodoc_typehints = "description"
-autodoc_class_signature = "separated"
 napoleon_google_docstring = True
 napoleon_numpy_docstring = False
 napoleon_use_rtype = False
 napoleon_attr_annotations = True
+# "Attributes:" sections as fields of the class's entry, not as attribute entries of their own:
+# autodoc documents a NamedTuple's or a documented attribute's member as well, and two entries
+# of one object are a duplicate-description warning.
+napoleon_use_ivar = True
 
 suppress_warnings: list[str] = []
 
@@ -186,6 +189,15 @@ class PydrakeSystem(Directive):
         return [nodes.literal_block(text, text, classes=["pydrake-system"])]
 
 
+def skip_namedtuple_aliases(app, what, name, obj, skip, options):
+    """autodoc-skip-member: a NamedTuple's fields are described in its "Attributes:" section;
+    their own entries would only say "Alias for field number k"."""
+    if (getattr(obj, "__doc__", None) or "").startswith("Alias for field number"):
+        return True
+    return None
+
+
 def setup(app):
     app.connect("autodoc-process-docstring", escape_docstring)
+    app.connect("autodoc-skip-member", skip_namedtuple_aliases)
     app.add_directive("pydrake_system", PydrakeSystem)
