@@ -9,8 +9,10 @@ import pytest
 
 from lbcs_drake import config
 from lbcs_drake.model import kernel, potentials
+from lbcs_drake.model.problem import resolve
 from lbcs_drake.systems import plant
 from lbcs_drake.run import simulate as simulate_module
+from lbcs_drake.run.monitor import RunMonitor
 from lbcs_drake.run.simulate import OUTCOMES, simulate
 
 PAPER = config.DEFAULT_SCENARIO_FILE
@@ -263,7 +265,7 @@ def test_the_minimum_step_is_forced_only_where_no_barrier_can_be_reached_in_it()
 
     scenario = config.load_scenario(PAPER, "scenario1", "{simulation: {minimum_step_size: 0.001}}")
     diagram, handles = build_diagram(scenario)
-    monitor = simulate_module._RunMonitor(diagram, handles, scenario, False)
+    monitor = RunMonitor(diagram, handles, handles.problem)
 
     class Integrator:
         def __init__(self):
@@ -285,7 +287,7 @@ def test_the_minimum_step_is_forced_only_where_no_barrier_can_be_reached_in_it()
 
     def step(t, x, u, margins):
         ev = types.SimpleNamespace(control=np.array(u), barrier_margins=margins)  # as evaluated
-        monitor._limit_steps(t, x, ev)
+        monitor.minimum_step.update(t, x, ev)
         return integrator.minimum[-1] if integrator.minimum else None
 
     assert step(0.0, x, u, margins) is None  # no rate known yet: not forced
@@ -307,6 +309,6 @@ def test_the_minimum_step_is_forced_only_where_no_barrier_can_be_reached_in_it()
     falling = falling.copy()
     falling[3] = 0.2  # 80 per s: 0.08 in h, above a quarter of 0.2
     assert step(0.07, x, u, falling) == 0.0
-    plain = simulate_module._RunMonitor(diagram, handles, config.load_scenario(PAPER, "scenario1"), False)
+    plain = RunMonitor(diagram, handles, resolve(config.load_scenario(PAPER, "scenario1")))
     plain.set_integrator(Integrator())
-    assert plain._minimum_step == 0.0  # off by default: the integrator is left alone
+    assert plain.minimum_step.h == 0.0  # off by default: the integrator is left alone

@@ -8,13 +8,12 @@ import pytest
 from lbcs_drake import config
 from lbcs_drake.model import potentials
 from lbcs_drake.systems.builders import build_diagram
-from lbcs_drake.run.simulate import (
+from lbcs_drake.run.monitor import (
     MIN_REJECTED_STEP,
     REJECTED_STEP_FRACTION,
-    _final_branch,
-    _RunMonitor,
-    simulate,
+    RunMonitor,
 )
+from lbcs_drake.run.simulate import _final_branch, simulate
 
 PAPER = config.DEFAULT_SCENARIO_FILE
 
@@ -70,23 +69,23 @@ def test_rejected_steps_keep_every_bounded_barrier_and_the_log_monotone(coarse):
 def test_a_crossing_of_an_unbounded_corner_or_of_a_tiny_step_is_not_redone(coarse):
     scenario, result = coarse
     diagram, handles = build_diagram(scenario)
-    monitor = _RunMonitor(diagram, handles, scenario, progress=False)
+    rejection = RunMonitor(diagram, handles, handles.problem).rejection
     params = handles.params
     x = result.state[0].copy()
     x[3] = 1.5 * params.v_max  # across U1, a bounded barrier
     bounded = potentials.evaluate(x, params, 1)
     assert not bounded.in_domain
-    assert monitor._rejection(2.0, bounded) == (False, "")  # no step inside D yet
-    monitor._good = (1.0, x)
-    assert monitor._rejection(2.0, bounded) == (True, "")
-    redo, note = monitor._rejection(1.0 + 0.5 * MIN_REJECTED_STEP, bounded)
+    assert rejection.verdict(2.0, bounded) == (False, "")  # no step inside D yet
+    rejection.accept(1.0, None, x)
+    assert rejection.verdict(2.0, bounded) == (True, "")
+    redo, note = rejection.verdict(1.0 + 0.5 * MIN_REJECTED_STEP, bounded)
     assert not redo and note.startswith("; a step of 5e-11 s crossed it after 0 rejected steps")
     # the run's last state: a left corner, for which L carries no barrier as printed (E5)
     unbounded = potentials.evaluate(result.state[-1], params, 1)
     name, value = potentials.worst_constraint(unbounded, params)
     assert value <= 0 and "left corner" in name, name
-    assert monitor._rejection(2.0, unbounded) == (False, "")
-    assert monitor._rejection(1.0 + 0.5 * MIN_REJECTED_STEP, unbounded) == (False, "")
+    assert rejection.verdict(2.0, unbounded) == (False, "")
+    assert rejection.verdict(1.0 + 0.5 * MIN_REJECTED_STEP, unbounded) == (False, "")
 
 
 def test_with_no_crossing_the_rejection_changes_nothing():
@@ -125,7 +124,9 @@ def test_field_117_converges_with_the_rejection():
 def test_the_maximum_step_halves_at_a_rejection_and_doubles_back_per_accepted_step():
     scenario = config.load_scenario(PAPER, "scenario1", "{simulation: {reject_crossing_steps: true}}")
     diagram, handles = build_diagram(scenario)
-    monitor = _RunMonitor(diagram, handles, scenario, progress=False)
+    monitor = RunMonitor(diagram, handles, handles.problem)
+    rejection = monitor.rejection
+    assert rejection.enabled and rejection.plant_state_is_all
 
     class Integrator:  # records the maximum step simulate() asks for
         maximum, initial = 0.1, None
@@ -146,21 +147,21 @@ def test_the_maximum_step_halves_at_a_rejection_and_doubles_back_per_accepted_st
     monitor.set_integrator(integrator)
     context = diagram.CreateDefaultContext()
     x = context.get_continuous_state_vector().CopyToVector()
-    monitor._accept_step(1.0, context, x)
+    rejection.accept(1.0, context, x)
     assert integrator.maximum == 0.1  # nothing rejected yet: the configured maximum
-    monitor._reject_step(1.08)  # a step of 0.08 s from t = 1 crossed
-    assert monitor.rejected[0] == 1.0 and monitor.rejected[2] == 1.08
-    np.testing.assert_array_equal(monitor.rejected[1], x)  # the restart's state
+    rejection.reject(1.08)  # a step of 0.08 s from t = 1 crossed
+    assert rejection.rejected[0] == 1.0 and rejection.rejected[2] == 1.08
+    np.testing.assert_array_equal(rejection.rejected[1], x)  # the restart's state
     assert REJECTED_STEP_FRACTION == 0.5
     assert integrator.maximum == pytest.approx(0.04) and integrator.initial == integrator.maximum
-    monitor._accept_step(1.0, context, x)  # Initialize's call of the monitor at the restart
+    rejection.accept(1.0, context, x)  # Initialize's call of the monitor at the restart
     assert integrator.maximum == pytest.approx(0.04)
-    monitor._accept_step(1.03, context, x)
+    rejection.accept(1.03, context, x)
     assert integrator.maximum == pytest.approx(0.08)
-    monitor._accept_step(1.09, context, x)
+    rejection.accept(1.09, context, x)
     assert integrator.maximum == pytest.approx(0.1)  # back at the configured maximum
-    assert monitor.rejections == 1
+    assert rejection.rejections == 1
     # where another system has continuous state too, the restart keeps the whole of it
-    monitor._plant_state_is_all = False
-    monitor._accept_step(1.1, context, x[:3])
-    np.testing.assert_array_equal(monitor._good[1], x)
+    rejection.plant_state_is_all = False
+    rejection.accept(1.1, context, x[:3])
+    np.testing.assert_array_equal(rejection.last_good[1], x)

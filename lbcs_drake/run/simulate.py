@@ -24,26 +24,29 @@ A monitor, called by the Simulator after every step, ends the run with one outco
 
 from __future__ import annotations
 
-import collections
 import dataclasses
 import json
 import math
 import re
-import sys
 import time
 from pathlib import Path
 
 import numpy as np
 from pydrake.systems.analysis import InitializeParams
-from pydrake.systems.framework import EventStatus
 
-from lbcs_drake.run import diagnosis
-from lbcs_drake.model import kernel, potentials
-from lbcs_drake.systems.builders import OPTIONAL_SIGNALS, build_diagram, make_simulator
-from lbcs_drake.model.escape import STALL_RELATIVE_FALL  # ERRATA E12; the escape's check shares it
-from lbcs_drake.model.kinematics import CORNER_NAMES, StateIndex, end_effector_trajectory
-from lbcs_drake.model.problem import resolve
+from lbcs_drake.model.kinematics import end_effector_trajectory
+from lbcs_drake.model.problem import Problem, resolve
 from lbcs_drake.model.validation import ENERGETIC_START_TIME  # ERRATA E19
+from lbcs_drake.run import diagnosis
+from lbcs_drake.run.monitor import (  # the last three are re-exported: they moved there
+    RunMonitor,
+    StateEvaluator,
+    has_lbcs_interface,
+    MIN_REJECTED_STEP,  # noqa: F401
+    REJECTED_STEP_FRACTION,  # noqa: F401
+    unbounded_note,  # noqa: F401
+)
+from lbcs_drake.systems.builders import OPTIONAL_SIGNALS, build_diagram, make_simulator
 
 #: The summary's L fields, null for a controller without a ``lyapunov`` output.
 LYAPUNOV_FIELDS = (
@@ -81,17 +84,6 @@ INTEGRATOR_FAILURE = re.compile(
     r"|Integrator has been directed to a near zero-length step"
     r"|integrator failed to take a ?single fixed step"
 )
-
-
-_DID_NOTHING = EventStatus.DidNothing()
-
-#: The shortest step that ``simulation.reject_crossing_steps`` redoes (ERRATA E21): a
-#: rejected step restarts with a maximum step of half its length, so a crossing
-#: that a step this short still makes ends the run ``constraint_violated`` [s].
-MIN_REJECTED_STEP = 1e-10
-#: The maximum step after a rejection, as a fraction of the rejected step; it doubles at
-#: every accepted step until it is the integrator's own maximum again.
-REJECTED_STEP_FRACTION = 0.5
 
 
 def is_integrator_failure(error: BaseException) -> bool:
@@ -155,433 +147,6 @@ class SimulationResult:
         return out
 
 
-def unbounded_note(name: str, params) -> str:
-    """For a violated avoidance function that L carries no barrier for — a left corner's H
-    with ``bound_all_corners: false`` (ERRATA E5) — a clause saying so; else ""."""
-    unbounded = tuple(f"H ({corner} corner" for corner in CORNER_NAMES[2:])
-    if not params.bound_all_corners and name.startswith(unbounded):
-        return ("; L carries no barrier for it (workspace.bound_all_corners: false, ERRATA E5), "
-                "so law (13) does not keep it positive")
-    return ""
-
-
-def has_lbcs_interface(controller) -> bool:
-    """Whether a controller is the LbCS controller (or has its whole Python interface: the
-    cached evaluation, the latched switch's record, the mode and the escape's status)."""
-    return all(hasattr(controller, name) for name in _LBCS_METHODS)
-
-
-_LBCS_METHODS = ("cached_evaluation", "evaluation", "phase", "mode", "switch_record",
-                 "escape_status", "escape_log")
-
-
-class _StateEvaluator:
-    """The clearances, margins, errors and domain check at a state, for a controller that does
-    not compute them itself: the compiled kernel's ``info`` (:class:`kernel.FastEvaluation`),
-    else the NumPy reference :func:`potentials.evaluate`. The avoidance functions do not depend
-    on the phase, so phase 1 is evaluated."""
-
-    def __init__(self, params):
-        self._params = params
-        self._fast = kernel.FastParameters(params) if kernel.AVAILABLE else None
-
-    def __call__(self, x):
-        if self._fast is not None:
-            return kernel.FastEvaluation(x, self._fast, 1)
-        return potentials.evaluate(x, self._params, 1)
-
-
-class _RunMonitor:
-    """Watches every step: outcome detection, running extrema and the progress line.
-
-    With the LbCS controller (:func:`has_lbcs_interface`) it reads the controller's cached
-    evaluation once per step. With any other controller it evaluates the avoidance functions
-    at the state itself (:class:`_StateEvaluator`); it reads L from a ``lyapunov`` output
-    when the controller has one, and otherwise detects a stall from the motion
-    (:meth:`_stalled_at_rest`).
-    """
-
-    def __init__(self, diagram, handles, scenario, progress: bool, max_wall_time=None):
-        self._diagram = diagram
-        self._plant = handles.plant
-        self._controller = handles.controller
-        self._params = handles.params
-        self._lbcs = has_lbcs_interface(self._controller)
-        has = self._controller.HasOutputPort
-        self._evaluator = None if self._lbcs else _StateEvaluator(self._params)
-        self._lyapunov_port = (
-            self._controller.GetOutputPort("lyapunov")
-            if not self._lbcs and has("lyapunov") else None
-        )
-        self._phase_port = (
-            self._controller.GetOutputPort("phase") if not self._lbcs and has("phase") else None
-        )
-        #: whether the run has an L: the LbCS controller, or a ``lyapunov`` output
-        self.lyapunov_available = self._lbcs or self._lyapunov_port is not None
-        sim = scenario.simulation
-        self._duration = sim.duration
-        self._tolerance = sim.convergence_tolerance
-        self._stall_time = sim.stall_time
-        self._progress = progress
-        self._tty = progress and sys.stderr.isatty()
-        self._last_print = -math.inf
-        self._next_line = 0.0
-        # (t, L, ∫ −dissipation dt) within the segment; without L (t, errors, 0)
-        self._window = collections.deque()
-        self._window_phase = None  # (phase, segment) of the window
-        self._dissipated = 0.0
-        self._last = None  # (t, dissipation) of the previous step
-        self._rest_since = None  # without L: since when every speed is below the tolerance
-        self.outcome = None
-        self.message = ""
-        self.stall_at_rest = False  # the stall was detected from the motion (no L)
-        q = len(self._params.sphere_radii)
-        m = len(self._params.rod_radii)
-        self.min_clearance = np.full(q + m, np.inf)
-        self.min_workspace_margin = math.inf
-        self.min_joint_margin = math.inf
-        self.max_speed_ratio = 0.0
-        self.converged_time = None
-        self._index = StateIndex(self._params.n)
-        self._omega = self._index.omega
-        p = self._params
-        self._v_max, self._varpi_max, self._u_max = (float(p.v_max), float(p.varpi_max),
-                                                     float(p.u_max))
-        self._e0 = (float(p.pseudo_target[0]), float(p.pseudo_target[1]))
-        self._max_wall_time = max_wall_time
-        # the smallest step where safe (ERRATA E7), set by _limit_steps; LbCS only
-        self._minimum_step = float(sim.minimum_step_size) if self._lbcs else 0.0
-        self._minimum_on = False
-        self._integrator = None
-        self._last_margins = None  # (t, barrier margins) at the last step, for _limit_steps
-        self._speed_limits = [self._v_max, self._varpi_max] + [self._u_max] * (p.n + 1)
-        self._deadline = math.inf
-        self._state_port = self._plant.GetOutputPort("state")
-        self._root = None  # the root context of the subcontexts below
-        self._plant_context = self._controller_context = None
-        # ((phase, segment), whether the escape gave up) of the controller's context
-        self._segment_state = getattr(self._controller, "segment_state", None)
-        if self._segment_state is None:  # the LbCS interface without the LbCS controller's
-            segment = getattr(self._controller, "segment", None) or self._segment_of
-            gave_up = getattr(self._controller, "escape_gave_up", None) or (
-                lambda controller_context: False)
-            self._segment_state = lambda context: (segment(context), gave_up(context))
-        # the rejection of steps that cross a bounded barrier (ERRATA E21); LbCS only
-        self._reject = bool(sim.reject_crossing_steps) and self._lbcs
-        self._good = None  # (t, continuous state) at the last step that ended inside D
-        self._plant_state_is_all = (diagram.num_continuous_states()
-                                    == self._plant.num_continuous_states())
-        self.rejected = None  # (t, continuous state, t of the rejected step's end), or None
-        self.rejections = 0
-        self.earlier_steps = self.earlier_evaluations = 0  # of the branches before a restart
-        self._step_cap = math.inf  # the maximum step while recovering from a rejection
-        self._default_max_step = math.inf
-
-    def set_integrator(self, integrator) -> None:
-        """The integrator whose smallest step :meth:`_limit_steps` sets (ERRATA E7)."""
-        self._integrator = integrator
-        if self._reject:  # the maximum a rejection's cap grows back to
-            self._default_max_step = integrator.get_maximum_step_size()
-        if self._minimum_step:
-            integrator.set_throw_on_minimum_step_size_violation(False)
-
-    def _limit_steps(self, t, x, ev) -> None:
-        """``simulation.minimum_step_size`` h, where it is safe (ERRATA E7): at a kink of the
-        minimum distance law (13) switches and an error-controlled integrator shrinks its steps
-        without end; h stops that, but a forced step of h must not carry the state across a
-        barrier. So the next step may be forced to h only if at this state (i) for every speed
-        s with limit s_max and acceleration a, |a| h is below half the headroom s_max − |s|,
-        and (ii) the smallest avoidance function of every bounded family, falling at its rate
-        over the last step, would lose less than a quarter of its value in h."""
-        h = self._minimum_step
-        margins = ev.barrier_margins.tolist()  # Python floats: a handful, read one by one
-        last, self._last_margins = self._last_margins, (t, margins)
-        safe = last is not None and t > last[0]
-        if safe:
-            speeds = x[3:5] + x[self._omega]
-            for a, s, limit in zip(ev.control.tolist(), speeds, self._speed_limits):
-                if not abs(a) * h < 0.5 * (limit - abs(s)):
-                    safe = False
-                    break
-        if safe:
-            dt = t - last[0]
-            for margin, before in zip(margins, last[1]):  # an empty family's margin is inf
-                if math.isfinite(margin) and not -((margin - before) / dt) * h < 0.25 * margin:
-                    safe = False
-                    break
-        if safe != self._minimum_on:
-            self._integrator.set_requested_minimum_step_size(h if safe else 0.0)
-            self._minimum_on = safe
-
-    def _rejection(self, t, full) -> tuple[bool, str]:
-        """For a step that ended outside D: whether to redo it, and else the message's note.
-
-        It is redone when the rejection is on, the step started inside D, it crossed an
-        avoidance function L carries a barrier for, and it is at least MIN_REJECTED_STEP long;
-        a shorter one that crossed such a function is noted."""
-        if not self._reject or self._good is None:
-            return False, ""
-        name, _ = potentials.worst_constraint(full, self._params)
-        if unbounded_note(name, self._params):
-            return False, ""  # the scheme's own outcome (E5), which _left_domain explains
-        step = t - self._good[0]
-        if step >= MIN_REJECTED_STEP:
-            return True, ""
-        return False, f"; a step of {step:.2g} s crossed it after {self.rejections} rejected steps"
-
-    def _accept_step(self, t, root_context, x) -> None:
-        """Remembers the step's end as the restart of a rejection; lets the cap grow back
-        (not at the restart itself, where ``Initialize`` calls the monitor again). ``x``: the
-        plant's state (a copy), which is the whole continuous state when no other system has
-        one."""
-        restart = self._good is not None and t <= self._good[0]
-        if not self._plant_state_is_all:
-            x = root_context.get_continuous_state_vector().CopyToVector()
-        self._good = (t, x)
-        if self._step_cap < self._default_max_step and not restart:
-            self._step_cap = min(2.0 * self._step_cap, self._default_max_step)
-            self._integrator.set_maximum_step_size(self._step_cap)
-
-    def _reject_step(self, t):
-        """Ends this AdvanceTo so that :func:`simulate` restarts from the last good step."""
-        self.rejected = (*self._good, t)
-        self.rejections += 1
-        self._step_cap = REJECTED_STEP_FRACTION * (t - self._good[0])
-        self._integrator.set_maximum_step_size(self._step_cap)
-        if not self._integrator.get_fixed_step_mode():  # its first step must fit the cap
-            self._integrator.request_initial_step_size_target(self._step_cap)
-        if self._minimum_on:
-            self._integrator.set_requested_minimum_step_size(0.0)
-            self._minimum_on = False
-        self._last_margins = None
-        return EventStatus.ReachedTermination(self._diagram, "step rejected")
-
-    def start_clock(self):
-        """Starts the wall-time limit (just before the run)."""
-        if self._max_wall_time:
-            self._deadline = time.perf_counter() + self._max_wall_time
-
-    def _finish(self, outcome: str, message: str):
-        self.outcome, self.message = outcome, message
-        return EventStatus.ReachedTermination(self._diagram, message)
-
-    def _segment_of(self, controller_context):
-        """(phase, segment) of a controller with the LbCS interface but no ``segment``."""
-        return (self._controller.phase(controller_context),
-                float(self._controller.mode(controller_context)[2]))
-
-    def _contexts(self, root_context):
-        """The plant's and the controller's contexts, looked up once per root context."""
-        if root_context is not self._root:
-            self._plant_context = self._plant.GetMyContextFromRoot(root_context)
-            self._controller_context = self._controller.GetMyContextFromRoot(root_context)
-            self._root = root_context
-        return self._plant_context, self._controller_context
-
-    def __call__(self, root_context):
-        t = root_context.get_time()
-        plant_context, controller_context = self._contexts(root_context)
-        x = self._state_port.Eval(plant_context)
-        xs = x.tolist()  # Python floats: cheaper to read one by one than NumPy's scalars
-        if self._progress:
-            self._print_progress(t)
-        # the sum is finite when every element is (and, for states this size, only then)
-        if not math.isfinite(sum(xs)) and not np.all(np.isfinite(x)):
-            return self._finish("constraint_violated", f"non-finite state at t = {t:.3f} s")
-        if not self._lbcs:
-            return self._check_other(t, x, controller_context)
-        ev = self._controller.cached_evaluation(controller_context)  # read once per step
-        lyapunov = ev.lyapunov
-        if not ev.in_domain or not math.isfinite(lyapunov):
-            full = self._controller.evaluation(controller_context)
-            redo, note = self._rejection(t, full)
-            if redo:
-                return self._reject_step(t)
-            self._track_extrema(xs, ev)
-            return self._left_domain(t, full, note)
-        self._track_extrema(xs, ev)
-        if self._reject:
-            self._accept_step(t, root_context, x)
-        if self._minimum_step:
-            self._limit_steps(t, xs, ev)
-        if self._converged(xs, ev):
-            return self._converge(t, x, ev)
-        segment, gave_up = self._segment_state(controller_context)
-        stall = self._stalled(t, lyapunov, ev.dissipation, ev, segment, gave_up)
-        if stall:
-            return self._finish("stalled", stall + self._escape_note(controller_context))
-        if time.perf_counter() > self._deadline:
-            return self._check_wall_time(t)
-        return _DID_NOTHING
-
-    def _check_other(self, t, x, controller_context):
-        """A step of a run with a controller other than LbCS."""
-        ev = self._evaluator(x)
-        self._track_extrema(x, ev)
-        if not ev.in_domain:
-            return self._left_domain(t, potentials.evaluate(x, self._params, 1))
-        if self._converged(x, ev):
-            return self._converge(t, x, ev)
-        phase = 1 if self._phase_port is None else int(self._phase_port.Eval(controller_context)[0])
-        if self._lyapunov_port is not None:
-            L, _, dissipation = self._lyapunov_port.Eval(controller_context)
-            stall = self._stalled(t, L, dissipation, ev, (phase, 0.0))
-        else:
-            stall = self._stalled_at_rest(t, x, ev, phase)
-            self.stall_at_rest = bool(stall)
-        if stall:
-            return self._finish("stalled", stall)
-        return self._check_wall_time(t)
-
-    def _left_domain(self, t, full, note: str = ""):
-        name, value = potentials.worst_constraint(full, self._params)
-        return self._finish(
-            "constraint_violated",
-            f"left the domain D at t = {t:.3f} s: {name} = {value:.3g} ≤ 0"
-            + unbounded_note(name, self._params) + note,
-        )
-
-    def _converge(self, t, x, ev):
-        self.converged_time = t
-        return self._finish(
-            "converged",
-            f"converged at t = {t:.1f} s: platform error "
-            f"{np.linalg.norm(x[:2] - self._params.pseudo_target):.3g} ft, end-effector "
-            f"error {ev.end_effector_error:.3g} ft",
-        )
-
-    def _check_wall_time(self, t):
-        if time.perf_counter() > self._deadline:
-            return self._finish(
-                "wall_time_limit",
-                f"wall-time limit {self._max_wall_time:g} s reached at t = {t:.1f} s",
-            )
-        return EventStatus.DidNothing()
-
-    def _escape_note(self, controller_context) -> str:
-        """Why the escape did not leave this stall, for the message ("" without an escape)."""
-        status = self._controller.escape_status(controller_context)
-        if not status["enabled"]:
-            return ""
-        count, cap = status["escapes"], status["max_escapes"]
-        if count >= cap:
-            return f"; the escape cap was reached ({count} of max_escapes {cap})"
-        if status["refusal"]:
-            return f"; not escaped: {status['refusal']} ({count} escapes so far)"
-        return f"; {count} escapes so far"
-
-    def _largest_speed(self, x) -> float:
-        """max(|v|, |ϖ|, |ωi|) of a state (an array or a list)."""
-        return max(abs(x[3]), abs(x[4]), max(map(abs, x[self._omega])))
-
-    def _track_extrema(self, x, ev):
-        """The running minima and the largest speed ratio; x a list of the state's floats."""
-        np.minimum(self.min_clearance, ev.clearance, out=self.min_clearance)
-        self.min_workspace_margin = min(self.min_workspace_margin, ev.min_workspace_margin)
-        self.min_joint_margin = min(self.min_joint_margin, ev.min_joint_margin)
-        ratio = max(abs(x[3]) / self._v_max, abs(x[4]) / self._varpi_max,
-                    max(map(abs, x[self._omega])) / self._u_max)
-        if ratio > self.max_speed_ratio:
-            self.max_speed_ratio = float(ratio)
-
-    def _converged(self, x, ev) -> bool:
-        tol = self._tolerance
-        dx = x[0] - self._e0[0]
-        dy = x[1] - self._e0[1]
-        return (
-            math.sqrt(dx * dx + dy * dy) < tol
-            and ev.end_effector_error < tol
-            and self._largest_speed(x) < tol
-        )
-
-    def _new_segment(self, phase) -> None:
-        if phase != self._window_phase:
-            self._window.clear()
-            self._window_phase = phase
-            self._dissipated = 0.0
-            self._last = None
-            self._rest_since = None
-
-    def _slide(self, t, value, work) -> tuple:
-        """Appends (t, value, work) and drops the samples older than the newest one at least
-        ``stall_time`` old; returns the window's start."""
-        self._window.append((t, value, work))
-        # keep the newest sample at least stall_time old as the window's start
-        while len(self._window) >= 2 and self._window[1][0] <= t - self._stall_time:
-            self._window.popleft()
-        return self._window[0]
-
-    def _stalled(self, t, lyapunov, dissipation, ev, phase, held: bool = False) -> str:
-        """ERRATA E12: L has not fallen (nor energy been dissipated) for stall_time seconds
-        within one segment ``phase`` = (phase, segment): the window restarts at a switch.
-
-        With ``held`` (the escape's own check found a stall with the platform held that it
-        cannot leave, ERRATA E16) the dissipated energy is not asked for: speeds chattering
-        across a kink of the minimum distance (ERRATA E7) dissipate without moving the robot."""
-        self._new_segment(phase)
-        if self._last is not None:
-            t0, d0 = self._last
-            self._dissipated += -0.5 * (d0 + dissipation) * (t - t0)
-        self._last = (t, dissipation)
-        t_start, L_start, dissipated_start = self._slide(t, lyapunov, self._dissipated)
-        if t - t_start < self._stall_time or L_start <= 0.0:
-            return ""
-        fall = L_start - lyapunov
-        work = self._dissipated - dissipated_start
-        if (fall if held else max(fall, work)) < STALL_RELATIVE_FALL * L_start:
-            return (
-                f"stalled at t = {t:.1f} s: L = {lyapunov:.4g} fell by {fall:.3g} "
-                f"({100 * fall / L_start:.3g} %) over the last {t - t_start:.1f} s; platform "
-                f"{ev.pseudo_target_distance:.3g} ft from the pseudo-target, end-effector "
-                f"{ev.end_effector_error:.3g} ft from the target"
-            )
-        return ""
-
-    def _stalled_at_rest(self, t, x, ev, phase) -> str:
-        """The stall of a controller without L: for ``stall_time`` seconds of one phase every
-        speed stayed below ``convergence_tolerance`` and the sum of the platform and
-        end-effector errors fell by less than 0.1 % (the share of ERRATA E12's check)."""
-        self._new_segment((phase, 0.0))
-        if self._largest_speed(x) >= self._tolerance:
-            self._rest_since = None
-            self._window.clear()
-            return ""
-        if self._rest_since is None:
-            self._rest_since = t
-        error = ev.pseudo_target_distance + ev.end_effector_error
-        t_start, error_start, _ = self._slide(t, error, 0.0)
-        if t - t_start < self._stall_time or t - self._rest_since < self._stall_time:
-            return ""
-        fall = error_start - error
-        if fall < STALL_RELATIVE_FALL * error_start:
-            return (
-                f"stalled at t = {t:.1f} s: at rest (every speed below {self._tolerance:g}) "
-                f"for the last {t - self._rest_since:.1f} s, the errors fell by {fall:.3g} ft; "
-                f"platform {ev.pseudo_target_distance:.3g} ft from the pseudo-target, "
-                f"end-effector {ev.end_effector_error:.3g} ft from the target"
-            )
-        return ""
-
-    def _print_progress(self, t):
-        if not self._progress:
-            return
-        if self._tty:
-            now = time.monotonic()
-            if now - self._last_print > 0.25:
-                self._last_print = now
-                sys.stderr.write(f"\r  t = {t:7.1f} / {self._duration:g} s")
-                sys.stderr.flush()
-        elif t >= self._next_line:
-            self._next_line = t + 0.1 * self._duration
-            sys.stderr.write(f"  t = {t:7.1f} / {self._duration:g} s\n")
-            sys.stderr.flush()
-
-    def end_progress(self):
-        if self._tty:
-            sys.stderr.write("\n")
-            sys.stderr.flush()
-
-
 def simulate(
     scenario, scenario_name: str = "scenario", progress: bool = False, meshcat=None,
     crosscheck: bool | str = True, max_wall_time: float | None = None, controller=None,
@@ -612,31 +177,41 @@ def simulate(
     """
     mode = _crosscheck_mode(crosscheck)  # a bad mode fails before the run, not after
     problem = resolve(scenario)  # the scenario's one conversion; every block below shares it
-    scenario = problem.scenario
+    diagram, handles, simulator, monitor = _build(
+        problem, meshcat, controller, progress, max_wall_time
+    )
+    wall = _run(simulator, monitor, problem.run.duration)
+    result = _collect(diagram, handles, simulator, problem.scenario, scenario_name)
+    result.summary = _summarise(result, handles, simulator, monitor, wall)
+    _diagnose_stall(result, handles, monitor)
+    if mode != "off":
+        _add_crosscheck(result, mode, problem)
+    return result
+
+
+def _build(problem: Problem, meshcat, controller, progress, max_wall_time):
+    """The diagram, its Simulator and the run's monitor, set on the Simulator."""
     diagram, handles = build_diagram(problem, meshcat=meshcat, controller=controller)
     simulator = make_simulator(diagram, problem)  # with the accuracy the witness needs
-    root = simulator.get_mutable_context()
-    monitor = _RunMonitor(diagram, handles, scenario, progress, max_wall_time)
-    integrator = simulator.get_mutable_integrator()
-    monitor.set_integrator(integrator)
+    monitor = RunMonitor(diagram, handles, problem, progress, max_wall_time)
+    monitor.set_integrator(simulator.get_mutable_integrator())
     simulator.set_monitor(monitor)
+    return diagram, handles, simulator, monitor
 
+
+def _run(simulator, monitor: RunMonitor, duration: float) -> float:
+    """Advances to ``duration`` or the monitor's outcome, redoing rejected steps (ERRATA E21);
+    sets the outcome of a run that the monitor did not end. Returns the wall time [s]."""
+    root = simulator.get_mutable_context()
     start = time.perf_counter()
     monitor.start_clock()
     try:
         simulator.Initialize()
         while monitor.outcome is None:
-            simulator.AdvanceTo(scenario.simulation.duration)
-            if monitor.rejected is None:
+            simulator.AdvanceTo(duration)
+            if monitor.rejection.rejected is None:
                 break
-            t_good, x_good, _ = monitor.rejected
-            monitor.rejected = None
-            # Initialize resets the statistics: keep the branch's
-            monitor.earlier_steps += simulator.get_num_steps_taken()
-            monitor.earlier_evaluations += integrator.get_num_derivative_evaluations()
-            root.SetTime(t_good)
-            root.SetContinuousState(x_good)
-            simulator.Initialize(InitializeParams(suppress_initialization_events=True))
+            _restart(simulator, monitor)
     except KeyboardInterrupt:
         monitor.outcome, monitor.message = "interrupted", (
             f"interrupted by the user at t = {root.get_time():.1f} s"
@@ -653,23 +228,31 @@ def simulate(
     monitor.end_progress()
     if monitor.outcome is None:
         monitor.outcome = "time_limit"
-        monitor.message = f"time limit {scenario.simulation.duration:g} s reached"
+        monitor.message = f"time limit {duration:g} s reached"
+    return wall
 
-    result = _collect(diagram, handles, simulator, scenario, scenario_name)
-    result.summary = _summarise(result, handles, simulator, monitor, wall)
+
+def _restart(simulator, monitor: RunMonitor) -> None:
+    """After a rejected step: back to the last step that ended inside D, keeping the
+    abandoned branch's statistics (``Initialize`` resets them)."""
+    t_good, x_good, _ = monitor.rejection.rejected
+    monitor.rejection.rejected = None
+    monitor.earlier_steps += simulator.get_num_steps_taken()
+    monitor.earlier_evaluations += simulator.get_integrator().get_num_derivative_evaluations()
+    root = simulator.get_mutable_context()
+    root.SetTime(t_good)
+    root.SetContinuousState(x_good)
+    simulator.Initialize(InitializeParams(suppress_initialization_events=True))
+
+
+def _diagnose_stall(result: SimulationResult, handles, monitor: RunMonitor) -> None:
+    """The summary's stall fields: the E16 diagnosis of LbCS's L, or a rest of the motion."""
     if monitor.lyapunov_available and has_lbcs_interface(handles.controller):
         diagnosis.summarise_stall(result, handles.params)  # stall_kind, _forces, _dominant (E16)
     else:  # the E16 diagnosis is of LbCS's L; a stall without it is a rest of the motion
         result.summary.update(dict.fromkeys(diagnosis.STALL_FIELDS))
         if monitor.stall_at_rest:
             result.summary["stall_kind"] = STALL_AT_REST
-    if mode != "off":
-        try:
-            _add_crosscheck(result, mode, problem)
-        except KeyboardInterrupt:  # the run itself is complete: keep it, say what is missing
-            result.summary["distance_crosscheck_ok"] = None
-            result.summary["message"] += "; distance cross-check skipped (interrupted)"
-    return result
 
 
 #: The cross-check's modes for :func:`simulate`; True means the first.
@@ -688,11 +271,18 @@ def _crosscheck_mode(crosscheck) -> str:
     return crosscheck
 
 
-def _add_crosscheck(result: SimulationResult, mode: str = "closest", problem=None) -> None:
-    """Drake's distance queries against ours along the logs, into the summary (item 4)."""
+def _add_crosscheck(result: SimulationResult, mode: str = "closest",
+                    problem: Problem | None = None) -> None:
+    """Drake's distance queries against ours along the logs, into the summary (item 4). A
+    Ctrl-C here keeps the run, which is complete, and says what is missing."""
     from lbcs_drake.run.crosscheck import crosscheck_result
 
-    report = crosscheck_result(result, mode=mode, problem=problem)
+    try:
+        report = crosscheck_result(result, mode=mode, problem=problem)
+    except KeyboardInterrupt:
+        result.summary["distance_crosscheck_ok"] = None
+        result.summary["message"] += "; distance cross-check skipped (interrupted)"
+        return
     result.summary.update(report.summary_fields())
     if not report.ok:
         result.summary["message"] += "; " + report.message()
@@ -703,7 +293,8 @@ def _collect(diagram, handles, simulator, scenario, scenario_name) -> Simulation
 
     A controller without an output the result holds gets it filled in: ``lyapunov`` (and
     dL/dt, dissipation) NaN, ``phase`` 1, ``mode`` None, ``clearance`` evaluated at every
-    logged state by the minimum-distance technique (:class:`_StateEvaluator`).
+    logged state by the minimum-distance technique
+    (:class:`~lbcs_drake.run.monitor.StateEvaluator`).
     """
     root = simulator.get_context()
     logs = {name: logger.FindLog(root) for name, logger in handles.loggers.items()}
@@ -731,7 +322,7 @@ def _collect(diagram, handles, simulator, scenario, scenario_name) -> Simulation
     if "phase" not in data:
         data["phase"] = np.ones((samples, 1))
     if "clearance" not in data:
-        evaluate = _StateEvaluator(handles.params)
+        evaluate = StateEvaluator(handles.params)
         data["clearance"] = np.array(
             [evaluate(x).clearance for x in states]
         ).reshape(samples, handles.params.num_obstacles)
@@ -825,17 +416,83 @@ def controller_name(controller) -> str:
     return type(controller).__name__
 
 
-def _summarise(result: SimulationResult, handles, simulator, monitor, wall) -> dict:
-    params = handles.params
-    root = simulator.get_context()
+def _summarise(result: SimulationResult, handles, simulator, monitor: RunMonitor, wall) -> dict:
+    """The run's summary, its fields in a fixed order: the outcome and the extrema, L's,
+    the run's statistics and the modes', the QP's (every summary has the same fields)."""
+    params, controller = handles.params, handles.controller
+    lbcs = has_lbcs_interface(controller)
+    summary = _outcome_fields(result, params, monitor)
+    if monitor.lyapunov_available:
+        summary.update(_lyapunov_fields(result, params, lbcs))
+        summary["message"] += _drain_note(result, params, monitor.outcome,
+                                          summary["lyapunov_drain_time"])
+    else:
+        summary.update(dict.fromkeys(LYAPUNOV_FIELDS))
+    summary.update(_run_fields(result, handles, simulator, monitor, wall, lbcs))
+    summary.update(_qp_fields(result, controller))
+    return summary
+
+
+def _outcome_fields(result: SimulationResult, params, monitor: RunMonitor) -> dict:
+    """The outcome, the final errors and the extrema over the run."""
     x = result.state[-1]
     logged_clearance = (
         result.clearance.min(axis=0) if result.clearance.size else np.zeros(0)
     )
-    by_obstacle = np.minimum(monitor.min_clearance, logged_clearance)
-    controller = handles.controller
-    controller_context = controller.GetMyContextFromRoot(root)
-    lbcs = has_lbcs_interface(controller)
+    extrema = monitor.extrema
+    by_obstacle = np.minimum(extrema.min_clearance, logged_clearance)
+    converged = monitor.outcome == "converged"
+    return {
+        "scenario": result.scenario_name,
+        "two_step": params.two_step,
+        "outcome": monitor.outcome,
+        "message": monitor.message,
+        "final_time": float(result.time[-1]),
+        "time_to_converge": float(monitor.convergence.time) if converged else None,
+        "platform_error": float(np.linalg.norm(x[:2] - params.pseudo_target)),
+        "end_effector_error": float(np.linalg.norm(result.end_effector[-1] - params.target)),
+        "min_clearance": _finite_or_none(by_obstacle.min()) if by_obstacle.size else None,
+        "min_clearance_by_obstacle": [float(c) for c in by_obstacle],
+        "min_workspace_margin": _finite_or_none(extrema.min_workspace_margin),
+        "min_joint_margin": _finite_or_none(extrema.min_joint_margin),
+        "max_speed_ratio": float(extrema.max_speed_ratio),
+    }
+
+
+def _lyapunov_fields(result: SimulationResult, params, lbcs: bool) -> dict:
+    """L's fields (:data:`LYAPUNOV_FIELDS`) of a run that has an L."""
+    phases = sorted({int(p) for p in result.phase})
+    return {
+        "lyapunov_initial": float(result.lyapunov[0]),
+        "lyapunov_final": float(result.lyapunov[-1]),
+        "lyapunov_max_rise": _max_rise_within_phase(result.lyapunov, _segments(result)),
+        "lyapunov_identity_error": _identity_error(result.lyapunov_rate, result.dissipation),
+        "lyapunov_identity_error_by_phase": {
+            str(p): _identity_error(
+                result.lyapunov_rate[result.phase == p], result.dissipation[result.phase == p]
+            )
+            for p in phases
+        },
+        "lyapunov_identity_error_by_mode": _identity_error_by_mode(result),
+        # the least time law (13) needs to shed L(0) in one mode (ERRATA E19)
+        "lyapunov_drain_time": (
+            params.drain_time(result.lyapunov[0]) if lbcs else None
+        ),
+    }
+
+
+def _drain_note(result: SimulationResult, params, outcome: str, drain) -> str:
+    """The start's warning (ERRATA E19), repeated for a run cut short by a limit of time."""
+    if drain is not None and outcome in LIMIT_OUTCOMES and drain > ENERGETIC_START_TIME:
+        return (
+            f"; L(0) = {result.lyapunov[0]:.4g} takes at least {drain:.3g} s to shed: law "
+            f"(13) dissipates at most {params.max_dissipation:.4g} per second (ERRATA E19)"
+        )
+    return ""
+
+
+def _modes(result: SimulationResult, params, controller, controller_context, lbcs: bool):
+    """(switch time, L before and after the switch, escape status, escape log, damping log)."""
     entered = np.any(result.phase == 2)
     if lbcs:
         switch_time, before, after = controller.switch_record(controller_context)
@@ -844,65 +501,33 @@ def _summarise(result: SimulationResult, handles, simulator, monitor, wall) -> d
         # the damping boost (ERRATA E20); a controller of the LbCS interface may lack it
         damping_log = getattr(controller, "damping_log", lambda context: [])(controller_context)
         if params.two_step != "latched" and entered:
-            switch_time = result.time[np.argmax(result.phase == 2)]  # first logged entry into the disc
-    else:
-        switch_time, before, after = math.nan, math.nan, math.nan
-        if hasattr(controller, "switch_time"):  # the CBF-QP baseline latches its phase too
-            switch_time = controller.switch_time(controller_context)
-        if not math.isfinite(switch_time) and entered:
-            switch_time = result.time[np.argmax(result.phase == 2)]  # first logged phase 2
-        escape_status, escape_log, damping_log = {"escapes": 0}, [], []
-    phases = sorted({int(p) for p in result.phase})
+            # the first logged entry into the disc
+            switch_time = result.time[np.argmax(result.phase == 2)]
+        return switch_time, before, after, escape_status, escape_log, damping_log
+    switch_time, before, after = math.nan, math.nan, math.nan
+    if hasattr(controller, "switch_time"):  # the CBF-QP baseline latches its phase too
+        switch_time = controller.switch_time(controller_context)
+    if not math.isfinite(switch_time) and entered:
+        switch_time = result.time[np.argmax(result.phase == 2)]  # first logged phase 2
+    return switch_time, before, after, {"escapes": 0}, [], []
+
+
+def _run_fields(result: SimulationResult, handles, simulator, monitor: RunMonitor, wall,
+                lbcs: bool) -> dict:
+    """The switch, the run's statistics (over every branch of a rejected step) and the
+    modes' records."""
+    controller = handles.controller
+    controller_context = controller.GetMyContextFromRoot(simulator.get_context())
+    switch_time, before, after, escape_status, escape_log, damping_log = _modes(
+        result, handles.params, controller, controller_context, lbcs
+    )
     integrator = simulator.get_integrator()
-    converged = monitor.outcome == "converged"
-    summary = {
-        "scenario": result.scenario_name,
-        "two_step": params.two_step,
-        "outcome": monitor.outcome,
-        "message": monitor.message,
-        "final_time": float(result.time[-1]),
-        "time_to_converge": float(monitor.converged_time) if converged else None,
-        "platform_error": float(np.linalg.norm(x[:2] - params.pseudo_target)),
-        "end_effector_error": float(np.linalg.norm(result.end_effector[-1] - params.target)),
-        "min_clearance": _finite_or_none(by_obstacle.min()) if by_obstacle.size else None,
-        "min_clearance_by_obstacle": [float(c) for c in by_obstacle],
-        "min_workspace_margin": _finite_or_none(monitor.min_workspace_margin),
-        "min_joint_margin": _finite_or_none(monitor.min_joint_margin),
-        "max_speed_ratio": float(monitor.max_speed_ratio),
-    }
-    if monitor.lyapunov_available:
-        summary.update({
-            "lyapunov_initial": float(result.lyapunov[0]),
-            "lyapunov_final": float(result.lyapunov[-1]),
-            "lyapunov_max_rise": _max_rise_within_phase(result.lyapunov, _segments(result)),
-            "lyapunov_identity_error": _identity_error(result.lyapunov_rate, result.dissipation),
-            "lyapunov_identity_error_by_phase": {
-                str(p): _identity_error(
-                    result.lyapunov_rate[result.phase == p], result.dissipation[result.phase == p]
-                )
-                for p in phases
-            },
-            "lyapunov_identity_error_by_mode": _identity_error_by_mode(result),
-            # the least time law (13) needs to shed L(0) in one mode (ERRATA E19)
-            "lyapunov_drain_time": (
-                params.drain_time(result.lyapunov[0]) if lbcs else None
-            ),
-        })
-        drain = summary["lyapunov_drain_time"]
-        if (drain is not None and monitor.outcome in LIMIT_OUTCOMES
-                and drain > ENERGETIC_START_TIME):  # the start's warning, repeated
-            summary["message"] += (
-                f"; L(0) = {result.lyapunov[0]:.4g} takes at least {drain:.3g} s to shed: law "
-                f"(13) dissipates at most {params.max_dissipation:.4g} per second (ERRATA E19)"
-            )
-    else:
-        summary.update(dict.fromkeys(LYAPUNOV_FIELDS))
     evaluations = int(integrator.get_num_derivative_evaluations()) + monitor.earlier_evaluations
-    summary.update({
+    return {
         "switch_time": _finite_or_none(switch_time),
         "lyapunov_jump": _finite_or_none(after - before),
         "steps": int(simulator.get_num_steps_taken()) + monitor.earlier_steps,
-        "rejected_steps": int(monitor.rejections),
+        "rejected_steps": int(monitor.rejection.rejections),
         "derivative_evaluations": evaluations,
         "wall_time_s": float(wall),
         "realtime_factor": float(result.time[-1] / wall) if wall > 0 else None,
@@ -917,14 +542,18 @@ def _summarise(result: SimulationResult, handles, simulator, monitor, wall) -> d
         "wall_us_per_derivative_evaluation": (
             1e6 * float(wall) / evaluations if evaluations else None
         ),
-    })
-    summary.update(dict.fromkeys(QP_FIELDS))  # every summary has the same fields
+    }
+
+
+def _qp_fields(result: SimulationResult, controller) -> dict:
+    """The QP controller's fallbacks and cost (:data:`QP_FIELDS`), null for the others."""
+    fields = dict.fromkeys(QP_FIELDS)
     if "qp_fallbacks" in result.extra:
-        summary["qp_fallbacks"] = int(result.extra["qp_fallbacks"][-1, 0])
-        summary["qp_failed_samples"] = int(np.count_nonzero(result.extra["qp_status"][:, 0]))
+        fields["qp_fallbacks"] = int(result.extra["qp_fallbacks"][-1, 0])
+        fields["qp_failed_samples"] = int(np.count_nonzero(result.extra["qp_status"][:, 0]))
         stats = getattr(controller, "statistics", None)
         if stats and stats.get("evaluations"):
-            summary["qp_evaluations"] = int(stats["evaluations"])
-            summary["qp_fallback_evaluations"] = int(stats["fallbacks"])
-            summary["qp_us_per_evaluation"] = 1e6 * stats["seconds"] / stats["evaluations"]
-    return summary
+            fields["qp_evaluations"] = int(stats["evaluations"])
+            fields["qp_fallback_evaluations"] = int(stats["fallbacks"])
+            fields["qp_us_per_evaluation"] = 1e6 * stats["seconds"] / stats["evaluations"]
+    return fields
