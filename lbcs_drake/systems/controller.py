@@ -272,7 +272,8 @@ class _LbcsControllerBase(_ModeGroupHost):
                                                self._ratchet > 0.0 or self._damping.enabled)
         self._extra_groups = tuple(extra_groups)
         # a tuple of changes (modes.Law) -> (parameters, kernel arguments): a memo, not state
-        self._arguments = {(): (params, kernel.FastParameters(params) if self._compiled else None)}
+        fast = kernel.FastParameters(params) if self._compiled else None
+        self._arguments = {(): (params, fast)}
         # (state bytes, phase, kernel arguments) -> the kernel's evaluation: a memo of a pure
         # function, not state. The integrator asks again for states it has evaluated: every
         # error-controlled step starts by marking the state changed (the monitor's evaluation
