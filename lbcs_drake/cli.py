@@ -108,6 +108,11 @@ def _add_sweep(commands) -> None:
     )
     sweep.add_argument("--seed", type=int, default=0, help="seed of the random fields")
     sweep.add_argument(
+        "--field", default=None, metavar="YAML",
+        help="the fields' kind and sizes, e.g. '{max_spheres: 8, max_rods: 20}' or "
+        "'{kind: corridor, fill: 0.1}' (default: the random kind's sizes)",
+    )
+    sweep.add_argument(
         "--output_dir", type=Path, default=None,
         help="where results.csv and the figures go (default: output/sweep-<scenario_name>)",
     )
@@ -379,7 +384,7 @@ def _sweep(args) -> int:
 
     try:
         plan = sweep.plan_sweep(args.scenario_file, args.scenario_name, args.scenario_text,
-                                args.grid, args.random_workspaces, args.seed)
+                                args.grid, args.random_workspaces, args.seed, args.field)
         report = sweep.run_sweep(
             plan, args.output_dir or Path("output") / f"sweep-{args.scenario_name}",
             workers=args.workers, dask_scheduler=args.dask_scheduler, resume=args.resume,

@@ -204,6 +204,76 @@ def draw_corridor(scenario: config.Scenario, seed: int, index: int,
                      f"map {index}): lower fill or smoothing")
 
 
+#: The kinds of field, and their configurations (``--field '{kind: corridor, fill: 0.1}'``).
+FIELD_KINDS = {"random": FieldConfig, "corridor": CorridorConfig}
+
+
+def field_config(text: str | dict | None) -> FieldConfig | CorridorConfig:
+    """The field configuration of a YAML mapping such as ``{max_spheres: 8, max_rods: 20}`` or
+    ``{kind: corridor, fill: 0.1}`` (``kind`` defaults to ``random``).
+
+    Raises:
+        ValueError: not a mapping, an unknown kind or key, or a value of the wrong type.
+    """
+    data = yaml.safe_load(text) if isinstance(text, str) else dict(text or {})
+    if data is None:
+        data = {}
+    if not isinstance(data, dict):
+        raise ValueError(f"--field must be a YAML mapping, e.g. '{{max_rods: 20}}', got {text!r}")
+    data = dict(data)
+    kind = data.pop("kind", "random")
+    if kind not in FIELD_KINDS:
+        raise ValueError(f"--field kind must be one of {', '.join(FIELD_KINDS)}, got {kind!r}")
+    schema = FIELD_KINDS[kind]
+    known = {f.name: f for f in dataclasses.fields(schema)}
+    values = {}
+    for key, value in data.items():
+        if key not in known:
+            raise ValueError(f"--field {key}: unknown key for kind {kind} "
+                             f"(known: kind, {', '.join(known)})")
+        default = getattr(schema(), key)
+        if isinstance(default, tuple):
+            if not (isinstance(value, (list, tuple)) and len(value) == 2
+                    and all(isinstance(v, (int, float)) for v in value) and value[0] <= value[1]):
+                raise ValueError(f"--field {key}: expected [low, high], got {value!r}")
+            value = (float(value[0]), float(value[1]))
+        elif isinstance(value, bool) or not isinstance(value, (int, float)) or (
+                isinstance(default, int) and not float(value).is_integer()):
+            raise ValueError(f"--field {key}: expected a {type(default).__name__}, got {value!r}")
+        elif (value < 0 if isinstance(default, int) else value <= 0) and key != "fill":
+            raise ValueError(f"--field {key}: must be positive, got {value!r}")
+        values[key] = type(default)(value)
+    if "fill" in values and not 0.0 <= values["fill"] < 1.0:
+        raise ValueError(f"--field fill: must be in [0, 1), got {values['fill']}")
+    return schema(**values)
+
+
+def draw(scenario: config.Scenario, seed: int, index: int,
+         field: FieldConfig | CorridorConfig | None = None) -> config.Scenario:
+    """Field ``index`` of ``seed`` of the kind ``field`` configures (default: random)."""
+    if isinstance(field, CorridorConfig):
+        return draw_corridor(scenario, seed, index, field)
+    return draw_field(scenario, seed, index, field)
+
+
+def field_text(field: config.Scenario, kind: FieldConfig | CorridorConfig | None = None) -> str:
+    """What a field sets in its scenario, as one line of YAML: the obstacles, and for a
+    corridor map also its workspace, the robot's margin, the start and the goal."""
+    if not isinstance(kind, CorridorConfig):
+        return obstacles_text(field)
+    data = yaml.safe_load(obstacles_text(field))
+    w = field.workspace
+    data.update(
+        workspace={"half_length": w.half_length, "half_width": w.half_width,
+                   "bound_all_corners": w.bound_all_corners},
+        robot={"safety_margin": field.robot.safety_margin},
+        start={"position": field.start.position, "heading_deg": field.start.heading_deg},
+        goal={"pseudo_target": field.goal.pseudo_target,
+              "end_effector_target": field.goal.end_effector_target},
+    )
+    return yaml.safe_dump(data, default_flow_style=True, width=math.inf, sort_keys=False).strip()
+
+
 def obstacles_text(scenario: config.Scenario) -> str:
     """The spheres and rods of ``scenario`` as one line of YAML, e.g. for ``--scenario_text``."""
     data = {

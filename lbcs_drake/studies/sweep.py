@@ -167,6 +167,7 @@ def plan_sweep(
     grid: list[str] = (),
     random_workspaces: int = 0,
     seed: int = 0,
+    field: str | dict | None = None,
 ) -> Plan:
     """Every run of a sweep, each loaded and validated.
 
@@ -175,6 +176,8 @@ def plan_sweep(
         grid: ``KEY=V1,V2,...`` specs; the runs are their cartesian product.
         random_workspaces: N > 0 crosses the grid with N random obstacle fields.
         seed: the seed of the random fields.
+        field: the fields' kind and sizes, a YAML mapping (``--field``, see
+            :func:`lbcs_drake.studies.fields.field_config`); default: the random kind's.
 
     Returns:
         The plan; its scenario warnings are re-issued once each.
@@ -189,6 +192,10 @@ def plan_sweep(
     name = scenario_name or config.DEFAULT_SCENARIO_NAME
     if random_workspaces < 0:
         raise SweepError(f"--random_workspaces must be ≥ 0, got {random_workspaces}")
+    try:
+        kind = random_workspace.field_config(field)
+    except ValueError as error:
+        raise SweepError(str(error)) from None
     axes = [parse_grid(spec) for spec in grid]
     keys = [key for key, _ in axes]
     if repeated := next((k for k in keys if keys.count(k) > 1), None):
@@ -199,7 +206,10 @@ def plan_sweep(
         base_data = yaml.safe_load(scenario_text or "") or {}
         if not isinstance(base_data, dict):
             raise SweepError("--scenario_text must be a YAML mapping")
-        fields = [random_workspace.draw_field(base, seed, i) for i in range(random_workspaces)]
+        try:
+            fields = [random_workspace.draw(base, seed, i, kind) for i in range(random_workspaces)]
+        except ValueError as error:  # a corridor configuration too dense for a passage
+            raise SweepError(str(error)) from None
         runs, seen = [], {}
         for values in itertools.product(*[values for _, values in axes]):
             overrides = base_data
@@ -210,9 +220,14 @@ def plan_sweep(
                 parameters = dict(zip(keys, values))
                 scenario, data = point, overrides
                 if field is not None:
-                    scenario = dataclasses.replace(point, spheres=field.spheres, rods=field.rods)
+                    data = _merge(overrides,
+                                  yaml.safe_load(random_workspace.field_text(field, kind)))
+                    if isinstance(kind, random_workspace.CorridorConfig):  # more than obstacles
+                        scenario = config.load_scenario(path, name, _text(data))
+                    else:
+                        scenario = dataclasses.replace(point, spheres=field.spheres,
+                                                       rods=field.rods)
                     config.validate(scenario, f"{path}: scenario '{name}': random workspace {i}")
-                    data = _merge(overrides, yaml.safe_load(random_workspace.obstacles_text(field)))
                     parameters.update(
                         seed=seed, workspace=i, spheres=len(field.spheres), rods=len(field.rods)
                     )
