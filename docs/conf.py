@@ -83,6 +83,9 @@ napoleon_attr_annotations = True
 # of one object are a duplicate-description warning.
 napoleon_use_ivar = True
 
+# No warning category is suppressed: what the docstrings need (the bars below, the
+# pydrake_system blocks, tables docutils cannot parse, NamedTuple fields) is handled instead, so
+# that -W fails on every real problem, in a new docstring as in a page.
 suppress_warnings: list[str] = []
 
 # -- docstrings written for readers -------------------------------------------------------------
@@ -121,7 +124,8 @@ def _tables_as_text(lines: list[str]) -> list[str]:
             continue
         end = i + 1  # the last border: the one followed by a blank line or nothing
         while end < len(lines) and not (
-            _TABLE_BORDER.match(lines[end]) and (end + 1 == len(lines) or not lines[end + 1].strip())
+            _TABLE_BORDER.match(lines[end])
+            and (end + 1 == len(lines) or not lines[end + 1].strip())
         ):
             end += 1
         table = lines[i:end + 1]
