@@ -22,6 +22,7 @@ from pydrake.systems.analysis import GetIntegrationSchemes, SimulatorConfig
 
 TWO_STEP_MODES = ("exact", "gain_scheduled", "latched")  # ERRATA E11
 ESCAPE_MODES = ("none", "landmark")  # ERRATA E16
+ROUTE_MODES = ("none", "plan")  # ERRATA E23
 DEFAULT_SCENARIO_FILE = Path(__file__).resolve().parent.parent / "scenarios" / "paper.yaml"
 DEFAULT_SCENARIO_NAME = "scenario1"
 
@@ -233,7 +234,46 @@ class Barriers:
 
 
 @dataclasses.dataclass
+class Route:
+    """A route through free space (ERRATA E23).
+
+    With ``mode: plan`` the run plans the platform's way from its start to the pseudo-target
+    through the floor plan's free space (the obstacles' footprints grown by w/2 + ε) before it
+    starts, and drives it as a sequence of waypoints: the nominal L's phase-1 target is the
+    current waypoint, and the next takes over within ``waypoint_radius`` (a Drake witness
+    event). Where there is no way, the run ends at t = 0 as ``unreachable``. When the escape
+    gives up, the route is planned again from where the robot stands, ``replans`` times at most.
+    """
+
+    mode: str = "none"  # none | plan (ROUTE_MODES); none: the single pseudo-target [-]
+    waypoint_radius: float = 2.0  # within this of a waypoint the next one takes over [ft]
+    max_leg: float = 8.0  # the longest straight leg between two waypoints [ft]
+    resolution: float = 0.25  # the planning grid's cell [ft]
+    replans: int = 3  # plans again from where the robot stands, at most this often [-]
+    check_period: float = 0.5  # period of the check for an escape that gave up [s]
+
+
+#: The presets (``preset: NAME``): the keys each sets, under the scenario's own (a key given
+#: explicitly, in the file or in the text override, wins). ``cluttered`` is the configuration
+#: for a workspace of many obstacles: a planned route (E23), obstacles that act near the robot
+#: (E22), the escape (E16), the damping boost (E20), the minimum step (E7), the step rejection
+#: (E21) and every platform corner bounded (E5).
+PRESETS = {
+    "none": {},
+    "cluttered": {
+        "route": {"mode": "plan"},
+        "barriers": {"range": 4.0},
+        "escape": {"mode": "landmark", "max_escapes": 10},
+        "damping": {"boost": 10.0},
+        "simulation": {"minimum_step_size": 0.001, "reject_crossing_steps": True},
+        "workspace": {"bound_all_corners": True},
+    },
+}
+
+
+@dataclasses.dataclass
 class Scenario:
+    preset: str = "none"  # one of PRESETS: keys it sets under the scenario's own [-]
     robot: Robot = field(default_factory=Robot)
     limits: Limits = field(default_factory=Limits)
     start: Start = field(default_factory=Start)
@@ -249,6 +289,7 @@ class Scenario:
     escape: Escape = field(default_factory=Escape)
     damping: Damping = field(default_factory=Damping)  # ERRATA E20
     barriers: Barriers = field(default_factory=Barriers)  # ERRATA E22
+    route: Route = field(default_factory=Route)  # ERRATA E23
 
 
 def scenario_n(scenario: Scenario) -> int:
@@ -397,8 +438,37 @@ def _parse(text: str, where: str) -> dict:
     return data
 
 
+def merge_mappings(base: dict, over: dict) -> dict:
+    """``over`` merged over ``base`` as a text override is: a mapping updates recursively, a
+    list or a value replaces."""
+    merged = dict(base)
+    for key, value in over.items():
+        if isinstance(value, dict) and isinstance(merged.get(key), dict):
+            value = merge_mappings(merged[key], value)
+        merged[key] = value
+    return merged
+
+
+def _expand_preset(where: str, raw: dict) -> dict | None:
+    """``raw`` with its preset's keys under its own, or None without a preset key."""
+    if "preset" not in raw:
+        return None
+    name = raw["preset"]
+    if not isinstance(name, str) or name not in PRESETS:
+        raise ScenarioError(f"{where}: preset: must be one of {', '.join(PRESETS)}, got {name!r}")
+    return merge_mappings(PRESETS[name], raw)
+
+
 def _typed(where: str, raw: dict, **kwargs) -> Scenario:
-    """Checks ``raw`` against the schema, then loads it with Drake's strict loader."""
+    """Checks ``raw`` against the schema, then loads it with Drake's strict loader; a
+    ``preset`` is expanded first (:data:`PRESETS`)."""
+    expanded = _expand_preset(where, raw)
+    if expanded is not None:
+        raw = expanded
+        kwargs.pop("filename", None)
+        kwargs.pop("child_name", None)
+        kwargs["data"] = yaml.dump(raw, Dumper=getattr(yaml, "CSafeDumper", yaml.SafeDumper),
+                                   default_flow_style=True, width=1 << 30)
     for path, problem in _yaml_problems(raw, Scenario, ""):
         raise ScenarioError(f"{where}: {path}: {problem}")
     try:
@@ -520,6 +590,10 @@ _POSITIVE = (
     "simulation.simulator_config.max_step_size",
     "escape.",
     "damping.",
+    "route.waypoint_radius",
+    "route.max_leg",
+    "route.resolution",
+    "route.check_period",
 )
 
 
@@ -559,6 +633,8 @@ def _check_numbers(s: Scenario) -> Iterator[tuple[str, str]]:
         yield "simulation.barrier_ratchet", f"must be in [0, 1), got {ratchet}"
     if (cut := s.barriers.range) < 0.0:
         yield "barriers.range", f"must be at least 0 (0: none, the paper's L), got {cut}"
+    if s.route.replans < 0:
+        yield "route.replans", f"must be at least 0, got {s.route.replans}"
     if s.escape.max_escapes < 1:
         yield "escape.max_escapes", f"must be positive, got {s.escape.max_escapes}"
     if s.damping.boost < 1.0:
@@ -571,6 +647,8 @@ def _check_numbers(s: Scenario) -> Iterator[tuple[str, str]]:
 def _check_choices(s: Scenario) -> Iterator[tuple[str, str]]:
     if s.two_step not in TWO_STEP_MODES:
         yield "two_step", f"must be one of {', '.join(TWO_STEP_MODES)}, got {s.two_step!r}"
+    if s.route.mode not in ROUTE_MODES:
+        yield "route.mode", f"must be one of {', '.join(ROUTE_MODES)}, got {s.route.mode!r}"
     if s.escape.mode not in ESCAPE_MODES:
         yield "escape.mode", f"must be one of {', '.join(ESCAPE_MODES)}, got {s.escape.mode!r}"
     scheme, schemes = s.simulation.simulator_config.integration_scheme, GetIntegrationSchemes()
@@ -633,6 +711,7 @@ def _warn_lbcs_only(s: Scenario) -> Iterator[tuple[str, str]]:
         "simulation.reject_crossing_steps": (s.simulation.reject_crossing_steps,
                                              sim.reject_crossing_steps),
         "barriers.range": (s.barriers.range, Barriers().range),
+        "route.mode": (s.route.mode, Route().mode),
     }
     for path, (value, default) in defaults.items():
         if value != default:

@@ -12,6 +12,7 @@
 
 # Scenario 1 (section 7.1, Figures 3-6): two links, one vertical rod.
 scenario1:
+  preset: none                # none | cluttered: the keys a preset sets, under these
   robot:
     axle_distance: 5.0          # ℓ0 [ft]
     axle_length: 4.3            # w [ft]
@@ -103,9 +104,19 @@ scenario1:
     enter_drain_time: 10.0      # boost when L / D_max exceeds this [s]
     leave_drain_time: 2.0       # back to δ when L / D_max falls to this [s]
     check_period: 0.5           # period of the controller's check [s]
+  barriers:                     # obstacles that act only near the robot (ERRATA E22)
+    range: 0.0                  # clearance beyond which an obstacle's terms vanish; 0: the paper's L [ft]
+  route:                        # a route through free space (ERRATA E23)
+    mode: none                  # none | plan
+    waypoint_radius: 2.0        # within this of a waypoint the next takes over [ft]
+    max_leg: 8.0                # the longest straight leg between waypoints [ft]
+    resolution: 0.25            # the planning grid's cell [ft]
+    replans: 3                  # plans again when the escape gives up, at most this often
+    check_period: 0.5           # period of the check for an escape that gave up [s]
 
 # Scenario 2 (section 7.2, Table 1, Figures 7-10): two links, a low bar of three rods.
 scenario2:
+  preset: none                # none | cluttered: the keys a preset sets, under these
   robot:
     axle_distance: 5.0
     axle_length: 4.3
@@ -198,9 +209,19 @@ scenario2:
     enter_drain_time: 10.0
     leave_drain_time: 2.0
     check_period: 0.5
+  barriers:                     # obstacles that act only near the robot (ERRATA E22)
+    range: 0.0                  # clearance beyond which an obstacle's terms vanish; 0: the paper's L [ft]
+  route:                        # a route through free space (ERRATA E23)
+    mode: none                  # none | plan
+    waypoint_radius: 2.0        # within this of a waypoint the next takes over [ft]
+    max_leg: 8.0                # the longest straight leg between waypoints [ft]
+    resolution: 0.25            # the planning grid's cell [ft]
+    replans: 3                  # plans again when the escape gives up, at most this often
+    check_period: 0.5           # period of the check for an escape that gave up [s]
 
 # Scenario 3 (section 7.3, Table 2, Figures 11-13): four links, a sphere, a shelf.
 scenario3:
+  preset: none                # none | cluttered: the keys a preset sets, under these
   robot:
     axle_distance: 5.0
     axle_length: 4.3
@@ -297,10 +318,20 @@ scenario3:
     enter_drain_time: 10.0
     leave_drain_time: 2.0
     check_period: 0.5
+  barriers:                     # obstacles that act only near the robot (ERRATA E22)
+    range: 0.0                  # clearance beyond which an obstacle's terms vanish; 0: the paper's L [ft]
+  route:                        # a route through free space (ERRATA E23)
+    mode: none                  # none | plan
+    waypoint_radius: 2.0        # within this of a waypoint the next takes over [ft]
+    max_leg: 8.0                # the longest straight leg between waypoints [ft]
+    resolution: 0.25            # the planning grid's cell [ft]
+    replans: 3                  # plans again when the escape gives up, at most this often
+    check_period: 0.5           # period of the check for an escape that gave up [s]
 
 # Scenario 3 with two gains changed: with Table 2's gains the platform stalls in front of
 # the sphere, a real local minimum of L (ERRATA E12). Identical to scenario3 otherwise.
 scenario3_tuned:
+  preset: none                # none | cluttered: the keys a preset sets, under these
   robot:
     axle_distance: 5.0
     axle_length: 4.3
@@ -395,11 +426,21 @@ scenario3_tuned:
     enter_drain_time: 10.0
     leave_drain_time: 2.0
     check_period: 0.5
+  barriers:                     # obstacles that act only near the robot (ERRATA E22)
+    range: 0.0                  # clearance beyond which an obstacle's terms vanish; 0: the paper's L [ft]
+  route:                        # a route through free space (ERRATA E23)
+    mode: none                  # none | plan
+    waypoint_radius: 2.0        # within this of a waypoint the next takes over [ft]
+    max_leg: 8.0                # the longest straight leg between waypoints [ft]
+    resolution: 0.25            # the planning grid's cell [ft]
+    replans: 3                  # plans again when the escape gives up, at most this often
+    check_period: 0.5           # period of the check for an escape that gave up [s]
 
 # Scenario 3 with Table 2's gains and the escape on: where law (13) alone stalls in front
 # of the sphere (ERRATA E12, E16), the escape manoeuvres round it. Identical to scenario3
 # otherwise.
 scenario3_escape:
+  preset: none                # none | cluttered: the keys a preset sets, under these
   robot:
     axle_distance: 5.0
     axle_length: 4.3
@@ -496,3 +537,12 @@ scenario3_escape:
     enter_drain_time: 10.0
     leave_drain_time: 2.0
     check_period: 0.5
+  barriers:                     # obstacles that act only near the robot (ERRATA E22)
+    range: 0.0                  # clearance beyond which an obstacle's terms vanish; 0: the paper's L [ft]
+  route:                        # a route through free space (ERRATA E23)
+    mode: none                  # none | plan
+    waypoint_radius: 2.0        # within this of a waypoint the next takes over [ft]
+    max_leg: 8.0                # the longest straight leg between waypoints [ft]
+    resolution: 0.25            # the planning grid's cell [ft]
+    replans: 3                  # plans again when the escape gives up, at most this often
+    check_period: 0.5           # period of the check for an escape that gave up [s]

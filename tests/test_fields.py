@@ -62,3 +62,19 @@ def test_a_sweep_of_corridor_maps_plans_runs_that_load_to_the_maps():
 def test_a_bad_field_is_a_sweep_error():
     with pytest.raises(sweep.SweepError, match="unknown key"):
         sweep.plan_sweep(scenario_name="scenario1", random_workspaces=1, field="{nope: 1}")
+
+
+def test_run_ids_of_the_published_studies_are_still_their_ids():
+    """The keys added since (preset, barriers, route) left at their defaults do not change a
+    run's id: --resume of an older results.csv skips the rows it has."""
+    import csv
+    from pathlib import Path
+
+    # the latest published study, run before those keys existed
+    study = Path(__file__).resolve().parent.parent / "docs" / "sweeps" / "escape200_rejection"
+    rows = list(csv.DictReader((study / "results.csv").open()))[:6]
+    for row in rows:
+        scenario = config.load_scenario(name=row["scenario"], text=row["scenario_text"])
+        assert sweep.run_id(row["scenario"], scenario) == row["run_id"], row["scenario_text"]
+    changed = config.load_scenario(name="scenario1", text="{route: {mode: plan}}")
+    assert sweep.run_id("scenario1", changed) != rows[0]["run_id"]

@@ -38,6 +38,32 @@ MAX_LEG = 8.0
 SLACK_CAP = COMFORT + 1.0
 
 
+ROUTE_MODES = ("none", "plan")
+
+
+@dataclasses.dataclass(frozen=True)
+class RouteSettings:
+    """The route's settings (``config.Route``; ERRATA E23)."""
+
+    mode: str = "none"  # none: the single pseudo-target; plan: a planned route [-]
+    waypoint_radius: float = 2.0  # within this of a waypoint the next one takes over [ft]
+    max_leg: float = MAX_LEG  # the longest straight leg between waypoints [ft]
+    resolution: float = RESOLUTION  # the planning grid's cell [ft]
+    replans: int = 3  # plans again from where the robot stands, at most this often [-]
+    check_period: float = 0.5  # period of the check for a group that gave up [s]
+
+    @property
+    def enabled(self) -> bool:
+        return self.mode == "plan"
+
+    @classmethod
+    def from_config(cls, route) -> RouteSettings:
+        """From a ``config.Route`` (None: no route)."""
+        if route is None:
+            return cls()
+        return cls(**{f.name: getattr(route, f.name) for f in dataclasses.fields(cls)})
+
+
 @dataclasses.dataclass(frozen=True)
 class Footprint:
     """An obstacle's footprint on the floor plan: the capsule of radius ``radius`` round the

@@ -135,17 +135,6 @@ def _nested(key: str, value) -> dict:
     return value
 
 
-def _merge(base: dict, override: dict) -> dict:
-    """Like ``load_scenario``'s text: a mapping updates recursively, anything else replaces."""
-    merged = dict(base)
-    for key, value in override.items():
-        if isinstance(value, dict) and isinstance(merged.get(key), dict):
-            merged[key] = _merge(merged[key], value)
-        else:
-            merged[key] = value
-    return merged
-
-
 def _text(data: dict) -> str:
     if not data:
         return ""
@@ -157,7 +146,36 @@ def run_id(scenario_name: str, scenario: config.Scenario) -> str:
     from pydrake.common.yaml import yaml_dump_typed
 
     text = yaml_dump_typed(scenario, schema=config.Scenario, child_name=scenario_name)
-    return hashlib.sha1(text.encode()).hexdigest()[:12]
+    return hashlib.sha1(_without_later_defaults(text).encode()).hexdigest()[:12]
+
+
+def _without_later_defaults(text: str) -> str:
+    """The typed dump of a scenario without the sections of :data:`_LATER_DEFAULTS` that
+    hold their defaults: the text (and so the id) a run had before those keys existed."""
+    lines = text.splitlines(keepends=True)
+    sections, current = [], None
+    for line in lines:  # the scenario's keys are indented by two spaces
+        if line.startswith("  ") and not line.startswith("   "):
+            current = [line]
+            sections.append(current)
+        elif current is not None:
+            current.append(line)
+        else:
+            sections.append([line])
+    kept = []
+    for section in sections:
+        key = section[0].strip().split(":", 1)[0]
+        if key in _LATER_DEFAULTS and yaml.safe_load("".join(
+                s[2:] for s in section)).get(key) == _LATER_DEFAULTS[key]:
+            continue
+        kept.extend(section)
+    return "".join(kept)
+
+
+#: The scenario keys added after the first studies, at their defaults: a run that leaves them
+#: so hashes as it did before they existed (``--resume`` of an older results.csv).
+_LATER_DEFAULTS = {"preset": "none", "barriers": {"range": 0.0},
+                   "route": dataclasses.asdict(config.Route())}
 
 
 def plan_sweep(
@@ -214,13 +232,13 @@ def plan_sweep(
         for values in itertools.product(*[values for _, values in axes]):
             overrides = base_data
             for key, value in zip(keys, values):
-                overrides = _merge(overrides, _nested(key, value))
+                overrides = config.merge_mappings(overrides, _nested(key, value))
             point = config.load_scenario(path, name, _text(overrides))
             for i, field in enumerate(fields or [None]):
                 parameters = dict(zip(keys, values))
                 scenario, data = point, overrides
                 if field is not None:
-                    data = _merge(overrides,
+                    data = config.merge_mappings(overrides,
                                   yaml.safe_load(random_workspace.field_text(field, kind)))
                     if isinstance(kind, random_workspace.CorridorConfig):  # more than obstacles
                         scenario = config.load_scenario(path, name, _text(data))
