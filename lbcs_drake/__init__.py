@@ -19,6 +19,7 @@ import importlib
 import importlib.abc
 import importlib.util
 import sys
+import types
 import warnings
 
 __version__ = "0.1.0"
@@ -62,11 +63,26 @@ MOVED_MODULES = {
     "damping": "model.damping", "escape": "model.escape", "nominal": "model.nominal",
     "validation": "model.validation", "plant": "systems.plant",
     "controller": "systems.controller", "cbf_qp": "systems.cbf_qp", "scene": "systems.scene",
-    "visualization": "systems.visualization", "diagram": "systems.builders",
+    "visualization": ("systems.visualization", "views.replay"), "diagram": "systems.builders",
     "simulate": "run.simulate", "diagnosis": "run.diagnosis", "crosscheck": "run.crosscheck",
     "stability": "run.stability", "plotting": "views.plotting", "rendering": "views.rendering",
     "gallery": "views.gallery", "sweep": "studies.sweep", "random_workspace": "studies.fields",
 }
+
+
+class _Merged(types.ModuleType):
+    """A 0.1 module whose names now live in several modules: each name from the first that
+    has it."""
+
+    def __init__(self, name, modules):
+        super().__init__(name)
+        self._modules = modules
+
+    def __getattr__(self, name):
+        for module in object.__getattribute__(self, "_modules"):
+            if hasattr(module, name):
+                return getattr(module, name)
+        raise AttributeError(f"module {self.__name__!r} has no attribute {name!r}")
 
 
 class _MovedModuleFinder(importlib.abc.MetaPathFinder, importlib.abc.Loader):
@@ -80,10 +96,16 @@ class _MovedModuleFinder(importlib.abc.MetaPathFinder, importlib.abc.Loader):
         return importlib.util.spec_from_loader(fullname, self)
 
     def create_module(self, spec):
-        new = f"{__name__}.{MOVED_MODULES[spec.name.rpartition('.')[2]]}"
-        warnings.warn(f"{spec.name} moved to {new} (see CHANGELOG.md)", DeprecationWarning,
-                      stacklevel=2)
-        return importlib.import_module(new)
+        targets = MOVED_MODULES[spec.name.rpartition(".")[2]]
+        if isinstance(targets, str):
+            targets = (targets,)
+        names = [f"{__name__}.{target}" for target in targets]
+        warnings.warn(f"{spec.name} moved to {' and '.join(names)} (see CHANGELOG.md)",
+                      DeprecationWarning, stacklevel=2)
+        modules = [importlib.import_module(name) for name in names]
+        if len(modules) == 1:
+            return modules[0]
+        return _Merged(spec.name, modules)
 
     def exec_module(self, module):
         pass  # the module at its new path is already executed

@@ -76,3 +76,28 @@ def test_the_package_exports_keep_working(name):
     import lbcs_drake
 
     assert callable(getattr(lbcs_drake, name))
+
+
+def test_the_old_module_paths_import_with_a_warning_naming_the_new_one():
+    import importlib
+    import sys
+
+    import lbcs_drake
+    from lbcs_drake.run import simulate as new_simulate
+    from lbcs_drake.views import replay
+
+    for old in ("lbcs_drake.simulate", "lbcs_drake.visualization"):
+        sys.modules.pop(old, None)
+    with pytest.warns(DeprecationWarning, match="lbcs_drake.simulate moved to lbcs_drake.run"):
+        old = importlib.import_module("lbcs_drake.simulate")
+    assert old is new_simulate and old.simulate is new_simulate.simulate
+    with pytest.warns(DeprecationWarning, match="views.replay"):
+        visualization = importlib.import_module("lbcs_drake.visualization")
+    assert visualization.save_replay is replay.save_replay  # split across two modules
+    assert visualization.ClosestPointOverlay.__module__ == "lbcs_drake.systems.visualization"
+    with pytest.raises(AttributeError, match="no attribute 'nope'"):
+        visualization.nope
+    for name in lbcs_drake.MOVED_MODULES:  # every old path still imports
+        sys.modules.pop(f"lbcs_drake.{name}", None)
+        with pytest.warns(DeprecationWarning):
+            importlib.import_module(f"lbcs_drake.{name}")
