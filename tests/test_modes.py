@@ -357,8 +357,13 @@ def _imported(path: Path) -> set[str]:
 
 def test_the_controller_names_no_group_and_no_group_names_another():
     groups = {p.stem for p in (SYSTEMS / "modes").glob("*.py")} - {"__init__", "base"}
-    assert groups == {"latch", "escape", "boost", "ratchet"}
-    names = {"Latch", "Escape", "DampingBoost", "BarrierRatchet"}
+    assert {"latch", "escape", "boost", "ratchet"} <= groups
+    names = {  # every ModeGroup the group modules define
+        node.name for g in groups for node in ast.walk(ast.parse(
+            (SYSTEMS / "modes" / f"{g}.py").read_text()))
+        if isinstance(node, ast.ClassDef) and any(
+            getattr(b, "id", None) == "ModeGroup" for b in node.bases)}
+    assert {"Latch", "Escape", "DampingBoost", "BarrierRatchet"} <= names
     tree = ast.parse((SYSTEMS / "controller.py").read_text())
     used = {n.id for n in ast.walk(tree) if isinstance(n, ast.Name)}
     used |= {n.attr for n in ast.walk(tree) if isinstance(n, ast.Attribute)}
