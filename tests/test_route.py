@@ -158,3 +158,56 @@ def test_corridor_maps_have_walls_a_passage_and_are_the_same_for_a_seed():
     params = LbcsParameters.from_scenario(a)
     way = route.plan_route(params, a.start.position, a.goal.pseudo_target)
     assert way.found and way.plan_time < 5.0
+
+
+def _walled_scenario(duration=120.0):
+    """Scenario 1 behind a wall of posts across x = 0 from y = −19.5 to 11.5: the straight
+    way to the goal is closed, the way round the wall's end is open."""
+    posts = ", ".join(f"{{start: [0.0, {y}, 0.0], end: [0.0, {y}, 6.0], radius: 0.5}}"
+                      for y in np.arange(-19.5, 12.0, 1.0))
+    return config.load_scenario(name="scenario1", text=(
+        f"{{rods: [{posts}], workspace: {{bound_all_corners: true}}, "
+        f"simulation: {{duration: {duration}}}}}"))
+
+
+def test_the_route_group_drives_the_platform_round_a_wall_in_a_plain_simulator():
+    """The route as Drake events only: a user's own Simulator, no monitor."""
+    from pydrake.systems.analysis import Simulator
+
+    from lbcs_drake.systems.builders import build_diagram
+    from lbcs_drake.systems.controller import LbcsController
+
+    s = _walled_scenario()
+    P = LbcsParameters.from_scenario(s)
+    plan = route.plan_route(P, s.start.position, s.goal.pseudo_target)
+    settings = route.RouteSettings(mode="plan", waypoint_radius=2.0)
+    controller = LbcsController(P, route=(settings, plan.waypoints))
+    diagram, handles = build_diagram(s, controller=controller)
+    simulator = Simulator(diagram)
+    simulator.get_mutable_context().SetAccuracy(1e-6)
+    simulator.AdvanceTo(60.0)
+    root = simulator.get_context()
+    context = controller.GetMyContextFromRoot(root)
+    log = controller.summary_records(context)["route_log"]
+    # every waypoint after the first reached in order, the pseudo-target last
+    assert [r["waypoint"] for r in log] == list(range(1, len(plan.waypoints)))
+    states = handles.loggers["state"].FindLog(root)
+    time, xy = states.sample_times(), states.data()[:2].T
+    for r in log:  # the switch is where the platform comes within the radius of the last one
+        previous = plan.waypoints[r["waypoint"] - 1]
+        distance = np.hypot(*(np.array([np.interp(r["time"], time, xy[:, 0]),
+                                        np.interp(r["time"], time, xy[:, 1])]) - previous))
+        assert distance == pytest.approx(settings.waypoint_radius, abs=0.05)
+        assert r["lyapunov_after"] > r["lyapunov_before"]  # the next waypoint is farther
+    # the goal: phase 2 (the latch at the pseudo-target) and the platform there, at rest
+    assert controller.phase(context) == 2
+    assert np.hypot(*(xy[-1] - P.pseudo_target)) < s.simulation.convergence_tolerance
+    # within every mode dL/dt is the dissipation; no obstacle touched
+    lyapunov = handles.loggers["lyapunov"].FindLog(root).data()
+    assert np.max(np.abs(lyapunov[1] - lyapunov[2])) <= 1e-9 * np.max(np.abs(lyapunov[2]))
+    assert handles.loggers["clearance"].FindLog(root).data().min() > 0.0
+    # L never rises within a mode (the segment splits the log at every switch)
+    segment = handles.loggers["mode"].FindLog(root).data()[2]
+    for k in np.unique(segment):
+        L = lyapunov[0][segment == k]
+        assert np.all(np.diff(L) <= 1e-9 * max(1.0, L.max())), k

@@ -152,16 +152,24 @@ class _ModeGroupHost:
         with the platform held that it cannot escape (:data:`escape.FINAL_REFUSALS`: a
         critical point of L, no feasible landmark, the last of ``max_escapes`` escapes made,
         or two failed escapes from a stall at this L; the run's monitor ends the run there,
-        ERRATA E16); from the cache entry of :meth:`segment`."""
+        ERRATA E16) and no group can recover (a route planned again, E23); from the cache
+        entry of :meth:`segment`."""
         return self._segment.Eval(context)[2]
+
+    def any_gave_up(self, context) -> bool:
+        """Whether a mode group has found a state it cannot leave, whether or not another
+        can still recover (:meth:`escape_gave_up` is the run's verdict)."""
+        return any(group.gave_up(context) for group in self._groups)
 
     def _calc_segment(self, context, abstract_value):
         held = self._fixed_phase is not None or self._phase_group is not None
-        segment, gave_up = 0.0, False
+        segment, gave_up, recovers = 0.0, False, False
         for group in self._groups:
             segment += group.switches(context)
             gave_up = gave_up or group.gave_up(context)
-        abstract_value.set_value((self.phase(context) if held else None, segment, gave_up))
+            recovers = recovers or group.recovers(context)
+        abstract_value.set_value((self.phase(context) if held else None, segment,
+                                  gave_up and not recovers))
 
     def escape_status(self, context) -> dict:
         """The escape's counts and why the last stall was not escaped ("" if it was)."""
@@ -242,7 +250,7 @@ class _LbcsControllerBase(_ModeGroupHost):
     def _declare(self, params: LbcsParameters, compiled: bool | None = None,
                  escape_settings: EscapeSettings | None = None, barrier_ratchet: float = 0.0,
                  fixed_phase: int | None = None, converter=None,
-                 damping_settings: DampingSettings | None = None, extra_groups=()):
+                 damping_settings: DampingSettings | None = None, extra_groups=(), route=None):
         """
         Args:
             params: the scheme's parameters.
@@ -259,6 +267,8 @@ class _LbcsControllerBase(_ModeGroupHost):
             extra_groups: keyword only: more :class:`~lbcs_drake.systems.modes.base.ModeGroup`
                 s, undeclared, declared after the scheme's own (scalar conversion and
                 ``Clone`` declare copies).
+            route: keyword only: (``RouteSettings``, waypoints (K, 2)) of a planned route
+                (ERRATA E23, :class:`~lbcs_drake.systems.modes.route.Route`); None: none.
         """
         super().__init__(converter=converter)
         self._params = params
@@ -268,9 +278,11 @@ class _LbcsControllerBase(_ModeGroupHost):
         self._escape = escape_settings if escape_settings is not None else EscapeSettings()
         self._ratchet = float(barrier_ratchet)
         self._damping = damping_settings if damping_settings is not None else DampingSettings()
-        self._fixed_phase = _check_fixed_phase(fixed_phase, params, self._escape,
-                                               self._ratchet > 0.0 or self._damping.enabled)
+        self._fixed_phase = _check_fixed_phase(
+            fixed_phase, params, self._escape,
+            self._ratchet > 0.0 or self._damping.enabled or route is not None)
         self._extra_groups = tuple(extra_groups)
+        self._route = route
         # a tuple of changes (modes.Law) -> (parameters, kernel arguments): a memo, not state
         fast = kernel.FastParameters(params) if self._compiled else None
         self._arguments = {(): (params, fast)}
@@ -282,7 +294,8 @@ class _LbcsControllerBase(_ModeGroupHost):
         index = StateIndex(params.n)
         self._state_port = self.DeclareVectorInputPort("state", index.size)
         latched = params.two_step == "latched" and self._fixed_phase is None
-        groups = modes.scheme_groups(params, latched, self._escape, self._damping, self._ratchet)
+        groups = modes.scheme_groups(params, latched, self._escape, self._damping, self._ratchet,
+                                     route)
         self._declare_groups(groups + list(self._extra_groups))
         nothing = {self.nothing_ticket()}
         holder = self._phase_group
@@ -375,6 +388,11 @@ class _LbcsControllerBase(_ModeGroupHost):
         """As :meth:`cached_evaluation`, of the nominal L (the pseudo-target's), even during
         an escape."""
         return self._nominal.Eval(context)
+
+    def nominal_params(self, context) -> LbcsParameters:
+        """The parameters of the nominal L in force: the scheme's with the changes of the
+        groups that change it (a route's waypoint as e0, δ boosted)."""
+        return self._in_force.Eval(context)[4]
 
     def params_in_force(self, context) -> LbcsParameters:
         """The parameters of the L in force: the nominal ones or the escape LbCS's, with δ
@@ -487,7 +505,8 @@ def _check_fixed_phase(fixed_phase, params, escape_settings, hybrid):
         raise ValueError(f"fixed_phase must be 1 or 2, got {fixed_phase!r}")
     if escape_settings.enabled or hybrid:
         raise ValueError(
-            "fixed_phase: the escape, the barrier ratchet and the damping boost must be off"
+            "fixed_phase: the escape, the barrier ratchet, the damping boost and the route "
+            "must be off"
         )
     return int(fixed_phase)
 
@@ -504,9 +523,9 @@ def LbcsController_(T):
                        escape_settings: EscapeSettings | None = None,
                        barrier_ratchet: float = 0.0, fixed_phase: int | None = None,
                        converter=None, damping_settings: DampingSettings | None = None,
-                       *, extra_groups=()):
+                       *, extra_groups=(), route=None):
             self._declare(params, compiled, escape_settings, barrier_ratchet, fixed_phase,
-                          converter, damping_settings, extra_groups)
+                          converter, damping_settings, extra_groups, route)
 
         _construct.__doc__ = _LbcsControllerBase._declare.__doc__
 
@@ -514,7 +533,7 @@ def LbcsController_(T):
             """The same controller for another scalar type (Drake's scalar conversion)."""
             self._declare(other._params, other._compiled_option, other._escape, other._ratchet,
                           other._fixed_phase, converter, other._damping,
-                          [group.copy() for group in other._extra_groups])
+                          [group.copy() for group in other._extra_groups], other._route)
 
         def Clone(self):
             """A copy of this controller: same scalar type, name and settings (Drake's own

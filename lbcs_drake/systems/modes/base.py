@@ -149,7 +149,13 @@ class ModeGroup:
         return 0.0
 
     def gave_up(self, context) -> bool:
-        """Whether the group found a state it cannot leave, where the run should end."""
+        """Whether the group found a state it cannot leave, where the run should end unless
+        another group :meth:`recovers`."""
+        return False
+
+    def recovers(self, context) -> bool:
+        """Whether the group can still change the law when another has given up (a route that
+        can be planned again): the run goes on while one can."""
         return False
 
     def on_switch(self, context, state, time: float, lyapunov: float, x) -> None:

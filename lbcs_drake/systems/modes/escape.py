@@ -130,8 +130,20 @@ class Escape(ModeGroup):
         return int(value(refusal)) in escape.FINAL_REFUSALS
 
     def on_switch(self, context, state, time, lyapunov, x) -> None:
-        """A new progress mark."""
-        self._set_mark(state.get_mutable_discrete_state(self._book_index), time, lyapunov, x)
+        """A new progress mark; a final refusal was about the L before the switch, so the
+        next stall is looked at afresh."""
+        book = state.get_mutable_discrete_state(self._book_index)
+        self._set_mark(book, time, lyapunov, x)
+        if int(value(book.GetAtIndex(REFUSAL))) in escape.FINAL_REFUSALS:
+            book.SetAtIndex(REFUSAL, 0.0)
+
+    def _nominal_params(self, context) -> LbcsParameters:
+        """The scheme's parameters with the pseudo-target of the nominal L in force (a
+        route's waypoint): the L whose stall the escape looks at."""
+        e0 = self._controller.nominal_params(context).pseudo_target
+        if np.array_equal(e0, self._params.pseudo_target):
+            return self._params
+        return dataclasses.replace(self._params, pseudo_target=np.array(e0, dtype=float))
 
     def landmark(self, context):
         """The landmark of the escape in force (2,), else None."""
@@ -205,17 +217,18 @@ class Escape(ModeGroup):
         if not stalled:
             return EventStatus.Succeeded()
         self._set_mark(book, t, L, x)  # a refused stall is looked at again after stall_time
+        params = self._nominal_params(context)
         refusal = 0
         if book.GetAtIndex(ESCAPE_COUNT) >= settings.max_escapes:
             refusal = escape.REFUSED_CAP
         else:
-            gradient = potentials.evaluate(x, self._params,
+            gradient = potentials.evaluate(x, params,
                                            controller.nominal_phase(context)).gradient
-            forces = stall.rest_forces(gradient, x, self._params.robot.axle_distance)
+            forces = stall.rest_forces(gradient, x, params.robot.axle_distance)
             kind = stall.stall_kind(forces)  # about the platform; the arm may creep (E7)
             if kind == "critical_point":
                 refusal = escape.REFUSED_CRITICAL
-            elif not escape.platform_held(x, mark_xy, self._params):
+            elif not escape.platform_held(x, mark_xy, params):
                 refusal = escape.REFUSED_UNRESOLVED
         landmark, kind = None, "start"
         log = self.escape_log(context) if not refusal else []
@@ -224,10 +237,10 @@ class Escape(ModeGroup):
         if not refusal:
             phase = controller.nominal_phase(context)
             landmark, landmark_L = escape.choose_landmark(
-                x, self._params, phase, settings, L, escape.failed_landmarks(log))
+                x, params, phase, settings, L, escape.failed_landmarks(log))
             if landmark is None:  # near the goal: park, accepting a bounded rise of L
                 parks = sum(r["kind"] == "park" for r in log)
-                landmark, landmark_L = escape.choose_parking(x, self._params, phase,
+                landmark, landmark_L = escape.choose_parking(x, params, phase,
                                                              settings, parks)
                 kind = "park"
             if landmark is None:

@@ -1,0 +1,207 @@
+"""The route: the platform driven along waypoints planned through free space (ERRATA E23).
+
+With ``route: {mode: plan}`` the run plans the platform's way from its start to the
+pseudo-target before it starts (:func:`lbcs_drake.model.route.plan_route`). This group makes
+the phase-1 target of the nominal L the current waypoint; a witness function switches to the
+next one when the platform comes within ``waypoint_radius`` of it, and the last waypoint is the
+pseudo-target itself, where the two-step switch applies as without a route. Within each
+waypoint's mode L is the paper's L (12) with that waypoint as e0, so dL/dt equals the
+dissipation there; every switch is recorded (``route_log``).
+
+When another group gives up (the escape finds a stall it cannot leave) the route plans again
+from where the platform stands, at most ``replans`` times: until then it tells the controller
+it can still recover (:meth:`Route.recovers`), and the new route is a switch of the L in force
+that every group hears.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from pydrake.systems.framework import EventStatus
+
+from lbcs_drake.model import route
+from lbcs_drake.model.potentials import LbcsParameters
+from lbcs_drake.model.route import RouteSettings
+from lbcs_drake.systems.modes.base import (
+    Law,
+    ModeGroup,
+    PseudoTarget,
+    append_record,
+    read_records,
+    value,
+)
+
+#: Elements of the route's discrete group: the current waypoint, how many there are, the
+#: plans made in the run (the first included), the record count; then the waypoints (x, y)
+#: from WAYPOINTS on, then the switch records.
+CURRENT, COUNT, PLANS, RECORD_COUNT, WAYPOINTS = range(5)
+#: Room for this many waypoints in the context (a longer plan is thinned further).
+MAX_WAYPOINTS = 96
+#: Room for this many switch records.
+MAX_RECORDS = 256
+#: Fields of one switch record: kind 0 a waypoint reached, 1 a new plan.
+RECORD_FIELDS = ("time", "kind", "waypoint", "lyapunov_before", "lyapunov_after")
+SWITCH_KINDS = ("waypoint", "replan")
+
+
+def _fit(waypoints: np.ndarray) -> np.ndarray:
+    """At most :data:`MAX_WAYPOINTS` waypoints: evenly dropped from a longer plan, the last
+    (the pseudo-target) kept."""
+    waypoints = np.asarray(waypoints, dtype=float).reshape(-1, 2)
+    if len(waypoints) <= MAX_WAYPOINTS:
+        return waypoints
+    keep = np.unique(np.linspace(0, len(waypoints) - 1, MAX_WAYPOINTS).round().astype(int))
+    return waypoints[keep]
+
+
+class Route(ModeGroup):
+    """The route: one discrete group (current waypoint, count, plans, records, waypoints).
+
+    Args:
+        params: the scheme's parameters (obstacles, workspace, the pseudo-target).
+        settings: the route's settings (mode ``plan``).
+        waypoints: (K, 2) the first plan's waypoints, the pseudo-target last.
+    """
+
+    ANSWERS = ("route_log", "route_waypoints")
+    RECORDS = ("route_log",)
+
+    def __init__(self, params: LbcsParameters, settings: RouteSettings, waypoints):
+        self._params = params
+        self._settings = settings
+        self._waypoints = _fit(waypoints)
+        if len(self._waypoints) == 0:
+            raise ValueError("a route needs at least one waypoint (the pseudo-target)")
+
+    def declare(self, controller) -> None:
+        super().declare(controller)
+        group = np.full(WAYPOINTS + 2 * MAX_WAYPOINTS + MAX_RECORDS * len(RECORD_FIELDS), np.nan)
+        group[[CURRENT, COUNT, PLANS, RECORD_COUNT]] = 0.0, len(self._waypoints), 1.0, 0.0
+        group[WAYPOINTS : WAYPOINTS + self._waypoints.size] = self._waypoints.ravel()
+        self._records_at = WAYPOINTS + 2 * MAX_WAYPOINTS
+        self._index = controller.DeclareDiscreteState(group)
+        self._witness = self._make_witness(
+            "route: platform at its waypoint", self._arrived_guard, self._arrived)
+        controller.DeclarePeriodicUnrestrictedUpdateEvent(
+            self._settings.check_period, 0.0, self._check)
+
+    @property
+    def index(self) -> int:
+        """The index of the group's discrete state in the controller's context."""
+        return self._index
+
+    @property
+    def witness(self):
+        """The witness function of the waypoint in force."""
+        return self._witness
+
+    def law_tickets(self) -> set:
+        return {self._controller.discrete_state_ticket(self._index)}
+
+    mode_tickets = law_tickets
+
+    def _current(self, context) -> tuple[int, int]:
+        group = context.get_discrete_state(self._index)
+        return int(value(group.GetAtIndex(CURRENT))), int(value(group.GetAtIndex(COUNT)))
+
+    def _point(self, context, k: int) -> tuple[float, float]:
+        group = context.get_discrete_state(self._index)
+        return (value(group.GetAtIndex(WAYPOINTS + 2 * k)),
+                value(group.GetAtIndex(WAYPOINTS + 2 * k + 1)))
+
+    def _leading(self, context) -> bool:
+        """Whether a waypoint before the last one is the phase-1 target: the route has not
+        reached its last leg, and the two-step phase has not switched."""
+        k, count = self._current(context)
+        return k < count - 1 and self._controller.phase(context) == 1
+
+    def law(self, context, law: Law) -> Law:
+        if not self._leading(context):
+            return law
+        k, _ = self._current(context)
+        return law.changed(PseudoTarget(self._point(context, k)))
+
+    def witnesses(self, context) -> list:
+        if self._leading(context) and not self._controller.escaping(context):
+            return [self._witness]
+        return []
+
+    def switches(self, context) -> float:
+        group = context.get_discrete_state(self._index)
+        return value(group.GetAtIndex(RECORD_COUNT))
+
+    def recovers(self, context) -> bool:
+        """Whether the route can still plan again when another group gives up."""
+        plans = value(context.get_discrete_state(self._index).GetAtIndex(PLANS))
+        return plans < 1 + self._settings.replans
+
+    def route_waypoints(self, context) -> list[list[float]]:
+        """The waypoints of the route in force, the pseudo-target last."""
+        _, count = self._current(context)
+        return [list(self._point(context, k)) for k in range(count)]
+
+    def route_log(self, context) -> list[dict]:
+        """Every switch of the route, in order: {time, kind ("waypoint" or "replan"),
+        waypoint (the new one's index), lyapunov_before, lyapunov_after}."""
+        group = context.get_discrete_state(self._index).CopyToVector()
+        return [
+            {"time": float(r[0]), "kind": SWITCH_KINDS[int(r[1])], "waypoint": int(r[2]),
+             "lyapunov_before": float(r[3]), "lyapunov_after": float(r[4])}
+            for r in read_records(group, RECORD_COUNT, self._records_at, len(RECORD_FIELDS))
+        ]
+
+    # ---- the events ----
+
+    def _arrived_guard(self, context):
+        x = self._state_port.Eval(context)
+        k, _ = self._current(context)
+        wx, wy = self._point(context, k)
+        return math.hypot(x[0] - wx, x[1] - wy) - self._settings.waypoint_radius
+
+    def _switch(self, context, state, kind: int, k: int, waypoints=None) -> None:
+        """Makes waypoint ``k`` (of ``waypoints``, if a new plan) the one in force, records
+        the switch and tells the other groups."""
+        controller = self._controller
+        t = context.get_time()
+        x = self._state_port.Eval(context)
+        group = state.get_mutable_discrete_state(self._index)
+        if waypoints is not None:
+            group.SetAtIndex(COUNT, float(len(waypoints)))
+            group.SetAtIndex(PLANS, group.GetAtIndex(PLANS) + 1.0)
+            for i, v in enumerate(waypoints.ravel()):
+                group.SetAtIndex(WAYPOINTS + i, float(v))
+        group.SetAtIndex(CURRENT, float(k))
+        count = int(group.GetAtIndex(COUNT))
+        before = float(controller.cached_evaluation(context).lyapunov)
+        phase = controller.nominal_phase(context)
+        last = k >= count - 1 or controller.phase(context) != 1
+        changes = () if last else (PseudoTarget((float(group.GetAtIndex(WAYPOINTS + 2 * k)),
+                                                 float(group.GetAtIndex(WAYPOINTS + 2 * k + 1)))),)
+        after = float(controller.evaluate_law(x, changes, phase).lyapunov)
+        append_record(group, RECORD_COUNT, self._records_at, (t, kind, k, before, after))
+        controller.announce_switch(self, context, state, t, after, x)
+
+    def _arrived(self, context, event, state):
+        k, _ = self._current(context)
+        pending = int(state.get_discrete_state().get_vector(self._index).GetAtIndex(CURRENT))
+        if pending == k and self._leading(context):
+            self._switch(context, state, 0, k + 1)
+        return EventStatus.Succeeded()
+
+    def _check(self, context, state):
+        """The periodic check: plan again from here when another group has given up."""
+        controller = self._controller
+        if not controller.any_gave_up(context) or not self.recovers(context):
+            return EventStatus.DidNothing()
+        x = self._state_port.Eval(context)
+        plan = route.plan_route(self._params, (value(x[0]), value(x[1])),
+                                self._params.pseudo_target, resolution=self._settings.resolution,
+                                max_leg=self._settings.max_leg)
+        group = state.get_mutable_discrete_state(self._index)
+        if not plan.found:  # no way from here: no more plans
+            group.SetAtIndex(PLANS, 1.0 + self._settings.replans)
+            return EventStatus.Succeeded()
+        self._switch(context, state, 1, 0, _fit(plan.waypoints))
+        return EventStatus.Succeeded()
