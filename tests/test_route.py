@@ -211,3 +211,45 @@ def test_the_route_group_drives_the_platform_round_a_wall_in_a_plain_simulator()
     for k in np.unique(segment):
         L = lyapunov[0][segment == k]
         assert np.all(np.diff(L) <= 1e-9 * max(1.0, L.max())), k
+
+
+def test_simulate_drives_the_route_and_records_it():
+    from lbcs_drake.run.simulate import simulate
+
+    s = _walled_scenario(duration=200.0)
+    plain = simulate(dataclasses.replace(s, simulation=dataclasses.replace(
+        s.simulation, duration=60.0)), "walled", crosscheck=False).summary
+    assert plain["outcome"] == "stalled" and plain["route"] is None  # the wall holds it
+    routed = config.load_scenario(name="scenario1", text="{route: {mode: plan}}")
+    s = dataclasses.replace(s, route=routed.route)
+    summary = simulate(s, "walled").summary
+    assert summary["outcome"] == "converged", summary["message"]
+    plan = summary["route"]
+    assert plan["found"] and plan["waypoints"][-1] == pytest.approx(list(s.goal.pseudo_target))
+    assert [r["waypoint"] for r in summary["route_log"]] == list(range(1, len(plan["waypoints"])))
+    assert summary["lyapunov_identity_error"] < 1e-9
+    assert summary["min_clearance"] > 0.0 and summary["distance_crosscheck_ok"]
+
+
+def test_a_walled_off_goal_ends_unreachable_at_t_0_naming_the_posts():
+    from lbcs_drake.run.simulate import simulate
+
+    centre = (6.0, -6.0)
+    ring = ", ".join(
+        f"{{start: [{centre[0] + 5 * math.cos(a):.3f}, {centre[1] + 5 * math.sin(a):.3f}, 0.0],"
+        f" end: [{centre[0] + 5 * math.cos(a):.3f}, {centre[1] + 5 * math.sin(a):.3f}, 6.0],"
+        " radius: 0.6}" for a in np.linspace(0, 2 * math.pi, 24, endpoint=False))
+    s = config.load_scenario(name="scenario1", text=(
+        f"{{route: {{mode: plan}}, goal: {{pseudo_target: [{centre[0]}, {centre[1]}], "
+        f"end_effector_target: [8.0, -6.0, 6.0]}}, rods: [{ring}]}}"))
+    result = simulate(s, "ring")
+    summary = result.summary
+    assert summary["outcome"] == "unreachable" and summary["final_time"] == 0.0
+    assert summary["message"].startswith("no way for the platform")
+    assert all(f"rod {k}" in summary["message"] for k in range(1, 25))
+    assert summary["route"]["found"] is False and len(summary["route"]["blocked_by"]) == 24
+    assert len(result.time) == 1 and np.array_equal(result.state[0], _start_state(s))
+
+
+def _start_state(s):
+    return LbcsParameters.from_scenario(s).initial_state(s)

@@ -4,7 +4,8 @@ A ``config.Scenario`` is what a file says; a :class:`Problem` is what the run co
 law (13)'s :class:`~lbcs_drake.model.potentials.LbcsParameters` (the robot's geometry among
 them), x(0), the settings of every mode group of the controller (the escape, ERRATA E16; the
 damping boost, E20; the barrier ratchet, E13; the two-step mode, E11, and a phase held for
-good) and the run's own settings (duration, tolerances, the integrator's configuration).
+good, the route planned through free space, E23) and the run's own settings (duration,
+tolerances, the integrator's configuration).
 :func:`resolve` builds it at the top of a run and everything downstream — the builders, the
 monitor, the cross-check — takes it, so ``LbcsParameters.from_scenario`` runs once per run.
 
@@ -22,6 +23,7 @@ from lbcs_drake.model.damping import DampingSettings
 from lbcs_drake.model.escape import EscapeSettings
 from lbcs_drake.model.kinematics import RobotGeometry
 from lbcs_drake.model.potentials import LbcsParameters
+from lbcs_drake.model.route import Route, RouteSettings, plan_route
 
 
 @dataclasses.dataclass(frozen=True)
@@ -55,6 +57,23 @@ class Problem:
     barrier_ratchet: float  # the ratchet's ratio r (ERRATA E13); 0: off [-]
     fixed_phase: int | None  # the latched mode's phase held for good; None: switched
     run: RunSettings  # the run's own settings
+    route: RouteSettings = RouteSettings()  # the route's settings (ERRATA E23)
+    route_plan: Route | None = None  # the route planned before the run, if route.mode plan
+
+    @property
+    def unreachable(self) -> str:
+        """Why the goal cannot be reached, found before the run ("" when nothing says so):
+        no route for the platform (the obstacles that close the way are named)."""
+        if self.route_plan is not None and not self.route_plan.found:
+            return self.route_plan.reason
+        return ""
+
+    @property
+    def route_waypoints(self):
+        """(settings, waypoints) of the route the controller drives, or None."""
+        if self.route_plan is None or not self.route_plan.found:
+            return None
+        return self.route, self.route_plan.waypoints
 
     @property
     def robot(self) -> RobotGeometry:
@@ -93,14 +112,22 @@ def resolve(scenario, *, params: LbcsParameters | None = None,
     initial_state = params.initial_state(scenario)
     initial_state.setflags(write=False)
     simulation = scenario.simulation
+    controller = getattr(scenario, "controller", "lbcs")
+    route = RouteSettings.from_config(getattr(scenario, "route", None))
+    plan = None
+    if route.enabled and controller == "lbcs":  # planned once, before the run
+        plan = plan_route(params, initial_state[:2], params.pseudo_target,
+                          resolution=route.resolution, max_leg=route.max_leg)
     return Problem(
         scenario=scenario,
         params=params,
         initial_state=initial_state,
-        controller=getattr(scenario, "controller", "lbcs"),
+        controller=controller,
         escape=EscapeSettings.from_config(scenario.escape),
         damping=DampingSettings.from_config(scenario.damping),
         barrier_ratchet=simulation.barrier_ratchet,
         fixed_phase=fixed_phase,
         run=RunSettings.from_config(simulation),
+        route=route,
+        route_plan=plan,
     )

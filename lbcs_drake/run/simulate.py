@@ -73,6 +73,7 @@ OUTCOMES = (
     "integrator_failure",
     "interrupted",
     "wall_time_limit",
+    "unreachable",
 )
 
 
@@ -180,7 +181,7 @@ def simulate(
     diagram, handles, simulator, monitor = _build(
         problem, meshcat, controller, progress, max_wall_time
     )
-    wall = _run(simulator, monitor, problem.run.duration)
+    wall = _run(simulator, monitor, problem.run.duration, problem.unreachable)
     result = _collect(diagram, handles, simulator, problem.scenario, scenario_name)
     result.summary = _summarise(result, handles, simulator, monitor, wall)
     _diagnose_stall(result, handles, monitor)
@@ -199,14 +200,17 @@ def _build(problem: Problem, meshcat, controller, progress, max_wall_time):
     return diagram, handles, simulator, monitor
 
 
-def _run(simulator, monitor: RunMonitor, duration: float) -> float:
+def _run(simulator, monitor: RunMonitor, duration: float, unreachable: str = "") -> float:
     """Advances to ``duration`` or the monitor's outcome, redoing rejected steps (ERRATA E21);
-    sets the outcome of a run that the monitor did not end. Returns the wall time [s]."""
+    sets the outcome of a run that the monitor did not end; a goal found unreachable before
+    the run ends it at t = 0 with that reason. Returns the wall time [s]."""
     root = simulator.get_mutable_context()
     start = time.perf_counter()
     monitor.start_clock()
     try:
         simulator.Initialize()
+        if unreachable:
+            monitor.outcome, monitor.message = "unreachable", unreachable
         while monitor.outcome is None:
             simulator.AdvanceTo(duration)
             if monitor.rejection.rejected is None:
@@ -542,6 +546,33 @@ def _run_fields(result: SimulationResult, handles, simulator, monitor: RunMonito
         "wall_us_per_derivative_evaluation": (
             1e6 * float(wall) / evaluations if evaluations else None
         ),
+        **_route_fields(handles, controller, controller_context, lbcs),
+    }
+
+
+def _route_fields(handles, controller, controller_context, lbcs: bool) -> dict:
+    """The route planned before the run and its switches (ERRATA E23); null without one."""
+    problem = handles.problem
+    plan = None if problem is None else problem.route_plan
+    if plan is None:
+        return {"route": None, "route_log": []}
+    summary_records = getattr(controller, "summary_records", None) if lbcs else None
+    records = summary_records(controller_context) if summary_records else {}
+    waypoints = plan.waypoints.tolist()
+    if plan.found and hasattr(controller, "query"):
+        waypoints = controller.query("route_waypoints", controller_context, waypoints)
+    return {
+        "route": {
+            "found": plan.found,
+            "waypoints": waypoints,
+            "planned_waypoints": plan.waypoints.tolist(),
+            "length": _finite_or_none(plan.length),
+            "clearance": _finite_or_none(plan.clearance),
+            "plan_time_s": float(plan.plan_time),
+            "blocked_by": list(plan.blocked_by),
+            "reason": plan.reason,
+        },
+        "route_log": records.get("route_log", []),
     }
 
 

@@ -58,6 +58,7 @@ _OUTCOME_COLOURS = {
     "integrator_failure": "tab:purple",
     "interrupted": "black",
     WALL_TIME_LIMIT: "tab:brown",
+    "unreachable": "tab:blue",
 }
 
 

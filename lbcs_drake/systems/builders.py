@@ -123,8 +123,9 @@ def add_lbcs_controller(
     Returns:
         The :class:`LbcsController` (input ``state``; outputs ``control``, ``lyapunov``,
         ``clearance``, ``phase``, ``mode``), with the scenario's escape (``escape``), damping
-        boost (``damping``), barrier ratchet (``simulation.barrier_ratchet``) and the
-        problem's fixed phase, if any.
+        boost (``damping``), barrier ratchet (``simulation.barrier_ratchet``), the route
+        planned through free space (``route``, ERRATA E23) and the problem's fixed phase, if
+        any.
     """
     problem = resolve(scenario, params=params)
     return builder.AddNamedSystem(
@@ -135,6 +136,7 @@ def add_lbcs_controller(
             barrier_ratchet=problem.barrier_ratchet,
             fixed_phase=problem.fixed_phase,
             damping_settings=problem.damping,
+            route=problem.route_waypoints,
         ),
     )
 
