@@ -181,6 +181,22 @@ class ModeGroup:
         )
 
 
+class SingleGroupMode(ModeGroup):
+    """A mode group whose state is one discrete group (``self._index``, set by its
+    :meth:`declare`), which both its law and its mode read."""
+
+    @property
+    def index(self) -> int:
+        """The index of the group's discrete state in the controller's context."""
+        return self._index
+
+    def law_tickets(self) -> set:
+        return {self._controller.discrete_state_ticket(self._index)}
+
+    def mode_tickets(self) -> set:
+        return self.law_tickets()
+
+
 def append_record(group, count_at: int, first_at: int, values) -> None:
     """Appends one switch record to a discrete group (its count at ``count_at``, the records
     from ``first_at`` on); a full group keeps the records it has."""

@@ -9,13 +9,13 @@ from pydrake.systems.framework import EventStatus
 
 from lbcs_drake.model import potentials
 from lbcs_drake.model.potentials import LbcsParameters
-from lbcs_drake.systems.modes.base import ModeGroup, value
+from lbcs_drake.systems.modes.base import SingleGroupMode, value
 
 #: Elements of the latched mode's discrete state.
 PHASE, SWITCH_TIME, LYAPUNOV_BEFORE, LYAPUNOV_AFTER = range(4)
 
 
-class Latch(ModeGroup):
+class Latch(SingleGroupMode):
     """The latched phase: a discrete state (phase, switch time, L just before, L just after
     the switch). A witness function on d − c switches it once, permanently, by an unrestricted
     update; an initialization event does the same when the run starts inside the disc, and so
@@ -42,19 +42,9 @@ class Latch(ModeGroup):
         controller.DeclareInitializationUnrestrictedUpdateEvent(self._initialize)
 
     @property
-    def index(self) -> int:
-        """The index of the group's discrete state in the controller's context."""
-        return self._index
-
-    @property
     def witness(self):
         """The witness function of the switch disc."""
         return self._witness
-
-    def law_tickets(self) -> set:
-        return {self._controller.discrete_state_ticket(self._index)}
-
-    mode_tickets = law_tickets
 
     def phase(self, context) -> int:
         return int(value(context.get_discrete_state(self._index).GetAtIndex(PHASE)))

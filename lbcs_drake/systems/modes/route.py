@@ -26,8 +26,8 @@ from lbcs_drake.model.potentials import LbcsParameters
 from lbcs_drake.model.route import RouteSettings
 from lbcs_drake.systems.modes.base import (
     Law,
-    ModeGroup,
     PseudoTarget,
+    SingleGroupMode,
     append_record,
     read_records,
     value,
@@ -56,7 +56,7 @@ def _fit(waypoints: np.ndarray) -> np.ndarray:
     return waypoints[keep]
 
 
-class Route(ModeGroup):
+class Route(SingleGroupMode):
     """The route: one discrete group (current waypoint, count, plans, records, waypoints).
 
     Args:
@@ -88,19 +88,9 @@ class Route(ModeGroup):
             self._settings.check_period, 0.0, self._check)
 
     @property
-    def index(self) -> int:
-        """The index of the group's discrete state in the controller's context."""
-        return self._index
-
-    @property
     def witness(self):
         """The witness function of the waypoint in force."""
         return self._witness
-
-    def law_tickets(self) -> set:
-        return {self._controller.discrete_state_ticket(self._index)}
-
-    mode_tickets = law_tickets
 
     def _current(self, context) -> tuple[int, int]:
         group = context.get_discrete_state(self._index)
