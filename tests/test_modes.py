@@ -362,7 +362,7 @@ def test_the_controller_names_no_group_and_no_group_names_another():
         node.name for g in groups for node in ast.walk(ast.parse(
             (SYSTEMS / "modes" / f"{g}.py").read_text()))
         if isinstance(node, ast.ClassDef) and any(
-            getattr(b, "id", None) == "ModeGroup" for b in node.bases)}
+            getattr(b, "id", None) in ("ModeGroup", "SingleGroupMode") for b in node.bases)}
     assert {"Latch", "Escape", "DampingBoost", "BarrierRatchet"} <= names
     tree = ast.parse((SYSTEMS / "controller.py").read_text())
     used = {n.id for n in ast.walk(tree) if isinstance(n, ast.Name)}
