@@ -253,3 +253,46 @@ def test_a_walled_off_goal_ends_unreachable_at_t_0_naming_the_posts():
 
 def _start_state(s):
     return LbcsParameters.from_scenario(s).initial_state(s)
+
+
+def test_the_route_plans_again_while_another_group_has_given_up_and_then_lets_the_run_end():
+    """A group that gives up from the start (defined here): the route plans again from where
+    the platform stands at each check, ``replans`` times, and the controller says the run may
+    go on until then."""
+    from pydrake.systems.analysis import Simulator
+
+    from lbcs_drake.systems.builders import build_diagram
+    from lbcs_drake.systems.controller import LbcsController
+    from lbcs_drake.systems.modes.base import ModeGroup
+
+    class GivesUp(ModeGroup):
+        def gave_up(self, context) -> bool:
+            return True
+
+    s = _walled_scenario()
+    P = LbcsParameters.from_scenario(s)
+    plan = route.plan_route(P, s.start.position, s.goal.pseudo_target)
+    settings = route.RouteSettings(mode="plan", replans=3, check_period=0.5)
+    controller = LbcsController(P, route=(settings, plan.waypoints), extra_groups=[GivesUp()])
+    diagram, handles = build_diagram(s, controller=controller)
+    simulator = Simulator(diagram)
+    simulator.get_mutable_context().SetAccuracy(1e-6)
+    context = controller.GetMyContextFromRoot(simulator.get_context())
+    verdicts = []
+    for t in (0.25, 0.75, 1.25, 1.75):
+        simulator.AdvanceTo(t)
+        verdicts.append(controller.escape_gave_up(context))
+    log = controller.summary_records(context)["route_log"]
+    replans = [r for r in log if r["kind"] == "replan"]
+    assert [r["time"] for r in replans] == pytest.approx([0.0, 0.5, 1.0])
+    assert all(r["waypoint"] == 0 for r in replans)
+    assert verdicts == [False, False, True, True]  # recovers while plans are left
+    assert controller.any_gave_up(context)
+    # the last plan is the plan from where the platform stood at t = 1 s
+    states = handles.loggers["state"].FindLog(simulator.get_context())
+    at = np.argmin(np.abs(states.sample_times() - 1.0))
+    assert states.sample_times()[at] == pytest.approx(1.0)
+    expected = route.plan_route(P, states.data()[:2, at], P.pseudo_target)
+    waypoints = np.array(controller.query("route_waypoints", context))
+    np.testing.assert_allclose(waypoints, expected.waypoints)
+    assert not np.allclose(waypoints[0], plan.waypoints[0])  # not the first plan's
