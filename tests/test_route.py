@@ -101,10 +101,15 @@ def test_a_walled_off_goal_has_no_route_and_names_the_wall():
 
 
 def test_a_goal_with_no_room_for_the_platform_is_named():
-    params = _params(rods=[_post(10.5, -10.0, radius=1.0)])
+    # 1.5 ft from the goal, a post of radius 1 leaves 0.5 ft for a half-width of 2.15 ft
+    params = _params(rods=[_post(11.5, -10.0, radius=1.0)])
     r = route.plan_route(params, (-15.0, 10.0), (10.0, -10.0))
     assert not r.found and r.blocked_by == ("rod 1",)
-    assert "no room at its goal" in r.reason
+    assert "no room at its goal" in r.reason and "rod 1 is 1.65 ft too close" in r.reason
+    # a post the platform can rest beside with its side, giving up its margin there
+    beside = _params(rods=[_post(13.5, -10.0, radius=1.0)])  # 2.5 ft from the centre
+    r = route.plan_route(beside, (-15.0, 10.0), (10.0, -10.0))
+    assert r.found and r.clearance >= -beside.robot.safety_margin
 
 
 def test_the_compiled_search_and_the_python_search_agree():

@@ -84,7 +84,8 @@ class Route:
             empty when there is no route.
         length: the grid path's length [ft] (inf when there is none).
         clearance: the smallest slack along the path: distance to the nearest footprint
-            or wall beyond what the platform needs [ft].
+            or wall beyond what the platform needs [ft]; down to −ε within the platform's
+            half-length of the start and the goal, where the margin may be given up.
         plan_time: wall time of the search [s].
         blocked_by: no route: the obstacles that close the passage ("walls" among them when
             the walls do); empty when there is a route.
@@ -243,12 +244,21 @@ def plan_route(params, start, goal, *, resolution: float = RESOLUTION,
     plan = floor_plan(params, resolution) if plan is None else plan
     free = plan.slack >= 0.0
     start, goal = np.asarray(start, float)[:2], np.asarray(goal, float)[:2]
+    # at its two ends the platform may give up its margin ε beside it (its safety box has
+    # ε only fore and aft): it rests there, and law (13) makes the last approach itself
+    margin = float(params.robot.safety_margin)
     for label, point in (("start", start), ("goal", goal)):
         slack = float(plan.slack_at(point)[0])
-        if slack < 0.0:
+        if slack < -margin:
             name = _nearest_name(plan, point)
             return _no_route(clock, (name,), f"the platform has no room at its {label} "
-                             f"({_xy(point)}): {name} is {-slack:.2f} ft too close")
+                             f"({_xy(point)}): {name} is {-slack - margin:.2f} ft too close")
+    rows, cols = np.indices(free.shape)
+    centres = plan.origin + plan.resolution * np.stack([cols, rows], axis=-1)
+    ends = np.zeros_like(free)
+    for point in (start, goal):
+        ends |= np.hypot(*(centres - point).transpose(2, 0, 1)) <= params.robot.half_length
+    free |= ends & (plan.slack >= -margin)
     s, g = plan.cell(start), plan.cell(goal)
     free[s] = free[g] = True  # the exact check above admits them
     weight = 1.0 + PROXIMITY_COST * np.clip(1.0 - plan.slack / COMFORT, 0.0, 1.0)
