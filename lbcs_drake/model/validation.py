@@ -23,8 +23,12 @@ from collections.abc import Iterator
 
 import numpy as np
 
-from lbcs_drake.model import potentials
-from lbcs_drake.model.kinematics import CORNER_NAMES, SIDE_NAMES, StateIndex
+from lbcs_drake.model import goal, potentials
+from lbcs_drake.model.goal import body_name as _body_name  # shared with the goal pose's search
+from lbcs_drake.model.goal import obstacle_names as _obstacle_names
+from lbcs_drake.model.goal import point as _point
+from lbcs_drake.model.goal import segment_cylinder_distance as _segment_cylinder_distance
+from lbcs_drake.model.kinematics import CORNER_NAMES, StateIndex
 
 _WALLS = (  # (name, axis, side): side −1 is the lower wall −η, +1 the upper wall +η
     ("x = −η1", 0, -1),
@@ -40,19 +44,6 @@ def _ft(value: float) -> str:
 
 def _deg(value: float) -> str:
     return f"{math.degrees(value):.4g}°"
-
-
-def _point(p) -> str:
-    return "(" + ", ".join(f"{v:.4g}" for v in p) + ")"
-
-
-def _obstacle_names(P: potentials.LbcsParameters) -> list[str]:
-    q, m = len(P.sphere_radii), len(P.rod_radii)
-    return [f"sphere {k + 1}" for k in range(q)] + [f"rod {k + 1}" for k in range(m)]
-
-
-def _body_name(j: int) -> str:
-    return f"platform side '{SIDE_NAMES[j]}'" if j < len(SIDE_NAMES) else f"link {j - 3}"
 
 
 # ---- the start in D ---------------------------------------------------------------------
@@ -176,32 +167,6 @@ def energy_problems(scenario) -> Iterator[tuple[str, str]]:
 # ---- a reachable goal -------------------------------------------------------------------
 
 
-def _segment_cylinder_distance(a, b, centre, radius, height) -> float:
-    """Distance from the segment a–b to the vertical cylinder {‖xy − centre‖ ≤ radius,
-    0 ≤ z ≤ height}.
-
-    The distance from a point to a convex set is convex along a segment, so a golden-section
-    search on the segment's parameter finds its minimum.
-    """
-    a, b = np.asarray(a, float), np.asarray(b, float)
-
-    def distance(t):
-        p = a + t * (b - a)
-        horizontal = max(0.0, math.hypot(p[0] - centre[0], p[1] - centre[1]) - radius)
-        vertical = max(0.0, p[2] - height, -p[2])
-        return math.hypot(horizontal, vertical)
-
-    lo, hi = 0.0, 1.0
-    ratio = (math.sqrt(5.0) - 1.0) / 2.0
-    for _ in range(80):
-        t1, t2 = hi - ratio * (hi - lo), lo + ratio * (hi - lo)
-        if distance(t1) <= distance(t2):
-            hi = t2
-        else:
-            lo = t1
-    return min(distance(0.0), distance(1.0), distance(0.5 * (lo + hi)))
-
-
 def _point_segment_distance(p, a, b) -> float:
     d = b - a
     t = float(np.clip(np.dot(p - a, d) / np.dot(d, d), 0.0, 1.0))
@@ -266,44 +231,6 @@ def goal_problems(scenario) -> Iterator[tuple[str, str]]:
 # ---- reaching the target from the pseudo-target (a warning) ------------------------------
 
 
-def _planar_inverse_kinematics(lengths, goal, starts, iterations: int = 60):
-    """Damped least squares for the planar chain Σ ℓi (cos θi, sin θi) = goal, batched.
-
-    Args:
-        lengths: (n,) link lengths [ft].
-        goal: (2,) horizontal reach and height above the anchor [ft].
-        starts: (K, n) initial absolute link angles [rad].
-
-    Returns:
-        (theta (K, n), residual (K,)) [rad], [ft].
-    """
-    theta = np.array(starts, dtype=float)
-    damping = 1e-2 * float(np.sum(lengths))
-    for _ in range(iterations):
-        reach = np.stack([np.cos(theta) @ lengths, np.sin(theta) @ lengths], axis=-1)
-        error = goal - reach  # (K, 2)
-        J = np.stack([-np.sin(theta) * lengths, np.cos(theta) * lengths], axis=1)  # (K, 2, n)
-        JJt = J @ J.transpose(0, 2, 1) + damping**2 * np.eye(2)
-        theta += np.einsum("kin,ki->kn", J, np.linalg.solve(JJt, error[..., None])[..., 0])
-    reach = np.stack([np.cos(theta) @ lengths, np.sin(theta) @ lengths], axis=-1)
-    return theta, np.linalg.norm(goal - reach, axis=-1)
-
-
-def _random_arm_angles(rng, n: int, count: int) -> np.ndarray:
-    """Absolute link angles with 0 < θ1 < π and 0 < |θi − θi−1| < π."""
-    steps = rng.choice([-1.0, 1.0], size=(count, n - 1)) * rng.uniform(0.1, math.pi - 0.1,
-                                                                      size=(count, n - 1))
-    first = rng.uniform(0.1, math.pi - 0.1, size=(count, 1))
-    return np.cumsum(np.concatenate([first, steps], axis=1), axis=1)
-
-
-def _arm_in_domain(ev: potentials.Evaluation) -> bool:
-    """Whether the arm's own avoidance functions (S, B and the links' W, R) are positive."""
-    a = ev.avoidance
-    arm = [a.S, a.B, a.W[len(SIDE_NAMES):], a.R[len(SIDE_NAMES):]]
-    return all(values.size == 0 or values.min() > 0.0 for values in arm)
-
-
 def reach_problems(scenario, attempts: int = 48, headings: int = 12) -> Iterator[tuple[str, str]]:
     """A warning when no pose found with the platform at e0 and the end-effector at ea is in D.
 
@@ -311,9 +238,9 @@ def reach_problems(scenario, attempts: int = 48, headings: int = 12) -> Iterator
     ``converged`` allows that error, so only a larger best miss is a warning (ERRATA E15; for
     n = 1 only the sphere of radius ℓ1 about the anchor is reachable).
 
-    The search tries ``attempts`` inverse-kinematics solutions of the arm in the vertical
-    plane through e0 and ea, each with ``headings`` platform headings (θ0 makes up the arm's
-    azimuth), and stops at the first pose inside D. Deterministic.
+    The search (:func:`lbcs_drake.model.goal.search_pose` with margin 0) tries ``attempts``
+    inverse-kinematics solutions of the arm in the vertical plane through e0 and ea, and
+    ``headings`` platform headings (θ0 makes up the arm's azimuth). Deterministic.
 
     Args:
         scenario: a ``config.Scenario`` that passed every other check.
@@ -322,47 +249,21 @@ def reach_problems(scenario, attempts: int = 48, headings: int = 12) -> Iterator
         At most one ``("goal", problem)``.
     """
     P = potentials.LbcsParameters.from_scenario(scenario)
-    index = StateIndex(P.n)
-    lengths = np.asarray(P.robot.link_lengths)
-    delta = P.target - np.array([*P.pseudo_target, P.robot.base_height])
-    horizontal = math.hypot(delta[0], delta[1])
-    azimuth = math.atan2(delta[1], delta[0]) if horizontal > 0.0 else 0.0
     convergence = scenario.simulation.convergence_tolerance
-    tolerance = min(0.5 * convergence, 0.05)
-    rng = np.random.default_rng(0)
-    theta, residual = _planar_inverse_kinematics(
-        lengths, np.array([horizontal, delta[2]]), _random_arm_angles(rng, P.n, attempts)
-    )
-    best = float(residual.min())
-    if best > convergence:
+    pose = goal.search_pose(P, P.pseudo_target, margin=0.0, convergence=convergence,
+                            attempts=attempts, headings=headings)
+    if pose.found:
+        return
+    if pose.state is None:
         yield "goal", (
             f"the arm cannot reach the end-effector target {_point(P.target)} from the "
-            f"pseudo-target {_point(P.pseudo_target)}: the best miss found, {best:.3g} ft, "
+            f"pseudo-target {_point(P.pseudo_target)}: the best miss found, {pose.miss:.3g} ft, "
             f"exceeds simulation.convergence_tolerance = {convergence:.3g} ft (ERRATA E15); "
             "the run cannot converge"
         )
         return
-    # ERRATA E15: a miss within the convergence tolerance is made up by the platform's
-    # tolerance, so the closest poses stand for the goal when none is closer than `tolerance`
-    solutions = theta[residual < tolerance]
-    if len(solutions) == 0:
-        solutions = theta[residual <= convergence]
-    worst = ("", -math.inf)
-    for arm in solutions:
-        for k, heading in enumerate(np.linspace(-math.pi, math.pi, headings, endpoint=False)):
-            x = np.zeros(index.size)
-            x[0:2], x[2] = P.pseudo_target, heading
-            x[index.theta] = [azimuth - heading, *arm]
-            with np.errstate(all="ignore"):
-                ev = potentials.evaluate(x, P)
-            if potentials.is_in_domain(ev):
-                return
-            name, value = potentials.worst_constraint(ev, P)
-            worst = max(worst, (name, value), key=lambda pair: pair[1])
-            if k == 0 and not _arm_in_domain(ev):
-                break  # the heading moves only the platform: try the next arm pose
     yield "goal", (
         f"no pose found with the platform at the pseudo-target {_point(P.pseudo_target)} and "
-        f"the end-effector at its target {_point(P.target)} inside D (best: {worst[0]} = "
-        f"{worst[1]:.3g}); the run may stop short of the target"
+        f"the end-effector at its target {_point(P.target)} inside D (best: {pose.worst[0]} = "
+        f"{pose.worst[1]:.3g}); the run may stop short of the target"
     )
