@@ -547,6 +547,10 @@ def _run_fields(result: SimulationResult, handles, simulator, monitor: RunMonito
             1e6 * float(wall) / evaluations if evaluations else None
         ),
         **_route_fields(handles, controller, controller_context, lbcs),
+        # goal: {pseudo_target: auto}: the point chosen and why (lbcs_drake.model.goal)
+        "pseudo_target_auto": (None if handles.problem is None
+                               or handles.problem.pseudo_target_auto is None
+                               else handles.problem.pseudo_target_auto.summary()),
     }
 
 
