@@ -66,9 +66,16 @@ class Start:
 
 @dataclasses.dataclass
 class Goal:
+    """The goal. A file may say ``pseudo_target: auto``: the loader then chooses e0 near ea
+    (:func:`lbcs_drake.model.goal.choose_pseudo_target`), writes it here and sets
+    ``pseudo_target_auto``, so a saved scenario shows the point it ran with."""
+
     pseudo_target: list[float] = field(default_factory=lambda: [10.0, -10.0])  # e0 [ft]
     end_effector_target: list[float] = field(default_factory=lambda: [15.0, -10.0, 8.8])  # ea [ft]
     switch_distance: float = 1.0  # c, two-step switch radius around e0 [ft]
+    # true: e0 was chosen by the loader from `pseudo_target: auto`; left out (null) otherwise,
+    # so a scenario that gives its e0 is written as before [-]
+    pseudo_target_auto: typing.Optional[bool] = None  # noqa: UP045 (Drake's YAML reads Optional)
 
 
 @dataclasses.dataclass
@@ -306,6 +313,8 @@ def _fields(schema: type) -> dict[str, type]:
 
 def _leaves(obj, path: str = "") -> Iterator[tuple[str, object]]:
     """Yields (dotted.path, value) for every scalar inside ``obj``."""
+    if obj is None:  # an optional key left out
+        return
     if isinstance(obj, list):
         for i, item in enumerate(obj):
             yield from _leaves(item, f"{path}[{i}]")
@@ -322,7 +331,11 @@ def _yaml_problems(node, schema, path: str, complete: bool = False) -> Iterator[
     Drake's own messages name neither the path nor, in a list, the key. List elements are
     built fresh, not merged over defaults, so they must be ``complete``.
     """
-    if typing.get_origin(schema) is list:
+    if typing.get_origin(schema) is typing.Union:  # Optional[X]: null, or an X
+        if node is not None:
+            (inner,) = [a for a in typing.get_args(schema) if a is not type(None)]
+            yield from _yaml_problems(node, inner, path, complete)
+    elif typing.get_origin(schema) is list:
         if not isinstance(node, list):
             yield path, f"expected a list, got {node!r}"
             return
@@ -459,18 +472,49 @@ def _expand_preset(where: str, raw: dict) -> dict | None:
     return merge_mappings(PRESETS[name], raw)
 
 
+#: What ``goal: {pseudo_target: auto}`` asks for.
+AUTO = "auto"
+
+
+def _auto_goal(raw: dict) -> dict | None:
+    """``raw`` with ``goal.pseudo_target: auto`` replaced by a point still to choose (NaN) and
+    ``pseudo_target_auto: true``, or None when the goal does not say ``auto``."""
+    goal = raw.get("goal")
+    if not isinstance(goal, dict) or goal.get("pseudo_target") != AUTO:
+        return None
+    return {**raw, "goal": {**goal, "pseudo_target": [math.nan, math.nan],
+                            "pseudo_target_auto": True}}
+
+
+def _gives_pseudo_target(raw: dict) -> bool:
+    """Whether ``raw`` gives e0 as a point and says nothing of ``pseudo_target_auto``."""
+    goal = raw.get("goal")
+    return (isinstance(goal, dict) and isinstance(goal.get("pseudo_target"), list)
+            and "pseudo_target_auto" not in goal)
+
+
 def _typed(where: str, raw: dict, **kwargs) -> Scenario:
     """Checks ``raw`` against the schema, then loads it with Drake's strict loader; a
-    ``preset`` is expanded first (:data:`PRESETS`)."""
+    ``preset`` is expanded first (:data:`PRESETS`), and ``goal: {pseudo_target: auto}``
+    leaves e0 to choose (:func:`choose_pseudo_target`)."""
     expanded = _expand_preset(where, raw)
-    if expanded is not None:
-        raw = expanded
+    raw = raw if expanded is None else expanded
+    auto = _auto_goal(raw)
+    raw = raw if auto is None else auto
+    if expanded is not None or auto is not None:
         kwargs.pop("filename", None)
         kwargs.pop("child_name", None)
         kwargs["data"] = yaml.dump(raw, Dumper=getattr(yaml, "CSafeDumper", yaml.SafeDumper),
                                    default_flow_style=True, width=1 << 30)
     for path, problem in _yaml_problems(raw, Scenario, ""):
         raise ScenarioError(f"{where}: {path}: {problem}")
+    scenario = _load_typed(where, **kwargs)
+    if _gives_pseudo_target(raw):  # a point given over an `auto` of the defaults is a point
+        scenario.goal.pseudo_target_auto = None
+    return scenario
+
+
+def _load_typed(where: str, **kwargs) -> Scenario:
     try:
         return yaml_load_typed(
             schema=Scenario,
@@ -527,7 +571,7 @@ def load_scenarios(path) -> dict[str, Scenario]:
     scenarios = {}
     for name, raw in _read(path).items():
         where = f"{path}: scenario '{name}'"
-        scenarios[name] = _typed_scenario(where, raw, path, name)
+        scenarios[name] = choose_pseudo_target(_typed_scenario(where, raw, path, name))
         validate(scenarios[name], where)
     return scenarios
 
@@ -558,8 +602,38 @@ def load_scenario(path=None, name: str | None = None, text: str | None = None) -
     if text is not None and text.strip():
         text_where = f"{where}: text override"
         scenario = _typed(text_where, _parse(text, text_where), data=text, defaults=scenario)
+    scenario = choose_pseudo_target(scenario)
     validate(scenario, where)
     return scenario
+
+
+def choose_pseudo_target(scenario: Scenario) -> Scenario:
+    """The scenario with the pseudo-target of ``goal: {pseudo_target: auto}`` chosen
+    (:func:`lbcs_drake.model.goal.choose_pseudo_target`, deterministic), or as it is when its
+    e0 is given (or was chosen already). When no candidate keeps the margin, e0 is the least
+    bad one and the run ends ``unreachable`` at t = 0 with the reason (the resolved problem's).
+
+    Args:
+        scenario: a scenario as loaded.
+
+    Returns:
+        A scenario whose ``goal.pseudo_target`` is a point.
+    """
+    goal = scenario.goal
+    if not goal.pseudo_target_auto or all(map(math.isfinite, goal.pseudo_target)):
+        return scenario
+    point = [float(v) for v in goal.end_effector_target[:2]]  # a stand-in for the checks
+    stand_in = dataclasses.replace(scenario, goal=dataclasses.replace(goal, pseudo_target=point))
+    if any(next(check(stand_in), None) for check in (_check_sizes, _check_numbers)):
+        return stand_in  # validate names the problem
+    from lbcs_drake.model import goal as goal_pose  # lazily: it needs the potentials
+    from lbcs_drake.model.potentials import LbcsParameters
+
+    choice = goal_pose.choose_pseudo_target(
+        LbcsParameters.from_scenario(scenario), scenario.start.position,
+        scenario.simulation.convergence_tolerance)
+    return dataclasses.replace(
+        scenario, goal=dataclasses.replace(goal, pseudo_target=list(choice.chosen)))
 
 
 def save_scenario(scenario: Scenario, path, name: str) -> None:
@@ -674,7 +748,9 @@ def _check_goal(s: Scenario) -> Iterator[tuple[str, str]]:
     """A reachable goal: workspace, a + Σℓ, 𝒩 (definition 4.1), obstacles (validation)."""
     from lbcs_drake.model import validation
 
-    yield from validation.goal_problems(s)
+    for path, problem in validation.goal_problems(s):
+        if not (s.goal.pseudo_target_auto and path == "goal.pseudo_target"):
+            yield path, problem  # a chosen e0 has none; one chosen in vain ends unreachable
 
 
 def _warn_reach(s: Scenario) -> Iterator[tuple[str, str]]:

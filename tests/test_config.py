@@ -55,12 +55,15 @@ def _schema_fields(schema):
 
 
 def _missing_keys(node, schema, path=""):
-    """Every schema key that the raw YAML ``node`` leaves out (a walk written for the test)."""
+    """Every schema key that the raw YAML ``node`` leaves out (a walk written for the test);
+    an optional key (``Optional[X]``, written only when set: goal.pseudo_target_auto) is not
+    missing."""
     if typing.get_origin(schema) is list:
         item = typing.get_args(schema)[0]
         return [m for i, x in enumerate(node) for m in _missing_keys(x, item, f"{path}[{i}]")]
     fields = _schema_fields(schema)
-    missing = [f"{path}.{name}" for name in fields if name not in node]
+    missing = [f"{path}.{name}" for name, sub_schema in fields.items()
+               if name not in node and typing.get_origin(sub_schema) is not typing.Union]
     for name, sub_schema in fields.items():
         if name in node:
             missing += _missing_keys(node[name], sub_schema, f"{path}.{name}")

@@ -4,8 +4,9 @@ A ``config.Scenario`` is what a file says; a :class:`Problem` is what the run co
 law (13)'s :class:`~lbcs_drake.model.potentials.LbcsParameters` (the robot's geometry among
 them), x(0), the settings of every mode group of the controller (the escape, ERRATA E16; the
 damping boost, E20; the barrier ratchet, E13; the two-step mode, E11, and a phase held for
-good, the route planned through free space, E23) and the run's own settings (duration,
-tolerances, the integrator's configuration).
+good, the route planned through free space, E23), the goal pose's verdict and the choice of
+an ``auto`` pseudo-target (:mod:`lbcs_drake.model.goal`) and the run's own settings
+(duration, tolerances, the integrator's configuration).
 :func:`resolve` builds it at the top of a run and everything downstream — the builders, the
 monitor, the cross-check — takes it, so ``LbcsParameters.from_scenario`` runs once per run.
 
@@ -21,9 +22,10 @@ import numpy as np
 
 from lbcs_drake.model.damping import DampingSettings
 from lbcs_drake.model.escape import EscapeSettings
+from lbcs_drake.model.goal import AutoChoice, GoalPose, choose_pseudo_target, pose_verdict
 from lbcs_drake.model.kinematics import RobotGeometry
 from lbcs_drake.model.potentials import LbcsParameters
-from lbcs_drake.model.route import Route, RouteSettings, plan_route
+from lbcs_drake.model.route import Route, RouteSettings, floor_plan, plan_route
 
 
 @dataclasses.dataclass(frozen=True)
@@ -59,13 +61,25 @@ class Problem:
     run: RunSettings  # the run's own settings
     route: RouteSettings = RouteSettings()  # the route's settings (ERRATA E23)
     route_plan: Route | None = None  # the route planned before the run, if route.mode plan
+    #: the pose at the pseudo-target that keeps the safety margin, searched before the run
+    #: with route.mode plan (:func:`lbcs_drake.model.goal.pose_verdict`); None otherwise
+    goal_pose: GoalPose | None = None
+    #: the choice of ``goal: {pseudo_target: auto}`` (:func:`~lbcs_drake.model.goal.
+    #: choose_pseudo_target`); None when the scenario gives the pseudo-target
+    pseudo_target_auto: AutoChoice | None = None
 
     @property
     def unreachable(self) -> str:
         """Why the goal cannot be reached, found before the run ("" when nothing says so):
-        no route for the platform (the obstacles that close the way are named)."""
+        no route for the platform (the obstacles that close the way are named), no
+        pseudo-target found for ``pseudo_target: auto``, or no pose at the pseudo-target that
+        keeps the safety margin (the obstacle too close, or the best pose's worst constraint)."""
         if self.route_plan is not None and not self.route_plan.found:
             return self.route_plan.reason
+        if self.pseudo_target_auto is not None and not self.pseudo_target_auto.found:
+            return self.pseudo_target_auto.reason
+        if self.goal_pose is not None and not self.goal_pose.found:
+            return self.goal_pose.reason
         return ""
 
     @property
@@ -114,10 +128,17 @@ def resolve(scenario, *, params: LbcsParameters | None = None,
     simulation = scenario.simulation
     controller = getattr(scenario, "controller", "lbcs")
     route = RouteSettings.from_config(getattr(scenario, "route", None))
-    plan = None
-    if route.enabled and controller == "lbcs":  # planned once, before the run
+    plan = pose = auto = None
+    routed = route.enabled and controller == "lbcs"
+    chosen = bool(getattr(scenario.goal, "pseudo_target_auto", None))
+    floor = floor_plan(params, route.resolution) if routed or chosen else None
+    if chosen:  # chosen again as the loader chose it (deterministic), for the summary
+        auto = choose_pseudo_target(params, initial_state[:2],
+                                    simulation.convergence_tolerance, floor)
+    if routed:  # planned once, before the run
         plan = plan_route(params, initial_state[:2], params.pseudo_target,
-                          resolution=route.resolution, max_leg=route.max_leg)
+                          resolution=route.resolution, max_leg=route.max_leg, plan=floor)
+        pose = pose_verdict(params, simulation.convergence_tolerance, floor)
     return Problem(
         scenario=scenario,
         params=params,
@@ -130,4 +151,6 @@ def resolve(scenario, *, params: LbcsParameters | None = None,
         run=RunSettings.from_config(simulation),
         route=route,
         route_plan=plan,
+        goal_pose=pose,
+        pseudo_target_auto=auto,
     )
