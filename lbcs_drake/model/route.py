@@ -33,6 +33,9 @@ PROXIMITY_COST = 4.0
 COMFORT = 2.0  # [ft]
 #: The longest leg between two waypoints [ft].
 MAX_LEG = 8.0
+#: Where no way keeps the margin ε beside the platform, the route may pass with this much
+#: beside its half-width w/2 instead [ft]; with less there is no way.
+NARROW_SLACK = 0.05
 #: The floor plan stores the slack up to this much [ft]: beyond it a cell is free and costs
 #: what open space costs, so each footprint is measured only in a window round it.
 SLACK_CAP = COMFORT + 1.0
@@ -90,6 +93,8 @@ class Route:
         blocked_by: no route: the obstacles that close the passage ("walls" among them when
             the walls do); empty when there is a route.
         reason: no route: why, in words; "" when there is one.
+        margin_kept: whether the route keeps w/2 + ε beside the platform all the way (away
+            from its ends); False: only w/2 + :data:`NARROW_SLACK` where the way is narrower.
     """
 
     waypoints: np.ndarray
@@ -98,6 +103,7 @@ class Route:
     plan_time: float
     blocked_by: tuple[str, ...] = ()
     reason: str = ""
+    margin_kept: bool = True  # False: a way only for the platform without its margin ε
 
     @property
     def found(self) -> bool:
@@ -242,42 +248,52 @@ def plan_route(params, start, goal, *, resolution: float = RESOLUTION,
     """
     clock = time.perf_counter()
     plan = floor_plan(params, resolution) if plan is None else plan
-    free = plan.slack >= 0.0
     start, goal = np.asarray(start, float)[:2], np.asarray(goal, float)[:2]
-    # at its two ends the platform may give up its margin ε beside it (its safety box has
-    # ε only fore and aft): it rests there, and law (13) makes the last approach itself
     margin = float(params.robot.safety_margin)
-    for label, point in (("start", start), ("goal", goal)):
-        slack = float(plan.slack_at(point)[0])
-        if slack < -margin:
-            name = _nearest_name(plan, point)
-            return _no_route(clock, (name,), f"the platform has no room at its {label} "
-                             f"({_xy(point)}): {name} is {-slack - margin:.2f} ft too close")
-    rows, cols = np.indices(free.shape)
+    # the goal: the platform rests there, and may give up its margin ε beside it (its safety
+    # box has ε fore and aft only); the start is where it stands, in D
+    slack = float(plan.slack_at(goal)[0])
+    if slack < -margin:
+        name = _nearest_name(plan, goal)
+        return _no_route(clock, (name,), f"the platform has no room at its goal "
+                         f"({_xy(goal)}): {name} is {-slack - margin:.2f} ft too close")
+    rows, cols = np.indices(plan.slack.shape)
     centres = plan.origin + plan.resolution * np.stack([cols, rows], axis=-1)
-    ends = np.zeros_like(free)
-    for point in (start, goal):
-        ends |= np.hypot(*(centres - point).transpose(2, 0, 1)) <= params.robot.half_length
-    free |= ends & (plan.slack >= -margin)
+    near = [np.hypot(*(centres - p).transpose(2, 0, 1)) <= params.robot.half_length
+            for p in (start, goal)]
+    ends = near[0] | (near[1] & (plan.slack >= -margin))
     s, g = plan.cell(start), plan.cell(goal)
-    free[s] = free[g] = True  # the exact check above admits them
     weight = 1.0 + PROXIMITY_COST * np.clip(1.0 - plan.slack / COMFORT, 0.0, 1.0)
-    distance, parent = _dijkstra(free, weight, s[0] * free.shape[1] + s[1])
-    target = g[0] * free.shape[1] + g[1]
-    if not math.isfinite(distance.ravel()[target]):
+    target = g[0] * plan.slack.shape[1] + g[1]
+    # with the margin beside the platform if there is such a way, else with NARROW_SLACK
+    for floor in (0.0, NARROW_SLACK - margin):
+        free = (plan.slack >= floor) | ends
+        free[s] = free[g] = True
+        distance, parent = _dijkstra(free, weight, s[0] * free.shape[1] + s[1])
+        if math.isfinite(distance.ravel()[target]):
+            break
+    else:
         from_goal, _ = _dijkstra(free, weight, target)
-        blocked = _blocking(plan, np.isfinite(distance), np.isfinite(from_goal))
+        blocked = _blocking(plan, np.isfinite(distance), np.isfinite(from_goal), floor)
         names = ", ".join(blocked)
         return _no_route(clock, blocked, f"no way for the platform from {_xy(start)} to "
-                         f"{_xy(goal)} with w/2 + ε = {plan.need:.2f} ft beside it: "
-                         f"closed by {names}")
+                         f"{_xy(goal)}, even with only w/2 + {NARROW_SLACK:.2f} ft beside it "
+                         f"(its margin ε given up): closed by {names}")
     cells = _path(parent, target, free.shape[1])
     points = np.array([plan.centre(r, c) for r, c in cells])
     points[0], points[-1] = start, goal
-    waypoints = _thin(plan, points, max_leg)
+    half = params.robot.half_length
+
+    def leg_floor(samples):  # the slack a leg keeps: relaxed as the search was at the ends
+        at_start = np.hypot(*(samples - start).T) <= half
+        at_goal = np.hypot(*(samples - goal).T) <= half
+        return np.where(at_start, -np.inf, np.where(at_goal, min(floor, -margin), floor))
+
+    waypoints = _thin(plan, points, max_leg, leg_floor)
     length = float(np.sum(np.hypot(*np.diff(points, axis=0).T)))
     clearance = float(np.min(plan.slack[tuple(np.array(cells).T)]))
-    return Route(waypoints, length, clearance, time.perf_counter() - clock)
+    return Route(waypoints, length, clearance, time.perf_counter() - clock,
+                 margin_kept=floor == 0.0)
 
 
 def _xy(point) -> str:
@@ -294,15 +310,17 @@ def _no_route(clock, blocked, reason) -> Route:
                  tuple(blocked), reason)
 
 
-def _blocking(plan: FloorPlan, from_start: np.ndarray, from_goal: np.ndarray):
+def _blocking(plan: FloorPlan, from_start: np.ndarray, from_goal: np.ndarray,
+              floor: float = 0.0):
     """What separates the region reached from the start from the one reached from the goal:
-    the footprints (and walls) nearest to the blocked cells bordering both."""
+    the footprints (and walls) nearest to the blocked cells (slack below ``floor``)
+    bordering both."""
 
     def rim(reached):
         near = np.zeros_like(reached)
         for dr, dc in ((1, 0), (-1, 0), (0, 1), (0, -1)):
             near |= np.roll(reached, (dr, dc), axis=(0, 1))
-        return set(plan.nearest[near & ~reached & (plan.slack < 0.0)].tolist())
+        return set(plan.nearest[near & ~reached & (plan.slack < floor)].tolist())
 
     ids = sorted(rim(from_start) & rim(from_goal)) or sorted(rim(from_goal))
     return tuple(("the walls" if k < 0 else plan.prints[k].name) for k in ids)
@@ -317,22 +335,24 @@ def _path(parent, target, cols) -> list[tuple[int, int]]:
     return cells[::-1]
 
 
-def _segment_free(plan: FloorPlan, p, q) -> bool:
-    """Whether the straight leg p–q keeps a non-negative slack (sampled at a tenth of a cell)."""
+def _segment_free(plan: FloorPlan, p, q, floor) -> bool:
+    """Whether the straight leg p–q keeps a slack of at least ``floor(points)`` (sampled at
+    a tenth of a cell)."""
     count = max(2, int(math.ceil(np.hypot(*(q - p)) / (0.1 * plan.resolution))) + 1)
-    s = np.linspace(0.0, 1.0, count)[:, None]
-    return bool(np.all(plan.slack_at(p + s * (q - p)) >= 0.0))
+    points = p + np.linspace(0.0, 1.0, count)[:, None] * (q - p)
+    return bool(np.all(plan.slack_at(points) >= floor(points)))
 
 
-def _thin(plan: FloorPlan, points, max_leg: float) -> np.ndarray:
+def _thin(plan: FloorPlan, points, max_leg: float, floor) -> np.ndarray:
     """Waypoints along the path: from each one, the farthest path point reachable in a
-    straight free leg of at most ``max_leg``; the goal last."""
+    straight leg of at most ``max_leg`` whose slack is at least ``floor`` (a function of
+    the points, as :func:`plan_route` relaxes it at the ends); the goal last."""
     out, i = [], 0
     last = len(points) - 1
     while i < last:
         j = last
         while j > i + 1 and (np.hypot(*(points[j] - points[i])) > max_leg
-                             or not _segment_free(plan, points[i], points[j])):
+                             or not _segment_free(plan, points[i], points[j], floor)):
             j -= 1
         out.append(points[j])
         i = j
