@@ -575,6 +575,7 @@ def _route_fields(handles, controller, controller_context, lbcs: bool) -> dict:
             "plan_time_s": float(plan.plan_time),
             "blocked_by": list(plan.blocked_by),
             "reason": plan.reason,
+            "margin_kept": plan.margin_kept,
         },
         "route_log": records.get("route_log", []),
     }
