@@ -289,8 +289,10 @@ def search_pose(P: potentials.LbcsParameters, e0, *, margin: float, convergence:
     arm_ok = bool(ok[arm_k] and clear[arm_k] >= margin)
     arm = solutions[arm_k]
     sides = slice(0, len(SIDE_NAMES))
+    # the heading moves only the platform: without an arm that keeps the margin, one will do
+    tried = ring if arm_ok else ring[:1]
     heading_k, platform_ok = _best(
-        P, (_pose(P, index, e0, heading, azimuth, arm) for heading in ring), sides,
+        P, (_pose(P, index, e0, heading, azimuth, arm) for heading in tried), sides,
         platform_in_domain, margin, enough)
     x = _pose(P, index, e0, ring[heading_k], azimuth, arm)
     ev = _evaluate(x, P)
