@@ -7,6 +7,8 @@
   (Figures 5, 9, 12);
 - :func:`plot_lyapunov`: L and dL/dt, with the dissipation overlaid (Figures 6, 10, 13);
 - :func:`plot_clearance`: the clearance of every obstacle (not in the paper);
+- a run with a route (ERRATA E23) has it drawn in :func:`plot_trajectory` and
+  :func:`plot_stall`: the waypoints and the dashed polyline through them (:func:`route_view`);
 - :func:`save_figures`: all of them as PNG files.
 
 matplotlib is imported inside the functions, so importing this module is cheap; the Agg
@@ -138,10 +140,11 @@ def _workspace_box(result) -> np.ndarray:
     return np.array([paths.min(axis=0), paths.max(axis=0)])
 
 
-def _surface(ax, points, box) -> None:
-    """A grey translucent surface through an (P, A, 3) grid of points, clipped to the box."""
+def _surface(ax, points, box, colour: str = _OBSTACLE_COLOUR, alpha: float = 0.35) -> None:
+    """A translucent surface (grey unless told) through an (P, A, 3) grid of points, clipped
+    to the box."""
     x, y, z = np.moveaxis(np.clip(points, box[0], box[1]), -1, 0)
-    ax.plot_surface(x, y, z, color=_OBSTACLE_COLOUR, alpha=0.35, linewidth=0, shade=True)
+    ax.plot_surface(x, y, z, color=colour, alpha=alpha, linewidth=0, shade=True)
 
 
 def _sphere_points(center, radius, resolution: int = 16) -> np.ndarray:
@@ -228,8 +231,152 @@ def _draw_goal(ax, goal) -> None:
     )
 
 
+# --- the route (ERRATA E23) ----------------------------------------------------------------
+
+_ROUTE_COLOUR = "darkmagenta"  # apart from the paths, the arrows and the clearance colours
+_BLOCKING_COLOUR = "crimson"
+
+
+@dataclasses.dataclass(frozen=True)
+class RouteView:
+    """What the figures and the replay draw of a run's route (``summary["route"]``).
+
+    Attributes:
+        start: (2,) where the route in force starts: the run's start, or where the platform
+            stood at the last replan [ft].
+        waypoints: (K, 2) the route in force at the end, the pseudo-target last [ft]; empty
+            when no route was found.
+        current: the index of the waypoint in force at the end (those before it were reached).
+        first_start: (2,) the run's start [ft].
+        first_plan: (K0, 2) the first plan when a replan replaced it, else None [ft].
+        blocked_by: no route: the obstacles that close the way ("sphere k", "rod k",
+            "the walls"); empty otherwise.
+        reason: no route: why, in words.
+    """
+
+    start: np.ndarray
+    waypoints: np.ndarray
+    current: int
+    first_start: np.ndarray
+    first_plan: np.ndarray | None
+    blocked_by: tuple[str, ...]
+    reason: str
+
+    @property
+    def found(self) -> bool:
+        return len(self.waypoints) > 0
+
+    @property
+    def polyline(self) -> np.ndarray:
+        """(K + 1, 2) the route in force: its start, then the waypoints [ft]."""
+        return np.vstack([self.start, self.waypoints])
+
+    @property
+    def first_polyline(self) -> np.ndarray | None:
+        """(K0 + 1, 2) the first plan from the run's start, or None if it was not replaced."""
+        if self.first_plan is None:
+            return None
+        return np.vstack([self.first_start, self.first_plan])
+
+
+def route_view(result) -> RouteView | None:
+    """The route of a run from its summary (``route``, ``route_log``); None without a route."""
+    summary = getattr(result, "summary", None) or {}
+    route = summary.get("route")
+    if not route:
+        return None
+    log = summary.get("route_log") or []
+    first_start = np.asarray(result.state[0, :2], dtype=float)
+    start = first_start
+    replans = [entry for entry in log if entry.get("kind") == "replan"]
+    if replans:  # the route in force was planned from where the platform stood then
+        t = float(replans[-1]["time"])
+        start = np.array([np.interp(t, result.time, result.state[:, i]) for i in (0, 1)])
+    waypoints = np.asarray(route.get("waypoints") or [], dtype=float).reshape(-1, 2)
+    planned = np.asarray(route.get("planned_waypoints") or [], dtype=float).reshape(-1, 2)
+    current = int(log[-1]["waypoint"]) if log else 0
+    return RouteView(
+        start=start,
+        waypoints=waypoints,
+        current=min(current, max(len(waypoints) - 1, 0)),
+        first_start=first_start,
+        first_plan=planned if replans and len(planned) else None,
+        blocked_by=tuple(route.get("blocked_by") or ()),
+        reason=str(route.get("reason") or ""),
+    )
+
+
+def _listing(names, at_most: int = 4) -> str:
+    """'a, b, c', or 'a, b, c, d and 7 more'."""
+    names = list(names)
+    if len(names) <= at_most:
+        return ", ".join(names)
+    return f"{', '.join(names[:at_most])} and {len(names) - at_most} more"
+
+
+def _plot_xy(ax, points, three_d: bool, **kwargs):
+    """ax.plot of (P, 2) points, on the floor (z = 0) of a 3D axes."""
+    points = np.asarray(points, dtype=float).reshape(-1, 2)
+    if three_d:
+        return ax.plot(points[:, 0], points[:, 1], np.zeros(len(points)), **kwargs)
+    return ax.plot(points[:, 0], points[:, 1], **kwargs)
+
+
+def _draw_route(ax, view: RouteView, three_d: bool, legend: bool = True) -> None:
+    """The route: the first plan faint (if replaced), the route in force dashed through its
+    waypoints, the waypoints reached filled, the one in force ringed; without a route, the
+    start. Obstacles closing the way are drawn by the caller (:func:`_blocking`)."""
+
+    def label(text):
+        return text if legend else "_nolegend_"
+
+    first = view.first_polyline
+    if first is not None:
+        _plot_xy(ax, first, three_d, color=_ROUTE_COLOUR, alpha=0.35, linestyle=":",
+                 linewidth=1.2, marker="o", markersize=3, markevery=list(range(1, len(first))),
+                 label=label(f"first plan, replaced ({len(view.first_plan)} waypoints)"))
+    if not view.found:
+        _plot_xy(ax, view.start, three_d, color=_ROUTE_COLOUR, linestyle="none", marker="s",
+                 markersize=7, label=label("start: no route to e₀"))
+        return
+    line = view.polyline
+    count = len(view.waypoints)
+    _plot_xy(ax, line, three_d, color=_ROUTE_COLOUR, linestyle="--", linewidth=1.6,
+             marker="o", markersize=4, markevery=list(range(1, len(line))),
+             label=label(f"route ({count} waypoint{'s' if count > 1 else ''})"))
+    if view.current > 0:
+        _plot_xy(ax, view.waypoints[: view.current], three_d, color=_ROUTE_COLOUR,
+                 linestyle="none", marker="o", markersize=7, label=label("waypoints reached"))
+    _plot_xy(ax, view.waypoints[view.current], three_d, color=_ROUTE_COLOUR, linestyle="none",
+             marker="o", markersize=12, markerfacecolor="none", markeredgewidth=1.8,
+             label=label(f"waypoint in force at the end ({view.current + 1} of {count})"))
+
+
+def _blocking(view: RouteView | None) -> tuple[set[int], set[int], bool]:
+    """(sphere indices, rod indices, whether the walls) of the obstacles closing the way,
+    0-based; all empty with a route or without one."""
+    spheres, rods, walls = set(), set(), False
+    for name in view.blocked_by if view is not None else ():
+        kind, _, number = name.partition(" ")
+        if kind == "sphere" and number.isdigit():
+            spheres.add(int(number) - 1)
+        elif kind == "rod" and number.isdigit():
+            rods.add(int(number) - 1)
+        elif "wall" in name:
+            walls = True
+    return spheres, rods, walls
+
+
+def _blocking_label(view: RouteView) -> str:
+    return f"closing the way: {_listing(view.blocked_by)}"
+
+
 def plot_trajectory(result, instants: int = 5):
     """The trajectory in 3D (Figures 3, 7, 11).
+
+    A run with a route (ERRATA E23) also shows it on the floor (:func:`_draw_route`); a run
+    that found none (``unreachable``) shows its start and, in crimson, the obstacles that
+    close the way.
 
     Args:
         result: a SimulationResult.
@@ -244,14 +391,30 @@ def plot_trajectory(result, instants: int = 5):
     ax = fig.add_subplot(projection="3d")
     box = _workspace_box(result)
     scenario = result.scenario
-    for sphere in scenario.spheres:
-        _surface(ax, _sphere_points(sphere.center, sphere.radius), box)
-    for rod in scenario.rods:
-        _surface(ax, _capsule_points(rod.start, rod.end, rod.radius), box)
-        ax.plot(*np.c_[rod.start, rod.end], color=_OBSTACLE_COLOUR, linewidth=1.5)  # thin rods
+    route = route_view(result)
+    blocking_spheres, blocking_rods, blocking_walls = _blocking(route)
+
+    def colour(k, blocking):
+        return (_BLOCKING_COLOUR, 0.5) if k in blocking else (_OBSTACLE_COLOUR, 0.35)
+
+    for k, sphere in enumerate(scenario.spheres):
+        _surface(ax, _sphere_points(sphere.center, sphere.radius), box,
+                 *colour(k, blocking_spheres))
+    for k, rod in enumerate(scenario.rods):
+        _surface(ax, _capsule_points(rod.start, rod.end, rod.radius), box,
+                 *colour(k, blocking_rods))
+        ax.plot(*np.c_[rod.start, rod.end], color=colour(k, blocking_rods)[0],
+                linewidth=1.5)  # thin rods
+    if blocking_walls:
+        ws = scenario.workspace
+        corners = np.array([[-1, -1], [1, -1], [1, 1], [-1, 1], [-1, -1]], dtype=float)
+        _plot_xy(ax, corners * [ws.half_length, ws.half_width], True, color=_BLOCKING_COLOUR,
+                 linewidth=2.5)
     x0, y0 = result.state[:, 0], result.state[:, 1]
     ax.plot(x0, y0, np.zeros_like(x0), color="blue", linewidth=1.5, label="platform centre")
     ax.plot(*result.end_effector.T, color="red", linewidth=1.5, label="end-effector")
+    if route is not None:
+        _draw_route(ax, route, three_d=True)
     _draw_robot(ax, result, instants)
     _draw_goal(ax, scenario.goal)
     ax.set(xlim=box[:, 0], ylim=box[:, 1], zlim=box[:, 2])
@@ -261,8 +424,10 @@ def plot_trajectory(result, instants: int = 5):
     ax.set_zlabel("z₃ [ft]")
     ax.set_title(_title(result, "trajectory"))
     handles, _ = ax.get_legend_handles_labels()
-    if scenario.spheres or scenario.rods:
+    if len(scenario.spheres) + len(scenario.rods) > len(blocking_spheres) + len(blocking_rods):
         handles.append(Patch(color=_OBSTACLE_COLOUR, alpha=0.35, label="obstacles"))
+    if route is not None and route.blocked_by:
+        handles.append(Patch(color=_BLOCKING_COLOUR, alpha=0.5, label=_blocking_label(route)))
     ax.legend(
         handles=handles, loc="upper center", bbox_to_anchor=(0.5, 0.06), ncols=4, fontsize="small"
     )
@@ -933,13 +1098,36 @@ def _draw_top_view(ax, result, x, params, context: bool) -> None:
             label=label("arm (projection)"))
 
 
+def _draw_blocking_top(ax, params, route: RouteView, legend: bool) -> None:
+    """The obstacles (and walls) that close the way, in crimson over the top view."""
+    from matplotlib.patches import Circle, Polygon, Rectangle
+
+    spheres, rods, walls = _blocking(route)
+    style = {"facecolor": _BLOCKING_COLOUR, "alpha": 0.55, "edgecolor": _BLOCKING_COLOUR,
+             "linewidth": 1.2}
+    patches = [Circle(params.sphere_centers[k][:2], params.sphere_radii[k], **style)
+               for k in sorted(spheres) if k < len(params.sphere_radii)]
+    patches += [Polygon(_stadium(params.rod_starts[k], params.rod_ends[k], params.rod_radii[k]),
+                        closed=True, **style)
+                for k in sorted(rods) if k < len(params.rod_radii)]
+    if walls:
+        eta = params.eta
+        patches.append(Rectangle((-eta[0], -eta[1]), 2 * eta[0], 2 * eta[1], fill=False,
+                                 edgecolor=_BLOCKING_COLOUR, linewidth=3.0))
+    for j, patch in enumerate(patches):
+        patch.set_label(_blocking_label(route) if legend and j == 0 else "_nolegend_")
+        ax.add_patch(patch)
+
+
 def plot_stall(result, families: int = 4, radius: float | None = None):
     """What holds the robot where the run ended (ERRATA E16), seen from above.
 
     (a) the whole workspace: walls, obstacles, the platform-centre path, the pseudo-target and
     the target, the robot at the end; (b) a zoom on the robot with the arrow of
     −∇_(x0,y0) L and of the largest family shares of it (:func:`diagnosis.family_gradients`),
-    all on one scale, their magnitudes in the legend.
+    all on one scale, their magnitudes in the legend. A run with a route (ERRATA E23) has
+    it in both: the waypoints, the dashed polyline, the waypoint in force; a run that found
+    none, its start and the obstacles that close the way in crimson.
 
     Args:
         result: a SimulationResult (normally one that stalled; any run's end can be drawn).
@@ -951,8 +1139,8 @@ def plot_stall(result, families: int = 4, radius: float | None = None):
     """
     from matplotlib.patches import Rectangle
 
-    from lbcs_drake.run import diagnosis
     from lbcs_drake.model.potentials import LbcsParameters
+    from lbcs_drake.run import diagnosis
 
     params = LbcsParameters.from_scenario(result.scenario)
     x = result.state[-1]
@@ -966,6 +1154,11 @@ def plot_stall(result, families: int = 4, radius: float | None = None):
     fig, (ax_all, ax_zoom) = _pyplot().subplots(1, 2, figsize=(14, 6.8))
     _draw_top_view(ax_all, result, x, params, context=True)
     _draw_top_view(ax_zoom, result, x, params, context=False)
+    route = route_view(result)
+    if route is not None:
+        for ax, legend in ((ax_all, True), (ax_zoom, False)):
+            _draw_blocking_top(ax, params, route, legend)
+            _draw_route(ax, route, three_d=False, legend=legend)
     ell = params.robot.axle_distance
     half = radius or 2.2 * ell
     largest = max(float(np.linalg.norm(total)), float(np.linalg.norm(position, axis=1).max()))
