@@ -5,7 +5,9 @@ simulation loop: the logged states are set, at a modest frame rate, in a second 
 plant, a SceneGraph, the visualizer and the overlay of :mod:`lbcs_drake.systems.visualization`,
 from :func:`lbcs_drake.systems.builders.build_scene_diagram`), published into a Meshcat
 recording, and written with ``Meshcat.StaticHtml()``: one file that opens with no network.
-The platform-centre and end-effector paths are drawn as lines.
+The platform-centre and end-effector paths are drawn as lines; a run with a route (ERRATA E23)
+also has the route's polyline and its waypoints (small spheres) under ``/lbcs/route``, and a
+run that found none its start and the obstacles that close the way.
 """
 
 from __future__ import annotations
@@ -15,10 +17,12 @@ import math
 from pathlib import Path
 
 import numpy as np
-from pydrake.geometry import Meshcat, Rgba
+from pydrake.geometry import Capsule, Meshcat, Rgba, Sphere
+from pydrake.math import RigidTransform, RotationMatrix
 
 from lbcs_drake.systems.builders import build_scene_diagram
 from lbcs_drake.systems.visualization import OVERLAY_PREFIX, VISUALIZER_PREFIX, start_meshcat
+from lbcs_drake.views.plotting import route_view
 
 #: The replay's frame rate [frames per simulated second]: modest, to keep the file small.
 REPLAY_FRAME_RATE = 5.0
@@ -28,6 +32,18 @@ REPLAY_MAX_FRAMES = 240
 
 PLATFORM_PATH_RGBA = Rgba(0.93, 0.45, 0.08, 1.0)
 END_EFFECTOR_PATH_RGBA = Rgba(0.10, 0.35, 0.85, 1.0)
+#: The route's polyline and waypoints, the first plan when a replan replaced it, and the
+#: obstacles that close the way when there is no route.
+ROUTE_RGBA = Rgba(0.55, 0.0, 0.55, 1.0)  # the figures' darkmagenta
+FIRST_PLAN_RGBA = Rgba(0.55, 0.0, 0.55, 0.35)
+BLOCKING_RGBA = Rgba(0.86, 0.08, 0.24, 0.6)
+#: Where the route is drawn, the height of its line above the floor [ft], the radius of a
+#: waypoint's sphere (the one in force: twice that) [ft], and how much a closing obstacle's
+#: highlight is larger than the obstacle [ft].
+ROUTE_PATH = f"{OVERLAY_PREFIX}/route"
+ROUTE_HEIGHT = 0.05
+WAYPOINT_RADIUS = 0.25
+BLOCKING_MARGIN = 0.05
 
 
 def _frames(result, frame_rate: float):
@@ -68,6 +84,7 @@ def record_replay(result, meshcat: Meshcat, frame_rate: float = REPLAY_FRAME_RAT
     overlay_context = overlay.GetMyContextFromRoot(context)
     times, states, phases = _frames(result, frame_rate)
     _draw_paths(meshcat, result)
+    _draw_route(meshcat, result)
     meshcat.StartRecording(frame_rate, set_visualizations_while_recording=False)
     for t, x, phase in zip(times, states, phases):
         context.SetTime(float(t))
@@ -90,6 +107,63 @@ def _draw_paths(meshcat: Meshcat, result) -> None:
                     PLATFORM_PATH_RGBA)
     meshcat.SetLine(f"{OVERLAY_PREFIX}/paths/end_effector", result.end_effector.T.copy(), 3.0,
                     END_EFFECTOR_PATH_RGBA)
+
+
+def _on_floor(points) -> np.ndarray:
+    """(3, P) the (P, 2) points at the route's height, as Meshcat's lines take them."""
+    points = np.asarray(points, dtype=float).reshape(-1, 2)
+    return np.vstack([points.T, np.full(len(points), ROUTE_HEIGHT)])
+
+
+def _draw_route(meshcat: Meshcat, result) -> None:
+    """The route (nothing for a run without one): ``route/line`` through the start and the
+    waypoints, ``route/waypoints/k`` a sphere at waypoint k (the one in force at the end
+    larger), ``route/first_plan`` faint when a replan replaced it; with no route found,
+    ``route/start`` and ``route/blocking/<obstacle>`` round each obstacle closing the way."""
+    view = route_view(result)
+    if view is None or len(result.time) == 0:
+        return
+    if view.first_polyline is not None:
+        meshcat.SetLine(f"{ROUTE_PATH}/first_plan", _on_floor(view.first_polyline), 2.0,
+                        FIRST_PLAN_RGBA)
+    if not view.found:
+        meshcat.SetObject(f"{ROUTE_PATH}/start", Sphere(2 * WAYPOINT_RADIUS), ROUTE_RGBA)
+        meshcat.SetTransform(f"{ROUTE_PATH}/start", RigidTransform(_on_floor(view.start)[:, 0]))
+        _draw_blocking(meshcat, result.scenario, view.blocked_by)
+        return
+    meshcat.SetLine(f"{ROUTE_PATH}/line", _on_floor(view.polyline), 3.0, ROUTE_RGBA)
+    for k, p in enumerate(_on_floor(view.waypoints).T):
+        path = f"{ROUTE_PATH}/waypoints/{k}"
+        scale = 2.0 if k == view.current else 1.0
+        meshcat.SetObject(path, Sphere(scale * WAYPOINT_RADIUS), ROUTE_RGBA)
+        meshcat.SetTransform(path, RigidTransform(p))
+
+
+def _draw_blocking(meshcat: Meshcat, scenario, names) -> None:
+    """A translucent crimson shell round each sphere or rod named in ``names`` (``sphere k``,
+    ``rod k``, 1-based), and the walls' outline on the floor if ``the walls`` close the way."""
+    for name in names:
+        kind, _, number = name.partition(" ")
+        k = int(number) - 1 if number.isdigit() else -1
+        path = f"{ROUTE_PATH}/blocking/{name.replace(' ', '')}"
+        if kind == "sphere" and 0 <= k < len(scenario.spheres):
+            sphere = scenario.spheres[k]
+            meshcat.SetObject(path, Sphere(sphere.radius + BLOCKING_MARGIN), BLOCKING_RGBA)
+            meshcat.SetTransform(path, RigidTransform(np.asarray(sphere.center, dtype=float)))
+        elif kind == "rod" and 0 <= k < len(scenario.rods):
+            rod = scenario.rods[k]
+            a, b = np.asarray(rod.start, dtype=float), np.asarray(rod.end, dtype=float)
+            d = b - a
+            R = RotationMatrix.MakeFromOneVector(d, 2) if d @ d > 0 else RotationMatrix()
+            meshcat.SetObject(path, Capsule(rod.radius + BLOCKING_MARGIN,
+                                            float(np.linalg.norm(d))), BLOCKING_RGBA)
+            meshcat.SetTransform(path, RigidTransform(R, 0.5 * (a + b)))
+        elif "wall" in name:
+            ws = scenario.workspace
+            corners = np.array([[-1, -1], [1, -1], [1, 1], [-1, 1], [-1, -1]], dtype=float)
+            meshcat.SetLine(f"{ROUTE_PATH}/blocking/walls",
+                            _on_floor(corners * [ws.half_length, ws.half_width]), 5.0,
+                            BLOCKING_RGBA)
 
 
 def save_replay(result, path, frame_rate: float = REPLAY_FRAME_RATE) -> Path:
