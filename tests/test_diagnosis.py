@@ -280,6 +280,160 @@ def test_a_vertical_link_between_two_vertical_rods_rests_on_a_kink():
     assert "θ1 rests on a kink of the minimum distance (E7)" in found.message()
 
 
+# ---- what holds the robot in open space (ERRATA E16) ----
+
+
+def _between_two_posts():
+    """The platform on the x axis heading for a pseudo-target 60 ft ahead, the arm upright in
+    the vertical plane of the heading, two posts at (0, ±6): the robot is mirror symmetric, so
+    ∂L/∂y0 = ∂L/∂ϑ = 0, and the posts' push along x balances the pull at one x0."""
+    base = config.load_scenario(name="scenario1")
+    rods = [config.Rod(start=[0.0, y, 0.0], end=[0.0, y, 12.0], radius=0.5) for y in (-6.0, 6.0)]
+    scenario = dataclasses.replace(
+        base, spheres=[], rods=rods,
+        workspace=dataclasses.replace(base.workspace, half_length=200.0, half_width=200.0),
+        gains=dataclasses.replace(base.gains, arm_workspace=0.0, platform_workspace=0.0),
+        start=config.Start(position=[-10.0, 0.0], heading_deg=0.0, base_angle_deg=0.0,
+                           link_angles_deg=[90.0, -45.0]),
+        goal=dataclasses.replace(base.goal, pseudo_target=[60.0, 0.0],
+                                 end_effector_target=[62.0, 0.0, 8.0]),
+    )
+    params = LbcsParameters.from_scenario(scenario)
+    return params, params.initial_state(scenario)
+
+
+def _slope(x, params, i, step=1e-5):
+    """∂L/∂x_i by central differences of L itself."""
+    e = np.zeros_like(x)
+    e[i] = step
+    plus, minus = potentials.lyapunov(x + e, params, 1), potentials.lyapunov(x - e, params, 1)
+    return (plus - minus) / (2 * step)
+
+
+def _at(x, x0, v=0.0):
+    y = x.copy()
+    y[0], y[3] = x0, v
+    return y
+
+
+def test_the_pull_balanced_by_two_posts_is_a_balanced_stall_naming_both():
+    params, x = _between_two_posts()
+    # L along x0 falls into the balance from behind and rises past it: bracket the root of
+    # ∂L/∂x0 by differences of L and stand 0.2 ft behind it
+    grid = np.linspace(-12.0, -7.0, 51)
+    slopes = np.array([_slope(_at(x, x0), params, 0) for x0 in grid])
+    k = int(np.flatnonzero((slopes[:-1] < 0) & (slopes[1:] > 0))[0])
+    state = _at(x, grid[k] - 0.2)
+    net = _slope(state, params, 0)
+    assert abs(net) < 0.1 * abs(state[0] - params.pseudo_target[0])  # nearly cancelled
+    assert abs(_slope(state, params, 1)) < 1e-6 and abs(_slope(state, params, 2)) < 1e-6
+    found = diagnosis.diagnose(state, params, 1)
+    assert diagnosis.stall_kind(found.forces) == "unresolved"  # g_h ≠ 0: no rest of law (13)
+    assert found.kind == "balanced"
+    assert found.forces.heading == pytest.approx(net, rel=1e-4)
+    # the attraction's pull is ∂(½ d²)/∂x0 = x0 − τ1 (h = 0 outside the switch disc)
+    pull = state[0] - params.pseudo_target[0]
+    assert found.family_forces["attraction"].heading == pytest.approx(pull, rel=1e-9)
+    assert found.dominant in ("rod 1", "rod 2")
+    assert diagnosis.balancing_families(found.family_forces)[:2] in (["rod 1", "rod 2"],
+                                                                      ["rod 2", "rod 1"])
+    text = found.message()
+    assert "balanced stall (E16)" in text and "rod 1" in text and "rod 2" in text
+    assert "largest shares of ∇_(x0,y0) L: attraction" in text
+    # the same state farther back is pulled, not balanced, and at rest: still unresolved
+    far = diagnosis.diagnose(_at(x, -40.0), params, 1)
+    assert far.kind == "unresolved"
+    assert "largest shares of ∇_(x0,y0) L" in far.message()
+
+
+def test_a_slow_motion_far_from_the_target_is_creeping():
+    params, x = _between_two_posts()
+    state = _at(x, -40.0, v=0.01)  # pulled hard, moving at 0.01 ft/s
+    ev = potentials.evaluate(state, params, 1)
+    assert abs(ev.dissipation) < diagnosis.CREEP_RATE * ev.lyapunov  # L barely falls
+    found = diagnosis.diagnose(state, params, 1)
+    assert found.kind == "creeping"
+    assert found.dissipation == pytest.approx(ev.dissipation, rel=1e-12)
+    assert found.lyapunov == pytest.approx(ev.lyapunov, rel=1e-12)
+    assert "creeping stall (E16)" in found.message() and "v = 0.01 ft/s" in found.message()
+    # with a log of the last seconds the message says how it moved: back and forth
+    times = np.linspace(0.0, 20.0, 401)
+    states = np.repeat(state[None], len(times), axis=0)
+    states[:, 0] += 0.3 * np.sin(times)
+    states[:, 3] = 0.3 * np.cos(times)
+    found = diagnosis.diagnose(state, params, 1, (times, states))
+    assert found.kind == "creeping"  # the kind depends on the state alone
+    assert "oscillates in place" in found.message()
+    # the same state moving fast enough is not a stall of this kind
+    fast = _at(x, -40.0, v=3.0)
+    ev = potentials.evaluate(fast, params, 1)
+    assert abs(ev.dissipation) > diagnosis.CREEP_RATE * ev.lyapunov
+    assert diagnosis.diagnose(fast, params, 1).kind == "unresolved"
+
+
+def _log(xy, heading, theta=None):
+    """A log (times, states) of a one-link robot with given platform path and heading."""
+    T = len(heading)
+    states = np.zeros((T, 9))
+    states[:, 0:2], states[:, 2] = xy, heading
+    if theta is not None:
+        states[:, 6] = theta  # θ1
+    velocity = np.gradient(xy, axis=0)
+    states[:, 3] = velocity[:, 0] * np.cos(heading) + velocity[:, 1] * np.sin(heading)
+    return np.linspace(0.0, 20.0, T), states
+
+
+@pytest.mark.parametrize("pattern", ["orbit", "oscillation", "drift", "arm", "still"])
+def test_the_motion_before_a_stall_is_named(pattern):
+    s = np.linspace(0.0, 1.0, 401)
+    zero = np.zeros_like(s)
+    if pattern == "orbit":  # once round a circle of radius 1 ft, heading along it
+        phi = 2 * np.pi * s
+        times, states = _log(np.c_[np.cos(phi), np.sin(phi)], phi + np.pi / 2)
+    elif pattern == "oscillation":  # 0.5 ft back and forth, three times
+        times, states = _log(np.c_[0.5 * np.sin(6 * np.pi * s), zero], zero)
+    elif pattern == "drift":
+        times, states = _log(np.c_[2.0 * s, zero], zero)
+    elif pattern == "arm":
+        times, states = _log(np.c_[zero, zero], zero, theta=0.3 * np.sin(6 * np.pi * s))
+    else:
+        times, states = _log(np.c_[zero, zero], zero)
+    motion = diagnosis.describe_motion(times, states, 1)
+    assert motion.pattern == pattern
+    assert motion.duration == pytest.approx(20.0)
+    if pattern == "orbit":
+        assert motion.path == pytest.approx(2 * np.pi, rel=1e-3)
+        assert motion.net_turn == pytest.approx(2 * np.pi)
+    if pattern == "oscillation":
+        assert motion.reversals == 6 and motion.path == pytest.approx(6.0, rel=1e-3)
+    if pattern == "drift":
+        assert "drifts 2 ft" in motion.text()
+    if pattern == "arm":
+        assert motion.joint_swing[1] == pytest.approx(0.6, rel=1e-3)
+        assert "θ1 swung over 0.6 rad" in motion.text()
+
+
+def test_open_space_kinds_on_hand_made_shares():
+    """The target's pull (10, 0) along the heading, two shares pushing back: balanced while
+    they cancel it within 5 % of the gross; otherwise creeping when moving slowly."""
+    x = np.zeros(11)
+    pull = diagnosis.rest_forces(_gradient(2, [10.0, 0.0]), x, ELL0)
+    push = [diagnosis.rest_forces(_gradient(2, [-4.9, 1.0], 2.5), x, ELL0),
+            diagnosis.rest_forces(_gradient(2, [-4.9, -1.0], -2.5), x, ELL0)]
+    total = diagnosis.rest_forces(_gradient(2, [0.2, 0.0]), x, ELL0)
+    assert diagnosis.stall_kind(total) == "unresolved"
+    speeds = np.zeros(5)
+    assert diagnosis.open_space_kind(total, [pull, *push], speeds, 0.0, 1e4) == "balanced"
+    lone = diagnosis.rest_forces(_gradient(2, [10.0, 0.0]), x, ELL0)
+    assert diagnosis.open_space_kind(lone, [lone], speeds, 0.0, 1e4) == "unresolved"
+    moving = np.array([0.02, 0, 0, 0, 0])
+    assert diagnosis.open_space_kind(lone, [lone], moving, -0.01, 1e4) == "creeping"
+    assert diagnosis.open_space_kind(lone, [lone], moving, -1.0, 1e4) == "unresolved"
+    named = {"attraction": pull, "sphere 1": push[0], "rod 3": push[1],
+             "joint limits": diagnosis.rest_forces(_gradient(2, [1.0, 0.0]), x, ELL0)}
+    assert sorted(diagnosis.balancing_families(named)) == ["rod 3", "sphere 1"]
+
+
 # ---- real stalls ----
 
 

@@ -9,6 +9,14 @@ cannot move: a *nonholonomic* stall.
 :func:`rest_forces` splits a gradient into those components and :func:`stall_kind` names the
 rest. Pure NumPy: the escape (:mod:`lbcs_drake.systems.modes.escape`) asks it whether a stall
 can be left, and :mod:`lbcs_drake.run.diagnosis` builds the summary's stall fields on it.
+
+A stall the monitor finds need not be a rest of law (13) (ERRATA E16, "what holds the robot"):
+far from the pseudo-target G multiplies every avoidance term, L is large and its 0.1 % is
+more than the motion can dissipate in ``stall_time``, so the robot may still move. For what
+:func:`stall_kind` leaves ``unresolved``, :func:`open_space_kind` looks at the shares of ∇L
+(:func:`lbcs_drake.run.diagnosis.family_gradients`) and at the speeds: ``balanced`` where the
+platform's pull is cancelled by other shares (obstacles, workspace), ``creeping`` where the
+robot moves while L falls by less than :data:`CREEP_RATE`.
 """
 
 from __future__ import annotations
@@ -20,7 +28,7 @@ import numpy as np
 
 from lbcs_drake.model.kinematics import StateIndex
 
-STALL_KINDS = ("nonholonomic", "critical_point", "unresolved")
+STALL_KINDS = ("nonholonomic", "critical_point", "balanced", "creeping", "unresolved")
 
 #: |∇_(x0,y0) L| and every other configuration component below this [L per ft or per rad]:
 #: a critical point. L is measured in ft², so moving the platform by the convergence tolerance
@@ -120,3 +128,80 @@ def joints_unbalanced(forces: RestForces) -> list[int]:
     scale = BALANCE_FRACTION * max(float(np.linalg.norm(forces.position)),
                                    CRITICAL_GRADIENT / BALANCE_FRACTION)
     return [i for i, g in enumerate(forces.joints) if abs(g) > scale]
+
+
+# ---- what holds the robot in open space (ERRATA E16) ----
+
+#: A speed (|v| in ft/s, |ϖ| and every |ωi| in rad/s) above this is motion: the robot is
+#: not at rest. At the nonholonomic rests seen so far every speed is below 1e-5.
+REST_SPEED = 1e-3
+
+#: A moving robot *creeps* while the motion dissipates L, δ (v² + ϖ² + Σ ωi²), at less than
+#: this fraction of L per second [1/s]: 0.1 % in 20 s, the default ``stall_time`` of the
+#: run's stall test (ERRATA E12), so that L could not fall by the stall threshold anyway.
+CREEP_RATE = 1e-3 / 20.0
+
+
+def pull_balanced(forces: RestForces, shares) -> bool:
+    """Whether the platform is held by shares of ∇L that cancel: its g_h and steering
+    balance are each within :data:`BALANCE_FRACTION` of their gross scale, the sum over the
+    families of |g_h,f| and of |(ℓ0/2) g_n,f + ∂L/∂ϑ_f| (each scale at least
+    :data:`CRITICAL_GRADIENT`), while the first share (the attraction, the target's pull) has
+    |∇_(x0,y0)| above :data:`CRITICAL_GRADIENT`.
+
+    Unlike :func:`platform_balanced`, which measures the total against its own terms, this
+    measures it against what cancels: many shares, each large (G multiplies every avoidance
+    term), adding up to a small total.
+
+    Args:
+        forces: the rest forces of ∇L.
+        shares: the rest forces of each family's share (they add up to ``forces``), the
+            attraction first.
+    """
+    shares = list(shares)
+    if not shares or float(np.linalg.norm(shares[0].position)) <= CRITICAL_GRADIENT:
+        return False
+    gross_h = max(sum(abs(f.heading) for f in shares), CRITICAL_GRADIENT)
+    gross_s = max(sum(abs(f.steering) for f in shares), CRITICAL_GRADIENT)
+    return bool(abs(forces.heading) <= BALANCE_FRACTION * gross_h
+                and abs(forces.steering) <= BALANCE_FRACTION * gross_s)
+
+
+def creeping(speeds, dissipation: float, lyapunov: float) -> bool:
+    """Whether a state moves while L barely falls: some speed above :data:`REST_SPEED` and the
+    dissipation δ (v² + ϖ² + Σ ωi²) (given as |dissipation|) at most :data:`CREEP_RATE` · L.
+
+    Args:
+        speeds: (v, ϖ, ω0..ωn) [ft/s, rad/s].
+        dissipation: the motion's dissipation, of either sign [L per s].
+        lyapunov: L at the state.
+    """
+    speeds = np.asarray(speeds, dtype=float)
+    return bool(np.abs(speeds).max(initial=0.0) > REST_SPEED
+                and abs(dissipation) <= CREEP_RATE * max(lyapunov, 0.0))
+
+
+def open_space_kind(forces: RestForces, shares, speeds, dissipation: float,
+                    lyapunov: float) -> str:
+    """The kind of a stall that :func:`stall_kind` leaves ``unresolved``, from the shares of
+    ∇L and the speeds; one of ``balanced``, ``creeping``, ``unresolved``.
+
+    - ``balanced``: :func:`pull_balanced` — the target's pull on the platform is cancelled
+      by other shares, whatever the speeds (the robot may still oscillate about the balance;
+      the arm may creep);
+    - ``creeping``: not balanced, but moving while L falls slower than :data:`CREEP_RATE`
+      (:func:`creeping`);
+    - ``unresolved``: neither (at rest although law (13) would move the platform).
+
+    Args:
+        forces: the rest forces of ∇L; :func:`stall_kind` of them is ``unresolved``.
+        shares: the rest forces of each family's share, the attraction first.
+        speeds: (v, ϖ, ω0..ωn) [ft/s, rad/s].
+        dissipation: δ (v² + ϖ² + Σ ωi²), of either sign [L per s].
+        lyapunov: L at the state.
+    """
+    if pull_balanced(forces, shares):
+        return "balanced"
+    if creeping(speeds, dissipation, lyapunov):
+        return "creeping"
+    return "unresolved"

@@ -18,6 +18,13 @@ in one AutoDiffXd pass through :func:`potentials._terms`; the shares add up to �
 :func:`diagnose` turns the final state of a stalled run into the summary's ``stall_kind``,
 ``stall_forces`` and ``stall_dominant``.
 
+What holds the robot where it is not at rest under law (13) (ERRATA E16): far from the
+pseudo-target G multiplies every avoidance term, so the pushes of many obstacles can cancel the
+target's pull on the platform (``balanced``, the pushing families named), or the robot moves
+while L falls too slowly to pass the stall test (``creeping``); :func:`describe_motion` says
+from the run's last ``stall_time`` how it moved (an oscillation in place, a slow orbit, a
+drift, or only the arm), and every message names the largest shares.
+
 Pure NumPy and AutoDiffXd, no Drake systems.
 """
 
@@ -35,10 +42,14 @@ from lbcs_drake.model.stall import (  # the rest forces and the stall's kind
     STALL_KINDS,
     CRITICAL_GRADIENT,
     BALANCE_FRACTION,
+    CREEP_RATE,
+    REST_SPEED,
     RestForces,
     rest_forces,
     stall_kind,
+    open_space_kind,
     platform_balanced,
+    pull_balanced,
     joints_unbalanced,
 )
 
@@ -201,6 +212,10 @@ class StallDiagnosis:
         dominant: the family that holds the robot (:func:`dominant_family`).
         kinks: the joints that rest on a kink of L (ERRATA E7), as (i, left slope, right
             slope) of L along θi: L rises both ways although ∂L/∂θi is not balanced.
+        speeds: (v, ϖ, ω0..ωn) at the state [ft/s, rad/s] (None: not given).
+        lyapunov: L at the state (None: not given).
+        dissipation: δ (v² + ϖ² + Σ ωi²) at the state [L per s] (None: not given).
+        motion: how the robot moved before the state (:func:`describe_motion`), or None.
     """
 
     kind: str
@@ -208,6 +223,10 @@ class StallDiagnosis:
     family_forces: dict
     dominant: str
     kinks: tuple = ()
+    speeds: np.ndarray | None = None
+    lyapunov: float | None = None
+    dissipation: float | None = None
+    motion: "Motion | None" = None
 
     def summary_fields(self) -> dict:
         """``stall_kind``, ``stall_forces`` (total and by family) and ``stall_dominant``."""
@@ -221,9 +240,17 @@ class StallDiagnosis:
         }
 
     def message(self) -> str:
-        """One clause for the run's message, naming the kind and the dominant term."""
+        """One clause for the run's message, naming the kind and the dominant term; it ends
+        with the largest shares of ∇_(x0,y0) L (:func:`largest_shares`)."""
+        return f"{self._kind_text()}; {_largest_text(self.family_forces)}"
+
+    def _kind_text(self) -> str:
         f = self.forces
         position = float(np.linalg.norm(f.position))
+        if self.kind == "balanced":
+            return self._balanced_text()
+        if self.kind == "creeping":
+            return self._creeping_text()
         if self.kind == "nonholonomic":
             text = (
                 f"nonholonomic stall (E16): the position gradient {position:.3g} is normal to "
@@ -245,6 +272,48 @@ class StallDiagnosis:
         text = f"unresolved stall: not at rest under law (13), {_unbalanced(f)}"
         return f"{text}{_kinks_text(self.kinks)}; largest share: {self.dominant}"
 
+    def _balanced_text(self) -> str:
+        f = self.forces
+        pull = self.family_forces.get(ATTRACTION)
+        pushing = balancing_families(self.family_forces)
+        named = pushing[:BALANCING_NAMED]
+        shares = ", ".join(f"{float(np.linalg.norm(self.family_forces[name].position)):.3g}"
+                           for name in named)
+        text = (
+            f"balanced stall (E16): the platform is held where the pull of the target "
+            f"(share {float(np.linalg.norm(pull.position)):.3g}) is balanced by the push of "
+            f"{', '.join(named) or 'nothing'} (shares {shares or '–'})"
+        )
+        obstacles = [name for name in pushing if is_obstacle(name)]
+        if len(obstacles) > len([name for name in named if is_obstacle(name)]):
+            push = sum(self.family_forces[name].position for name in obstacles)
+            text += f" ({len(obstacles)} obstacles push, together {np.linalg.norm(push):.3g})"
+        text += f"; net g_h = {f.heading:.3g}, steering balance = {f.steering:.3g}"
+        text += self._motion_text()
+        creeping = [i for i in joints_unbalanced(f) if i not in {k[0] for k in self.kinks}]
+        if creeping:
+            i = max(creeping, key=lambda i: abs(f.joints[i]))
+            text += f"; the arm still creeps (∂L/∂θ{i} = {f.joints[i]:.3g})"
+        return text + _kinks_text(self.kinks)
+
+    def _creeping_text(self) -> str:
+        rate = (100.0 * abs(self.dissipation) / self.lyapunov
+                if self.lyapunov and self.dissipation is not None else float("nan"))
+        text = (
+            f"creeping stall (E16): the robot moves while L falls by {rate:.2g} % per s"
+            f"{self._motion_text()}; law (13) still acts on {_unbalanced(self.forces)}"
+        )
+        return f"{text}{_kinks_text(self.kinks)}; largest share: {self.dominant}"
+
+    def _motion_text(self) -> str:
+        if self.motion is not None:
+            return f"; {self.motion.text()}"
+        if self.speeds is not None and np.abs(self.speeds).max(initial=0.0) > REST_SPEED:
+            v, varpi = self.speeds[0], self.speeds[1]
+            omega = float(np.abs(self.speeds[2:]).max(initial=0.0))
+            return f"; speeds v = {v:.2g} ft/s, ϖ = {varpi:.2g} rad/s, max |ω| = {omega:.2g} rad/s"
+        return ""
+
 
 def _kinks_text(kinks) -> str:
     """The clauses naming the joints that rest on a kink (ERRATA E7), "" if none."""
@@ -264,6 +333,40 @@ def _unbalanced(forces: RestForces) -> str:
     return text
 
 
+#: How many of the pushing families a balanced stall's message names.
+BALANCING_NAMED = 4
+
+#: How many shares every stall's message names (:func:`largest_shares`).
+LARGEST_NAMED = 3
+
+
+def balancing_families(family_forces: dict) -> list[str]:
+    """The families whose share of ∇_(x0,y0) L pushes against the target's pull, the largest
+    push first: those with a component −∇_(x0,y0)(share) · p̂ > 0 along the attraction's
+    p̂ = ∇_(x0,y0) V / |∇_(x0,y0) V| (the attraction's gradient points away from the target, so
+    a share against it pushes the platform away from the target). [] without an attraction."""
+    pull = family_forces.get(ATTRACTION)
+    if pull is None or not np.any(pull.position):
+        return []
+    direction = pull.position / np.linalg.norm(pull.position)
+    against = {name: -float(f.position @ direction) for name, f in family_forces.items()
+               if name != ATTRACTION}
+    return sorted((name for name, push in against.items() if push > 0.0),
+                  key=against.get, reverse=True)
+
+
+def largest_shares(family_forces: dict, count: int = LARGEST_NAMED) -> list[tuple[str, float]]:
+    """The ``count`` families with the largest |∇_(x0,y0)| of their share, with it, largest
+    first (the attraction included: it is the pull the others balance)."""
+    sizes = {name: float(np.linalg.norm(f.position)) for name, f in family_forces.items()}
+    return sorted(sizes.items(), key=lambda item: item[1], reverse=True)[:count]
+
+
+def _largest_text(family_forces: dict) -> str:
+    shares = ", ".join(f"{name} {size:.3g}" for name, size in largest_shares(family_forces))
+    return f"largest shares of ∇_(x0,y0) L: {shares or 'none'}"
+
+
 def dominant_family(kind: str, family_forces: dict) -> str:
     """The family that holds the robot at a stall.
 
@@ -271,12 +374,17 @@ def dominant_family(kind: str, family_forces: dict) -> str:
     At a nonholonomic stall the robot is held where the sideways part of the pull,
     (ℓ0/2) g_n, is balanced by ∂L/∂ϑ: the steering balance is what makes such a state a rest
     of law (13) (ERRATA E16), so the dominant family is the one with the largest share
-    |(ℓ0/2) g_n,f + ∂L/∂ϑ_f| of it. At any other stall it is the family with the largest
-    rest forces overall, |(g_h, steering, ∂L/∂θ0..θn)_f|.
+    |(ℓ0/2) g_n,f + ∂L/∂ϑ_f| of it. At a balanced stall it is the family that pushes hardest
+    against the target's pull (the first of :func:`balancing_families`). At any other stall
+    it is the family with the largest rest forces overall, |(g_h, steering, ∂L/∂θ0..θn)_f|.
     """
     candidates = {name: f for name, f in family_forces.items() if name != ATTRACTION}
     if not candidates:
         return ATTRACTION
+    if kind == "balanced":
+        pushing = balancing_families(family_forces)
+        if pushing:
+            return pushing[0]
     if kind == "nonholonomic":
         measure = {name: abs(f.steering) for name, f in candidates.items()}
     else:
@@ -284,21 +392,141 @@ def dominant_family(kind: str, family_forces: dict) -> str:
     return max(measure, key=measure.get)
 
 
-def diagnose(x, P: potentials.LbcsParameters, phase: int = 1) -> StallDiagnosis:
+def diagnose(x, P: potentials.LbcsParameters, phase: int = 1,
+             history=None) -> StallDiagnosis:
     """The kind of rest law (13) is at in state x, and the family that holds it there.
 
     The forces are those of the gradient law (13) uses (``law=True`` of
-    :func:`family_gradients`; ∇L itself except in ``gain_scheduled``).
+    :func:`family_gradients`; ∇L itself except in ``gain_scheduled``). The kind is
+    :func:`stall_kind` of them; where that is ``unresolved``, :func:`open_space_kind` of the
+    shares and of the speeds in x (``balanced``, ``creeping`` or still ``unresolved``). The
+    kind depends on x alone; ``history`` only describes the motion in the message.
+
+    Args:
+        x: the state (2n+7,).
+        P: the parameters.
+        phase: the latched mode's phase.
+        history: (times (T,), states (T, 2n+7)) before x, e.g. the run's last
+            ``stall_time`` (:func:`describe_motion`); None: the message gives the speeds.
     """
+    x = np.asarray(x, dtype=float)
     shares = family_gradients(x, P, phase, law=True)
     ell0 = P.robot.axle_distance
     family_forces = {name: rest_forces(g, x, ell0) for name, g in zip(shares.names,
                                                                          shares.gradients)}
     forces = rest_forces(shares.total, x, ell0)
+    index = StateIndex(P.n)
+    speeds = np.concatenate([x[3:5], x[index.omega]])
+    lyapunov = float(shares.values.sum())
+    dissipation = -P.convergence * float(speeds @ speeds)
     kind = stall_kind(forces)
+    if kind == "unresolved":
+        ordered = [family_forces[ATTRACTION]] + [f for name, f in family_forces.items()
+                                                 if name != ATTRACTION]
+        kind = open_space_kind(forces, ordered, speeds, dissipation, lyapunov)
     kinks = _joint_kinks(x, P, phase, forces) if kind != "critical_point" else ()
+    motion = describe_motion(*history, P.n) if history is not None else None
     return StallDiagnosis(kind, forces, family_forces, dominant_family(kind, family_forces),
-                          kinks)
+                          kinks, speeds, lyapunov, dissipation, motion)
+
+
+# ---- how the robot moved before a stall ----
+
+#: A platform whose path over the window is shorter than this has not moved [ft]
+#: (the run's default convergence tolerance).
+MOTION_TOLERANCE = 0.1
+
+#: A joint whose angle ranged over more than this in the window swung [rad].
+SWING_TOLERANCE = 0.05
+
+
+@dataclasses.dataclass(frozen=True)
+class Motion:
+    """How the robot moved over a window of the log (:func:`describe_motion`).
+
+    Attributes:
+        duration: the window's length [s].
+        path: the length of the platform's path [ft].
+        displacement: the distance from the window's first position to its last [ft].
+        turn: Σ |Δϑ|, how far the heading turned back and forth [rad].
+        net_turn: the heading's last value minus its first [rad].
+        reversals: how many times v changed sign.
+        joint_swing: (n+1,) each joint's range max θi − min θi [rad].
+    """
+
+    duration: float
+    path: float
+    displacement: float
+    turn: float
+    net_turn: float
+    reversals: int
+    joint_swing: np.ndarray
+
+    @property
+    def pattern(self) -> str:
+        """``still`` (the platform did not move, nor did the arm swing), ``arm`` (only the
+        arm swung), ``oscillation`` (v reversed at least twice and the platform ended within
+        half its path of where it started), ``orbit`` (the heading turned one way by at least
+        π, the platform ending within half its path) or ``drift`` (any other motion)."""
+        if self.path < MOTION_TOLERANCE:
+            swung = self.joint_swing.max(initial=0.0) > SWING_TOLERANCE
+            return "arm" if swung else "still"
+        back = self.displacement < 0.5 * self.path
+        if back and abs(self.net_turn) >= math.pi:
+            return "orbit"
+        if back and self.reversals >= 2:
+            return "oscillation"
+        return "drift"
+
+    def text(self) -> str:
+        """The motion in words, for the message."""
+        i = int(np.argmax(self.joint_swing)) if self.joint_swing.size else 0
+        swing = (f"; θ{i} swung over {self.joint_swing[i]:.2g} rad"
+                 if self.joint_swing.size and self.joint_swing[i] > SWING_TOLERANCE else "")
+        over = f"over the last {self.duration:.3g} s"
+        pattern = self.pattern
+        if pattern == "still":
+            return f"the robot did not move {over}"
+        if pattern == "arm":
+            return f"the platform did not move {over}{swing}"
+        if pattern == "orbit":
+            text = (f"the platform orbits slowly {over}: the heading turned {self.net_turn:.2g} "
+                    f"rad along a path of {self.path:.2g} ft, ending {self.displacement:.2g} ft "
+                    f"from where it was")
+        elif pattern == "oscillation":
+            text = (f"the platform oscillates in place {over}: v reversed {self.reversals} "
+                    f"times along a path of {self.path:.2g} ft, ending {self.displacement:.2g} ft "
+                    f"from where it was")
+        else:
+            text = (f"the platform drifts {self.displacement:.2g} ft {over} "
+                    f"({self.displacement / max(self.duration, 1e-12):.2g} ft/s)")
+        return text + swing
+
+
+def describe_motion(times, states, n: int) -> Motion:
+    """How the robot moved over logged states (e.g. the run's last ``stall_time``).
+
+    Args:
+        times: (T,) [s].
+        states: (T, 2n+7).
+        n: the number of links.
+    """
+    times = np.asarray(times, dtype=float)
+    states = np.atleast_2d(np.asarray(states, dtype=float))
+    theta = states[:, StateIndex(n).theta]
+    xy = states[:, 0:2]
+    heading = states[:, 2]
+    signs = np.sign(states[:, 3])
+    signs = signs[signs != 0]
+    return Motion(
+        duration=float(times[-1] - times[0]) if times.size else 0.0,
+        path=float(np.linalg.norm(np.diff(xy, axis=0), axis=1).sum()),
+        displacement=float(np.linalg.norm(xy[-1] - xy[0])),
+        turn=float(np.abs(np.diff(heading)).sum()),
+        net_turn=float(heading[-1] - heading[0]),
+        reversals=int(np.count_nonzero(np.diff(signs))),
+        joint_swing=theta.max(axis=0) - theta.min(axis=0),
+    )
 
 
 #: The step of the one-sided slopes of :func:`_joint_kinks` [rad].
@@ -334,7 +562,8 @@ def summarise_stall(result, params: potentials.LbcsParameters) -> StallDiagnosis
     """Adds :data:`STALL_FIELDS` to a run's summary, and the diagnosis to its message.
 
     The fields are null for every outcome but ``stalled``, so that they always exist. The
-    diagnosis is made at the run's final state and phase, where the stall was detected.
+    diagnosis is made at the run's final state and phase, where the stall was detected; the
+    log's last ``simulation.stall_time`` (default 20 s) describes the motion before it.
 
     Args:
         result: a ``simulate.SimulationResult`` whose summary is written.
@@ -347,7 +576,23 @@ def summarise_stall(result, params: potentials.LbcsParameters) -> StallDiagnosis
     summary.update(dict.fromkeys(STALL_FIELDS))
     if summary.get("outcome") != "stalled":
         return None
-    found = diagnose(result.state[-1], params, int(result.phase[-1]))
+    found = diagnose(result.state[-1], params, int(result.phase[-1]),
+                     _last_window(result))
     summary.update(found.summary_fields())
     summary["message"] = f"{summary['message']}; {found.message()}"
     return found
+
+
+def _last_window(result):
+    """(times, states) of the run's log over its last ``stall_time``, or None."""
+    simulation = getattr(result.scenario, "simulation", None)
+    window = getattr(simulation, "stall_time", None) or MOTION_WINDOW
+    time = np.asarray(getattr(result, "time", ()), dtype=float)
+    if time.size < 2:
+        return None
+    keep = time >= time[-1] - window
+    return time[keep], np.asarray(result.state)[keep]
+
+
+#: The window :func:`summarise_stall` describes when the scenario gives no stall_time [s].
+MOTION_WINDOW = 20.0
