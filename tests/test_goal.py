@@ -38,19 +38,32 @@ def _brute_slack(s: config.Scenario, xy) -> float:
     return best - (s.robot.axle_length / 2 + s.robot.safety_margin)
 
 
-def test_a_post_beside_the_pseudo_target_is_named_by_the_verdict_and_ends_the_run():
-    # 3.0 ft from e0: beyond the route's w/2 = 2.15 at the goal, inside w/2 + ε = 3.15
-    s = _load(f"{{route: {{mode: plan}}, rods: [{_post(10.0, -7.0, 0.5)}], "
-              "simulation: {duration: 5.0}}")
+def test_a_post_that_leaves_room_but_not_the_margin_is_refused_by_the_pose_search():
+    # 3.0 ft from e0: 2.5 ft from its surface, room for w/2 = 2.15 but not for ε = 1 more
+    s = _load(f"{{route: {{mode: plan}}, rods: [{_post(10.0, -7.0, 0.5)}]}}")
     slack = _brute_slack(s, s.goal.pseudo_target)
     assert -s.robot.safety_margin < slack < 0.0
     P = potentials.LbcsParameters.from_scenario(s)
     verdict = goal.pose_verdict(P, s.simulation.convergence_tolerance)
-    assert not verdict.found
-    assert "rod 1" in verdict.reason and f"{-slack:.2f} ft too close" in verdict.reason
+    assert not verdict.found and verdict.reason.startswith("no pose at the goal keeps")
     problem = resolve(s)
-    assert problem.route_plan.found  # the route's own check lets it in
-    assert problem.unreachable == verdict.reason
+    assert problem.route_plan.found and problem.unreachable == verdict.reason
+
+
+def test_a_post_beside_the_pseudo_target_is_named_by_the_verdict_and_ends_the_run():
+    # 2.5 ft from e0, radius 0.5: 2.0 ft from its surface, inside w/2 = 2.15
+    s = _load(f"{{route: {{mode: plan}}, rods: [{_post(10.0, -7.5, 0.5)}], "
+              "simulation: {duration: 5.0}}")
+    slack = _brute_slack(s, s.goal.pseudo_target)
+    margin = s.robot.safety_margin
+    assert slack < -margin
+    P = potentials.LbcsParameters.from_scenario(s)
+    verdict = goal.pose_verdict(P, s.simulation.convergence_tolerance)
+    assert not verdict.found
+    assert "rod 1" in verdict.reason and f"{-slack - margin:.2f} ft too close" in verdict.reason
+    problem = resolve(s)
+    assert not problem.route_plan.found  # the route's own check refuses it too
+    assert "rod 1" in problem.unreachable
     from lbcs_drake.run.simulate import simulate
 
     summary = simulate(problem, "post", crosscheck=False).summary

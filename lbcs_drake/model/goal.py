@@ -28,7 +28,7 @@ import numpy as np
 from lbcs_drake.model import potentials
 from lbcs_drake.model.geometry import closest_point_on_segment, closest_points_segment_segment
 from lbcs_drake.model.kinematics import SIDE_NAMES, StateIndex, joint_positions
-from lbcs_drake.model.route import FloorPlan, floor_plan
+from lbcs_drake.model.route import FloorPlan, floor_plan, nearest_name
 
 #: The auto choice prefers a larger clearance up to this much [ft]; beyond it, the nearer.
 CLEARANCE_CAP = 2.0
@@ -332,30 +332,19 @@ def pose_verdict(P: potentials.LbcsParameters, convergence: float,
     plan = floor_plan(P) if plan is None else plan
     slack = float(plan.slack_at(e0)[0])
     margin = float(P.robot.safety_margin)
-    if slack < 0.0:
-        name = _nearest(plan, e0)
+    # the platform rests at e0 and may give up ε beside it there, as the route's goal does
+    # (its safety box has ε fore and aft): the pose search below decides with ε everywhere
+    if slack < -margin:
+        name = nearest_name(plan, e0)
         return GoalPose(False, None, math.nan, math.nan, (name, slack), (
             f"no pose at the goal keeps the safety margin: the platform has no room at the "
-            f"pseudo-target {point(e0)}, {name} is {-slack:.2f} ft too close "
-            f"(w/2 + ε = {plan.need:.2f} ft beside its centre line)"))
+            f"pseudo-target {point(e0)}, {name} is {-slack - margin:.2f} ft too close "
+            f"(w/2 = {plan.need - margin:.2f} ft beside its centre line)"))
     pose = search_pose(P, e0, margin=margin, convergence=convergence)
     if pose.found:
         return pose
     return dataclasses.replace(pose, reason="no pose at the goal keeps the safety margin: "
                                + pose.reason)
-
-
-def _nearest(plan: FloorPlan, xy) -> str:
-    """The footprint (or the walls) nearest to xy."""
-    best, name = min(plan.eta[0] - abs(xy[0]), plan.eta[1] - abs(xy[1])), "the walls"
-    for f in plan.prints:
-        a, b = np.asarray(f.a), np.asarray(f.b)
-        d = b - a
-        t = 0.0 if not d.any() else float(np.clip((xy - a) @ d / (d @ d), 0.0, 1.0))
-        gap = float(np.hypot(*(xy - (a + t * d)))) - f.radius
-        if gap < best:
-            best, name = gap, f.name
-    return name
 
 
 # ---- the choice of e0 -----------------------------------------------------------------------
@@ -496,7 +485,7 @@ def choose_pseudo_target(P: potentials.LbcsParameters, start, convergence: float
     elif len(points):
         k = int(np.argmax(slack))
         chosen = tuple(float(v) for v in points[k])
-        name = _nearest(plan, points[k])
+        name = nearest_name(plan, points[k])
         why = (f"the platform has no room at any candidate (the roomiest, {point(chosen)}, "
                f"is {-slack[k]:.2f} ft short beside {name})" if slack[k] < 0.0 else
                f"the pseudo-target disc (radius c = {P.switch_distance:.3g} ft) meets an "

@@ -254,7 +254,7 @@ def plan_route(params, start, goal, *, resolution: float = RESOLUTION,
     # box has ε fore and aft only); the start is where it stands, in D
     slack = float(plan.slack_at(goal)[0])
     if slack < -margin:
-        name = _nearest_name(plan, goal)
+        name = nearest_name(plan, goal)
         return _no_route(clock, (name,), f"the platform has no room at its goal "
                          f"({_xy(goal)}): {name} is {-slack - margin:.2f} ft too close")
     rows, cols = np.indices(plan.slack.shape)
@@ -300,7 +300,8 @@ def _xy(point) -> str:
     return f"({point[0]:.2f}, {point[1]:.2f})"
 
 
-def _nearest_name(plan: FloorPlan, point) -> str:
+def nearest_name(plan: FloorPlan, point) -> str:
+    """The footprint (or "the walls") nearest to the point (x, y)."""
     k = int(_slack(np.atleast_2d(point), plan.prints, plan.eta, plan.need)[1][0])
     return "the walls" if k < 0 else plan.prints[k].name
 
