@@ -10,8 +10,11 @@ import pytest
 from conftest import random_scenario, random_state
 from pydrake.systems.analysis import Simulator
 
-from lbcs_drake.model import barriers, nominal
 from lbcs_drake import config
+from lbcs_drake.config import ScenarioError, load_scenario
+from lbcs_drake.model import barriers, nominal
+from lbcs_drake.model.kinematics import dynamics, joint_positions
+from lbcs_drake.model.potentials import LbcsParameters, minimum_distances
 from lbcs_drake.systems.cbf_qp import (
     INFEASIBLE,
     SOLVED,
@@ -20,10 +23,7 @@ from lbcs_drake.systems.cbf_qp import (
     brake,
     build_cbf_qp_diagram,
 )
-from lbcs_drake.config import ScenarioError, load_scenario
 from lbcs_drake.systems.controller import LbcsController
-from lbcs_drake.model.kinematics import dynamics, joint_positions
-from lbcs_drake.model.potentials import LbcsParameters, minimum_distances
 
 
 def _settings(scenario, **gains):

@@ -12,9 +12,9 @@ from pydrake.systems.framework import BasicVector, LeafSystem
 
 from lbcs_drake import cli, config
 from lbcs_drake.model import potentials
-from lbcs_drake.systems.builders import build_diagram
 from lbcs_drake.model.kinematics import StateIndex, end_effector
 from lbcs_drake.run.simulate import LYAPUNOV_FIELDS, OUTCOMES, simulate
+from lbcs_drake.systems.builders import build_diagram
 
 
 class GoToGoal(LeafSystem):

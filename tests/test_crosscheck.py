@@ -9,9 +9,9 @@ import pytest
 from conftest import random_scenario, random_state
 
 from lbcs_drake import config
-from lbcs_drake.run import crosscheck
 from lbcs_drake.model import kinematics
 from lbcs_drake.model.potentials import LbcsParameters
+from lbcs_drake.run import crosscheck
 
 
 def _unit(v):

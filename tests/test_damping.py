@@ -8,10 +8,10 @@ from pydrake.systems.analysis import Simulator
 
 from lbcs_drake import config
 from lbcs_drake.model import damping, potentials
-from lbcs_drake.systems.controller import LbcsController
 from lbcs_drake.model.damping import DampingSettings
 from lbcs_drake.model.kinematics import StateIndex
 from lbcs_drake.run.simulate import simulate
+from lbcs_drake.systems.controller import LbcsController
 
 PAPER = config.DEFAULT_SCENARIO_FILE
 

@@ -12,9 +12,9 @@ import pytest
 from conftest import random_scenario, random_state
 
 from lbcs_drake import config
-from lbcs_drake.run import diagnosis
 from lbcs_drake.model import potentials
 from lbcs_drake.model.potentials import LbcsParameters
+from lbcs_drake.run import diagnosis
 from lbcs_drake.run.simulate import simulate
 
 ELL0 = 5.0

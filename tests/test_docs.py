@@ -50,7 +50,7 @@ def site(tmp_path_factory) -> Path:
         [sys.executable, "-m", "sphinx", "-W", "--keep-going", "-q", "-b", "html",
          "-D", "nb_execution_mode=off", "-d", str(out / ".doctrees"), str(ROOT / "docs"),
          str(out / "html")],
-        capture_output=True, text=True, timeout=900,
+        capture_output=True, text=True, timeout=900, check=False,
     )
     assert build.returncode == 0, build.stderr[-4000:]
     return out / "html"

@@ -10,8 +10,11 @@ from pydrake.autodiffutils import ExtractGradient, InitializeAutoDiff
 from pydrake.systems.analysis import Simulator
 
 from lbcs_drake import config
-from lbcs_drake.run import diagnosis
 from lbcs_drake.model import escape, potentials
+from lbcs_drake.model.kinematics import dynamics
+from lbcs_drake.run import diagnosis
+from lbcs_drake.run.simulate import simulate, unbounded_note
+from lbcs_drake.systems.builders import build_diagram
 from lbcs_drake.systems.controller import LbcsController
 from lbcs_drake.systems.modes.escape import (
     ARRIVAL,
@@ -23,9 +26,6 @@ from lbcs_drake.systems.modes.escape import (
     RETURN_LEVEL,
     Escape,
 )
-from lbcs_drake.systems.builders import build_diagram
-from lbcs_drake.model.kinematics import dynamics
-from lbcs_drake.run.simulate import simulate, unbounded_note
 
 PAPER = config.DEFAULT_SCENARIO_FILE
 

@@ -96,7 +96,7 @@ def test_the_old_module_paths_import_with_a_warning_naming_the_new_one():
     assert visualization.save_replay is replay.save_replay  # split across two modules
     assert visualization.ClosestPointOverlay.__module__ == "lbcs_drake.systems.visualization"
     with pytest.raises(AttributeError, match="no attribute 'nope'"):
-        visualization.nope
+        _ = visualization.nope
     for name in lbcs_drake.MOVED_MODULES:  # every old path still imports
         sys.modules.pop(f"lbcs_drake.{name}", None)
         with pytest.warns(DeprecationWarning):

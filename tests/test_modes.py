@@ -82,7 +82,7 @@ def test_the_active_witnesses_follow_the_modes(obstacles, families):
     disc; phase 2, not escaping: the ratchet's alone."""
     P = _params(obstacles)
     controller = _all_on(P)
-    latch, escape, _, ratchet = controller.mode_groups
+    latch, escape, _, _ratchet = controller.mode_groups
     context = controller.CreateDefaultContext()
     ratchets = controller.GetWitnessFunctions(context)[1:]
     assert len(ratchets) == families
@@ -129,12 +129,12 @@ def test_the_latch_switch_gives_the_escape_a_new_progress_mark():
     context = simulator.get_mutable_context()
     controller.GetInputPort("state").FixValue(context, x)
     simulator.Initialize()
-    latch, escape = controller.mode_groups
+    _, escape = controller.mode_groups
     assert controller.phase(context) == 2
     book = context.get_discrete_state(escape.book_index).CopyToVector()
     assert book[MARK_TIME] == 0.0
     assert book[MARK_LYAPUNOV] == pytest.approx(potentials.lyapunov(x, P, 2), rel=1e-12)
-    time, before, after = controller.switch_record(context)
+    time, before, _ = controller.switch_record(context)
     assert time == 0.0 and before == pytest.approx(potentials.lyapunov(x, P, 1), rel=1e-12)
     assert controller.mode(context)[2] == 1.0  # one switch of the L in force: the latch's
 

@@ -22,8 +22,8 @@ def params():
 
 
 def _ev(**values):
-    fields = dict(pseudo_target_distance=3.0, end_effector_error=2.0, clearance=np.ones(0),
-                  min_workspace_margin=1.0, min_joint_margin=1.0)
+    fields = {"pseudo_target_distance": 3.0, "end_effector_error": 2.0,
+              "clearance": np.ones(0), "min_workspace_margin": 1.0, "min_joint_margin": 1.0}
     fields.update(values)
     return types.SimpleNamespace(**fields)
 

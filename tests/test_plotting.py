@@ -8,10 +8,10 @@ import numpy as np
 import pytest
 from matplotlib.colors import to_rgba
 
-from lbcs_drake.views import plotting
 from lbcs_drake.config import Rod, Sphere, load_scenario
 from lbcs_drake.model.kinematics import RobotGeometry, end_effector_trajectory
 from lbcs_drake.run.simulate import SimulationResult
+from lbcs_drake.views import plotting
 
 FIGURE_NAMES = ["trajectory", "controls", "angles", "lyapunov", "clearance"]
 SWITCH_TIME = 80.0  # [s]
@@ -322,8 +322,8 @@ def test_stall_view_draws_the_gradient_and_its_largest_shares(n):
     from matplotlib.patches import Circle, Polygon
     from matplotlib.quiver import Quiver
 
-    from lbcs_drake.run import diagnosis
     from lbcs_drake.model import potentials
+    from lbcs_drake.run import diagnosis
 
     result = make_result(n)
     params = potentials.LbcsParameters.from_scenario(result.scenario)

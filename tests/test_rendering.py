@@ -6,8 +6,8 @@ from pathlib import Path
 import pytest
 
 from lbcs_drake import cli, config
-from lbcs_drake.views import rendering
 from lbcs_drake.systems.builders import build_diagram
+from lbcs_drake.views import rendering
 
 DIAGRAM_DIR = Path(__file__).resolve().parent.parent / "diagrams"
 SCENARIOS = list(config.load_scenarios(config.DEFAULT_SCENARIO_FILE))

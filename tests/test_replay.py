@@ -13,9 +13,9 @@ import numpy as np
 import pytest
 
 from lbcs_drake import config
+from lbcs_drake.run.simulate import simulate
 from lbcs_drake.systems import scene, visualization
 from lbcs_drake.views import replay as replays
-from lbcs_drake.run.simulate import simulate
 
 CHROMIUM = shutil.which("chromium") or "/usr/bin/chromium"
 

@@ -4,6 +4,7 @@ closed forms, routes against brute-force distances, and the verdict when the way
 from __future__ import annotations
 
 import dataclasses
+import itertools
 import math
 
 import numpy as np
@@ -73,7 +74,7 @@ def test_a_route_through_a_gap_in_a_wall_of_posts_keeps_its_clearance():
     assert np.allclose(r.waypoints[-1], (15.0, -10.0))
     legs = np.vstack([[-15.0, -10.0], r.waypoints])
     # every leg is free by the brute-force distances, sampled finely
-    samples = np.vstack([p + s * (q - p) for p, q in zip(legs[:-1], legs[1:])
+    samples = np.vstack([p + s * (q - p) for p, q in itertools.pairwise(legs)
                          for s in np.linspace(0, 1, 200)[:, None]])
     assert _brute_slack(params, samples).min() >= -1e-9
     # the route goes through the gap, and is longer than the straight line

@@ -9,8 +9,8 @@ from pydrake.geometry import GeometrySet, Role
 
 from lbcs_drake import config
 from lbcs_drake.model import kinematics
-from lbcs_drake.systems.builders import build_diagram, build_scene_diagram
 from lbcs_drake.model.potentials import LbcsParameters
+from lbcs_drake.systems.builders import build_diagram, build_scene_diagram
 
 
 @pytest.mark.parametrize("n", [1, 2, 3, 5])

@@ -10,10 +10,10 @@ import pytest
 from lbcs_drake import config
 from lbcs_drake.model import kernel, potentials
 from lbcs_drake.model.problem import resolve
-from lbcs_drake.systems import plant
 from lbcs_drake.run import simulate as simulate_module
 from lbcs_drake.run.monitor import RunMonitor
 from lbcs_drake.run.simulate import OUTCOMES, simulate
+from lbcs_drake.systems import plant
 
 PAPER = config.DEFAULT_SCENARIO_FILE
 

@@ -15,15 +15,15 @@ from pydrake.systems.framework import InputPortSelection, OutputPortSelection
 from pydrake.systems.primitives import Linearize
 
 from lbcs_drake import cli
-from lbcs_drake.model import kernel, potentials
-from lbcs_drake.run import stability
 from lbcs_drake.config import load_scenario
+from lbcs_drake.model import kernel, potentials
+from lbcs_drake.model.escape import EscapeSettings
+from lbcs_drake.model.potentials import LbcsParameters
+from lbcs_drake.run import stability
+from lbcs_drake.systems.builders import build_diagram
 from lbcs_drake.systems.controller import LbcsController, LbcsController_
 from lbcs_drake.systems.modes.escape import SEGMENT, Escape
 from lbcs_drake.systems.modes.latch import PHASE, Latch
-from lbcs_drake.systems.builders import build_diagram
-from lbcs_drake.model.escape import EscapeSettings
-from lbcs_drake.model.potentials import LbcsParameters
 
 #: (two_step, latched phase held): every mode of the closed loop
 MODES = [("exact", None), ("gain_scheduled", None), ("latched", 1), ("latched", 2)]

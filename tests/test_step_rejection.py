@@ -7,13 +7,13 @@ import pytest
 
 from lbcs_drake import config
 from lbcs_drake.model import potentials
-from lbcs_drake.systems.builders import build_diagram
 from lbcs_drake.run.monitor import (
     MIN_REJECTED_STEP,
     REJECTED_STEP_FRACTION,
     RunMonitor,
 )
 from lbcs_drake.run.simulate import _final_branch, simulate
+from lbcs_drake.systems.builders import build_diagram
 
 PAPER = config.DEFAULT_SCENARIO_FILE
 

@@ -12,7 +12,8 @@ import numpy as np
 import pytest
 
 from lbcs_drake import cli, config
-from lbcs_drake.studies import fields as random_workspace, sweep
+from lbcs_drake.studies import fields as random_workspace
+from lbcs_drake.studies import sweep
 from lbcs_drake.studies.sweep import TIMING_FIELDS, read_rows
 
 SHORT = "{simulation: {duration: 3.0}}"

@@ -21,11 +21,11 @@ from pydrake.systems.analysis import Simulator
 
 from lbcs_drake import config
 from lbcs_drake.model import kernel, potentials
-from lbcs_drake.systems.controller import LbcsController
-from lbcs_drake.systems.builders import build_diagram
 from lbcs_drake.model.kinematics import RobotGeometry
-from lbcs_drake.systems.plant import MobileManipulatorPlant, MobileManipulatorPlant_
 from lbcs_drake.model.potentials import LbcsParameters
+from lbcs_drake.systems.builders import build_diagram
+from lbcs_drake.systems.controller import LbcsController
+from lbcs_drake.systems.plant import MobileManipulatorPlant, MobileManipulatorPlant_
 
 
 def test_plant_derivatives_are_system_3():

@@ -14,8 +14,8 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from lbcs_drake import config
-from lbcs_drake.model import potentials, validation
 from lbcs_drake.config import ScenarioError, ScenarioWarning, load_scenario
+from lbcs_drake.model import potentials, validation
 
 PAPER = config.DEFAULT_SCENARIO_FILE
 WHERE = f"{PAPER}: scenario 'scenario1': "

@@ -59,7 +59,7 @@ class Problem:
     barrier_ratchet: float  # the ratchet's ratio r (ERRATA E13); 0: off [-]
     fixed_phase: int | None  # the latched mode's phase held for good; None: switched
     run: RunSettings  # the run's own settings
-    route: RouteSettings = RouteSettings()  # the route's settings (ERRATA E23)
+    route: RouteSettings = dataclasses.field(default_factory=RouteSettings)  # ERRATA E23
     route_plan: Route | None = None  # the route planned before the run, if route.mode plan
     #: the pose at the pseudo-target that keeps the safety margin, searched before the run
     #: with route.mode plan (:func:`lbcs_drake.model.goal.pose_verdict`); None otherwise

@@ -169,8 +169,8 @@ class FloorPlan:
 
     def cell(self, xy) -> tuple[int, int]:
         """The (row, column) of the cell whose centre is nearest to xy, clipped to the grid."""
-        col = int(round((xy[0] - self.origin[0]) / self.resolution))
-        row = int(round((xy[1] - self.origin[1]) / self.resolution))
+        col = round((xy[0] - self.origin[0]) / self.resolution)
+        row = round((xy[1] - self.origin[1]) / self.resolution)
         rows, cols = self.slack.shape
         return min(max(row, 0), rows - 1), min(max(col, 0), cols - 1)
 
@@ -339,7 +339,7 @@ def _path(parent, target, cols) -> list[tuple[int, int]]:
 def _segment_free(plan: FloorPlan, p, q, floor) -> bool:
     """Whether the straight leg p–q keeps a slack of at least ``floor(points)`` (sampled at
     a tenth of a cell)."""
-    count = max(2, int(math.ceil(np.hypot(*(q - p)) / (0.1 * plan.resolution))) + 1)
+    count = max(2, math.ceil(np.hypot(*(q - p)) / (0.1 * plan.resolution)) + 1)
     points = p + np.linspace(0.0, 1.0, count)[:, None] * (q - p)
     return bool(np.all(plan.slack_at(points) >= floor(points)))
 

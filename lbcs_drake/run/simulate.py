@@ -39,11 +39,11 @@ from lbcs_drake.model.problem import Problem, resolve
 from lbcs_drake.model.validation import ENERGETIC_START_TIME  # ERRATA E19
 from lbcs_drake.run import diagnosis
 from lbcs_drake.run.monitor import (  # the last three are re-exported: they moved there
+    MIN_REJECTED_STEP,  # noqa: F401
+    REJECTED_STEP_FRACTION,  # noqa: F401
     RunMonitor,
     StateEvaluator,
     has_lbcs_interface,
-    MIN_REJECTED_STEP,  # noqa: F401
-    REJECTED_STEP_FRACTION,  # noqa: F401
     unbounded_note,  # noqa: F401
 )
 from lbcs_drake.systems.builders import OPTIONAL_SIGNALS, build_diagram, make_simulator

@@ -30,10 +30,10 @@ from pydrake.systems.framework import (
 )
 from pydrake.systems.primitives import FirstOrderTaylorApproximation
 
-from lbcs_drake.systems.controller import LbcsController
 from lbcs_drake.model.kinematics import StateIndex
-from lbcs_drake.systems.plant import MobileManipulatorPlant
 from lbcs_drake.model.potentials import LbcsParameters
+from lbcs_drake.systems.controller import LbcsController
+from lbcs_drake.systems.plant import MobileManipulatorPlant
 
 
 class ClosedLoop(typing.NamedTuple):

@@ -136,15 +136,15 @@ class CorridorConfig:
 def occupancy(rng, c: CorridorConfig) -> np.ndarray:
     """The smoothed occupancy grid (rows along y, columns along x), walls in the first and
     last rows, the two end strips clear."""
-    rows = int(round(c.width / c.cell))
-    cols = int(round(c.length / c.cell))
+    rows = round(c.width / c.cell)
+    cols = round(c.length / c.cell)
     grid = rng.uniform(size=(rows, cols)) < c.fill
     for _ in range(c.smoothing):
         padded = np.pad(grid, 1).astype(int)
         neighbours = sum(np.roll(np.roll(padded, dr, 0), dc, 1)
                          for dr in (-1, 0, 1) for dc in (-1, 0, 1) if dr or dc)[1:-1, 1:-1]
         grid = np.where(grid, neighbours >= c.survival, neighbours >= c.birth)
-    ends = int(math.ceil(c.open_ends / c.cell))
+    ends = math.ceil(c.open_ends / c.cell)
     grid[:, :ends] = grid[:, -ends:] = False
     grid[0, :] = grid[-1, :] = True
     return grid
@@ -219,7 +219,8 @@ def field_config(text: str | dict | None) -> FieldConfig | CorridorConfig:
     if data is None:
         data = {}
     if not isinstance(data, dict):
-        raise ValueError(f"--field must be a YAML mapping, e.g. '{{max_rods: 20}}', got {text!r}")
+        raise ValueError(  # noqa: TRY004 -- a bad option's value, as every other here
+            f"--field must be a YAML mapping, e.g. '{{max_rods: 20}}', got {text!r}")
     data = dict(data)
     kind = data.pop("kind", "random")
     if kind not in FIELD_KINDS:

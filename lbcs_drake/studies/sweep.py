@@ -235,20 +235,20 @@ def plan_sweep(
             for key, value in zip(keys, values):
                 overrides = config.merge_mappings(overrides, _nested(key, value))
             point = config.load_scenario(path, name, _text(overrides))
-            for i, field in enumerate(fields or [None]):
+            for i, drawn in enumerate(fields or [None]):
                 parameters = dict(zip(keys, values))
                 scenario, data = point, overrides
-                if field is not None:
+                if drawn is not None:
                     data = config.merge_mappings(overrides,
-                                  yaml.safe_load(random_workspace.field_text(field, kind)))
+                                  yaml.safe_load(random_workspace.field_text(drawn, kind)))
                     if isinstance(kind, random_workspace.CorridorConfig):  # more than obstacles
                         scenario = config.load_scenario(path, name, _text(data))
                     else:
-                        scenario = dataclasses.replace(point, spheres=field.spheres,
-                                                       rods=field.rods)
+                        scenario = dataclasses.replace(point, spheres=drawn.spheres,
+                                                       rods=drawn.rods)
                     config.validate(scenario, f"{path}: scenario '{name}': random workspace {i}")
                     parameters.update(
-                        seed=seed, workspace=i, spheres=len(field.spheres), rods=len(field.rods)
+                        seed=seed, workspace=i, spheres=len(drawn.spheres), rods=len(drawn.rods)
                     )
                 rid = run_id(name, scenario)
                 if rid in seen:

@@ -56,8 +56,8 @@ from pydrake.systems.framework import (
 
 from lbcs_drake.model import barriers, nominal
 from lbcs_drake.model.kinematics import RobotGeometry, StateIndex
-from lbcs_drake.systems.plant import MobileManipulatorPlant
 from lbcs_drake.model.potentials import LbcsParameters
+from lbcs_drake.systems.plant import MobileManipulatorPlant
 
 #: Values of the ``qp_status`` output.
 SOLVED, INFEASIBLE, SOLVER_FAILED = 0, 1, 2

@@ -22,8 +22,8 @@ from pydrake.systems.framework import BasicVector_, LeafSystem_
 from pydrake.systems.scalar_conversion import TemplateSystem
 
 from lbcs_drake.model import kernel
-from lbcs_drake.systems import scene
 from lbcs_drake.model.kinematics import RobotGeometry, StateIndex, dynamics
+from lbcs_drake.systems import scene
 
 
 def _geometry_error() -> RuntimeError:

@@ -12,10 +12,6 @@ The replay after a run (:mod:`lbcs_drake.views.replay`) draws with the same piec
 
 from __future__ import annotations
 
-import logging
-import math
-from pathlib import Path
-
 import numpy as np
 from pydrake.geometry import (
     Cylinder,
@@ -31,8 +27,8 @@ from pydrake.math import RigidTransform, RotationMatrix
 from pydrake.systems.framework import LeafSystem
 
 from lbcs_drake.model import potentials
-from lbcs_drake.systems import scene
 from lbcs_drake.model.potentials import body_names
+from lbcs_drake.systems import scene
 
 #: Clearance at and beyond which a closest-point segment is drawn green [ft].
 CLEARANCE_GREEN = 4.0

@@ -246,8 +246,8 @@ def run_gallery(
     Returns:
         The rows of :func:`summary_row`, in the order of ``runs``.
     """
-    from lbcs_drake.views import plotting
     from lbcs_drake.run.simulate import simulate
+    from lbcs_drake.views import plotting
 
     out = DEFAULT_GALLERY_DIR if output_dir is None else Path(output_dir)
     out.mkdir(parents=True, exist_ok=True)

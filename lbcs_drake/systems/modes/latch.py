@@ -63,9 +63,9 @@ class Latch(SingleGroupMode):
         return (vector[SWITCH_TIME], vector[LYAPUNOV_BEFORE], vector[LYAPUNOV_AFTER])
 
     def on_return(self, context, state) -> None:
-        if self.phase(context) == 1:  # the disc reached meanwhile
-            if potentials.phase_of(self._state_port.Eval(context), self._params) == 2:
-                self._latch(context, state)
+        x = self._state_port.Eval(context)
+        if self.phase(context) == 1 and potentials.phase_of(x, self._params) == 2:
+            self._latch(context, state)  # the disc reached meanwhile
 
     def _switch_guard(self, context):
         x = self._state_port.Eval(context)
