@@ -486,3 +486,26 @@ def test_the_exact_ring_trap_is_a_critical_point():
     assert "critical point of L (E11)" in s["message"]
     assert np.linalg.norm(s["stall_forces"]["total"]["position"]) < diagnosis.CRITICAL_GRADIENT
     _check_shares_add_up(s)
+
+
+def test_a_steering_kink_needs_g_h_balanced_and_l_rising_both_ways():
+    x = np.zeros(11)
+    forces = diagnosis.rest_forces(_gradient(2, [0.0, 10.0], 60.0), x, ELL0)  # steering 85
+    assert diagnosis.stall_kind(forces) == "unresolved"
+    assert diagnosis.steering_kink(forces, -85.0, 70.0)
+    assert not diagnosis.steering_kink(forces, -85.0, -84.0)  # smooth: L falls one way
+    pulled = diagnosis.rest_forces(_gradient(2, [5.0, 10.0], 60.0), x, ELL0)  # g_h = 5
+    assert not diagnosis.steering_kink(pulled, -85.0, 70.0)
+    speeds = np.zeros(5)
+    kind = diagnosis.open_space_kind(forces, [forces], speeds, 0.0, 1e3, (-85.0, 70.0))
+    assert kind == "steering_kink"
+
+
+def test_the_steering_slopes_of_a_smooth_state_are_the_steering_balance():
+    params, x = _between_two_posts()
+    state = _at(x, -20.0)
+    state[2] = 0.3  # turned: the posts and the pull have a steering component
+    forces = diagnosis.diagnose(state, params, 1).forces
+    left, right = diagnosis.steering_slopes(state, params, 1, reach=1e-6)
+    assert left == pytest.approx(forces.steering, rel=1e-4)
+    assert right == pytest.approx(forces.steering, rel=1e-4)

@@ -15,7 +15,8 @@ far from the pseudo-target G multiplies every avoidance term, L is large and its
 more than the motion can dissipate in ``stall_time``, so the robot may still move. For what
 :func:`stall_kind` leaves ``unresolved``, :func:`open_space_kind` looks at the shares of ∇L
 (:func:`lbcs_drake.run.diagnosis.family_gradients`) and at the speeds: ``balanced`` where the
-platform's pull is cancelled by other shares (obstacles, workspace), ``creeping`` where the
+platform's pull is cancelled by other shares (obstacles, workspace), ``steering_kink`` where
+the steering chatters across a kink of L (ERRATA E7) with g_h balanced, ``creeping`` where the
 robot moves while L falls by less than :data:`CREEP_RATE`.
 """
 
@@ -28,7 +29,8 @@ import numpy as np
 
 from lbcs_drake.model.kinematics import StateIndex
 
-STALL_KINDS = ("nonholonomic", "critical_point", "balanced", "creeping", "unresolved")
+STALL_KINDS = ("nonholonomic", "critical_point", "balanced", "steering_kink", "creeping",
+               "unresolved")
 
 #: |∇_(x0,y0) L| and every other configuration component below this [L per ft or per rad]:
 #: a critical point. L is measured in ft², so moving the platform by the convergence tolerance
@@ -181,17 +183,43 @@ def creeping(speeds, dissipation: float, lyapunov: float) -> bool:
                 and abs(dissipation) <= CREEP_RATE * max(lyapunov, 0.0))
 
 
+#: How far along the steering direction ((ℓ0/2) n, 1) in (x0, y0, ϑ) a kink of L is looked
+#: for on each side of the state [rad]: the steering chatters across one within this reach.
+STEERING_REACH = 1e-3
+
+
+def steering_kink(forces: RestForces, left: float, right: float) -> bool:
+    """Whether the platform is held on a kink of L along the steering direction: g_h within
+    :data:`BALANCE_FRACTION` of |∇_(x0,y0) L| and the secant slopes of L over
+    :data:`STEERING_REACH` on either side of opposite signs, L rising both ways, each beyond
+    :data:`BALANCE_FRACTION` of |∇_(x0,y0) L| (at least :data:`CRITICAL_GRADIENT`). The
+    steering balance is not zero there, but ρ2 turns the car across the kink and back (a link
+    or the platform meeting a rod's minimum distance non-smoothly, ERRATA E7).
+
+    Args:
+        forces: the rest forces of ∇L.
+        left: (L(x) − L(x − r s)) / r, s = ((ℓ0/2) n, 1), r = :data:`STEERING_REACH`.
+        right: (L(x + r s) − L(x)) / r.
+    """
+    position = float(np.linalg.norm(forces.position))
+    scale = BALANCE_FRACTION * max(position, CRITICAL_GRADIENT / BALANCE_FRACTION)
+    return bool(abs(forces.heading) <= BALANCE_FRACTION * max(position, CRITICAL_GRADIENT)
+                and left < 0.0 < right and min(-left, right) > scale)
+
+
 def open_space_kind(forces: RestForces, shares, speeds, dissipation: float,
-                    lyapunov: float) -> str:
+                    lyapunov: float, steering_slopes=None) -> str:
     """The kind of a stall that :func:`stall_kind` leaves ``unresolved``, from the shares of
-    ∇L and the speeds; one of ``balanced``, ``creeping``, ``unresolved``.
+    ∇L and the speeds; one of ``balanced``, ``steering_kink``, ``creeping``, ``unresolved``.
 
     - ``balanced``: :func:`pull_balanced` — the target's pull on the platform is cancelled
       by other shares, whatever the speeds (the robot may still oscillate about the balance;
       the arm may creep);
-    - ``creeping``: not balanced, but moving while L falls slower than :data:`CREEP_RATE`
+    - ``steering_kink``: :func:`steering_kink` of ``steering_slopes`` — the steering
+      chatters across a kink of L with g_h balanced, whatever the speeds;
+    - ``creeping``: neither, but moving while L falls slower than :data:`CREEP_RATE`
       (:func:`creeping`);
-    - ``unresolved``: neither (at rest although law (13) would move the platform).
+    - ``unresolved``: none of these (at rest although law (13) would move the platform).
 
     Args:
         forces: the rest forces of ∇L; :func:`stall_kind` of them is ``unresolved``.
@@ -199,9 +227,13 @@ def open_space_kind(forces: RestForces, shares, speeds, dissipation: float,
         speeds: (v, ϖ, ω0..ωn) [ft/s, rad/s].
         dissipation: δ (v² + ϖ² + Σ ωi²), of either sign [L per s].
         lyapunov: L at the state.
+        steering_slopes: (left, right) secant slopes of L along the steering direction
+            (:func:`steering_kink`), or None: not looked at.
     """
     if pull_balanced(forces, shares):
         return "balanced"
+    if steering_slopes is not None and steering_kink(forces, *steering_slopes):
+        return "steering_kink"
     if creeping(speeds, dissipation, lyapunov):
         return "creeping"
     return "unresolved"

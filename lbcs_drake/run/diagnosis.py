@@ -44,6 +44,8 @@ from lbcs_drake.model.stall import (  # the rest forces and the stall's kind
     BALANCE_FRACTION,
     CREEP_RATE,
     REST_SPEED,
+    STEERING_REACH,
+    steering_kink,
     RestForces,
     rest_forces,
     stall_kind,
@@ -251,6 +253,14 @@ class StallDiagnosis:
             return self._balanced_text()
         if self.kind == "creeping":
             return self._creeping_text()
+        if self.kind == "steering_kink":
+            return (
+                f"steering kink stall (E7, E16): g_h = {f.heading:.3g} is balanced and L rises "
+                f"both ways along the steering within {STEERING_REACH:g} rad although the "
+                f"steering balance is {f.steering:.3g}: the steering chatters across a kink "
+                f"of the minimum distance; {self.dominant} holds the platform"
+                f"{self._motion_text()}{_kinks_text(self.kinks)}"
+            )
         if self.kind == "nonholonomic":
             text = (
                 f"nonholonomic stall (E16): the position gradient {position:.3g} is normal to "
@@ -374,7 +384,8 @@ def dominant_family(kind: str, family_forces: dict) -> str:
     At a nonholonomic stall the robot is held where the sideways part of the pull,
     (ℓ0/2) g_n, is balanced by ∂L/∂ϑ: the steering balance is what makes such a state a rest
     of law (13) (ERRATA E16), so the dominant family is the one with the largest share
-    |(ℓ0/2) g_n,f + ∂L/∂ϑ_f| of it. At a balanced stall it is the family that pushes hardest
+    |(ℓ0/2) g_n,f + ∂L/∂ϑ_f| of it; so at a steering kink, where that balance chatters
+    across the kink. At a balanced stall it is the family that pushes hardest
     against the target's pull (the first of :func:`balancing_families`). At any other stall
     it is the family with the largest rest forces overall, |(g_h, steering, ∂L/∂θ0..θn)_f|.
     """
@@ -385,7 +396,7 @@ def dominant_family(kind: str, family_forces: dict) -> str:
         pushing = balancing_families(family_forces)
         if pushing:
             return pushing[0]
-    if kind == "nonholonomic":
+    if kind in ("nonholonomic", "steering_kink"):
         measure = {name: abs(f.steering) for name, f in candidates.items()}
     else:
         measure = {name: float(np.linalg.norm(_acted_on(f))) for name, f in candidates.items()}
@@ -423,7 +434,8 @@ def diagnose(x, P: potentials.LbcsParameters, phase: int = 1,
     if kind == "unresolved":
         ordered = [family_forces[ATTRACTION]] + [f for name, f in family_forces.items()
                                                  if name != ATTRACTION]
-        kind = open_space_kind(forces, ordered, speeds, dissipation, lyapunov)
+        slopes = steering_slopes(x, P, phase)
+        kind = open_space_kind(forces, ordered, speeds, dissipation, lyapunov, slopes)
     kinks = _joint_kinks(x, P, phase, forces) if kind != "critical_point" else ()
     motion = describe_motion(*history, P.n) if history is not None else None
     return StallDiagnosis(kind, forces, family_forces, dominant_family(kind, family_forces),
@@ -527,6 +539,21 @@ def describe_motion(times, states, n: int) -> Motion:
         reversals=int(np.count_nonzero(np.diff(signs))),
         joint_swing=theta.max(axis=0) - theta.min(axis=0),
     )
+
+
+def steering_slopes(x, P: potentials.LbcsParameters, phase: int = 1,
+                    reach: float = STEERING_REACH) -> tuple[float, float]:
+    """The secant slopes (left, right) of L along the steering direction s = ((ℓ0/2) n, 1) in
+    (x0, y0, ϑ), the motion ρ2 makes, over ``reach`` on either side of x [L per rad]
+    (:func:`stall.steering_kink`)."""
+    x = np.asarray(x, dtype=float)
+    step = np.zeros_like(x)
+    half = 0.5 * P.robot.axle_distance
+    step[0:3] = (-half * math.sin(x[2]), half * math.cos(x[2]), 1.0)
+    here = potentials.lyapunov(x, P, phase)
+    right = (potentials.lyapunov(x + reach * step, P, phase) - here) / reach
+    left = (here - potentials.lyapunov(x - reach * step, P, phase)) / reach
+    return float(left), float(right)
 
 
 #: The step of the one-sided slopes of :func:`_joint_kinks` [rad].
