@@ -62,7 +62,7 @@ Regions: corridor median 13.5 (max 38) covering, 10 (25) along the route; dense 
 the cap, where no chain was found) and 4 (17). 6 + 3 corridor regions were grown again with
 polygons after Clarabel's failure on a disc.
 
-What the package should use: the grid planner. It is the fastest by 2–10× in every kind
+What the package should use: the grid planner. It is the fastest in every kind, by 2–30×
 (0.30 s against 0.68–1.30 s in a corridor; 17 ms against 0.11–0.51 s in a dense field), it
 succeeds as often (every corridor and random field; in the dense fields 17 between the
 ends against 16, the two it fails being routes it takes in its narrow mode, w/2 + 0.05 ft,
