@@ -38,21 +38,21 @@ from pydrake.autodiffutils import AutoDiffXd, InitializeAutoDiff
 
 from lbcs_drake.model import potentials
 from lbcs_drake.model.kinematics import StateIndex
-from lbcs_drake.model.stall import (  # the rest forces and the stall's kind
-    STALL_KINDS,
-    CRITICAL_GRADIENT,
+from lbcs_drake.model.stall import (  # noqa: F401 (the rest forces and the stall's kinds, re-exported)
     BALANCE_FRACTION,
     CREEP_RATE,
+    CRITICAL_GRADIENT,
     REST_SPEED,
+    STALL_KINDS,
     STEERING_REACH,
-    steering_kink,
     RestForces,
-    rest_forces,
-    stall_kind,
+    joints_unbalanced,
     open_space_kind,
     platform_balanced,
     pull_balanced,
-    joints_unbalanced,
+    rest_forces,
+    stall_kind,
+    steering_kink,
 )
 
 # ---- which term of L holds the robot: ∇L split by family ----
@@ -228,7 +228,7 @@ class StallDiagnosis:
     speeds: np.ndarray | None = None
     lyapunov: float | None = None
     dissipation: float | None = None
-    motion: "Motion | None" = None
+    motion: Motion | None = None
 
     def summary_fields(self) -> dict:
         """``stall_kind``, ``stall_forces`` (total and by family) and ``stall_dominant``."""
