@@ -251,7 +251,7 @@ def plan_route(params, start, goal, *, resolution: float = RESOLUTION,
     start, goal = np.asarray(start, float)[:2], np.asarray(goal, float)[:2]
     margin = float(params.robot.safety_margin)
     # the goal: the platform rests there, and may give up its margin ε beside it (its safety
-    # box has ε fore and aft only); the start is where it stands, in D
+    # box has ε fore and aft only); the start is where it stands, in D, with the slack it has
     slack = float(plan.slack_at(goal)[0])
     if slack < -margin:
         name = nearest_name(plan, goal)
@@ -261,7 +261,9 @@ def plan_route(params, start, goal, *, resolution: float = RESOLUTION,
     centres = plan.origin + plan.resolution * np.stack([cols, rows], axis=-1)
     near = [np.hypot(*(centres - p).transpose(2, 0, 1)) <= params.robot.half_length
             for p in (start, goal)]
-    ends = near[0] | (near[1] & (plan.slack >= -margin))
+    # near the start, no less slack than the start's own where it stands inside the margin
+    start_floor = min(0.0, float(plan.slack_at(start)[0]))
+    ends = (near[0] & (plan.slack >= start_floor)) | (near[1] & (plan.slack >= -margin))
     s, g = plan.cell(start), plan.cell(goal)
     weight = 1.0 + PROXIMITY_COST * np.clip(1.0 - plan.slack / COMFORT, 0.0, 1.0)
     target = g[0] * plan.slack.shape[1] + g[1]
@@ -287,7 +289,8 @@ def plan_route(params, start, goal, *, resolution: float = RESOLUTION,
     def leg_floor(samples):  # the slack a leg keeps: relaxed as the search was at the ends
         at_start = np.hypot(*(samples - start).T) <= half
         at_goal = np.hypot(*(samples - goal).T) <= half
-        return np.where(at_start, -np.inf, np.where(at_goal, min(floor, -margin), floor))
+        return np.where(at_start, min(floor, start_floor),
+                        np.where(at_goal, min(floor, -margin), floor))
 
     waypoints = _thin(plan, points, max_leg, leg_floor)
     length = float(np.sum(np.hypot(*np.diff(points, axis=0).T)))
