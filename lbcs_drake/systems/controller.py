@@ -505,7 +505,7 @@ def _check_fixed_phase(fixed_phase, params, escape_settings, hybrid):
         raise ValueError(f"fixed_phase must be 1 or 2, got {fixed_phase!r}")
     if escape_settings.enabled or hybrid:
         raise ValueError(
-            "fixed_phase: the escape, the barrier ratchet, the damping boost and the route "
+            "fixed_phase: the escape, the barrier ratchet, the route and the damping boost "
             "must be off"
         )
     return int(fixed_phase)
