@@ -38,16 +38,21 @@ def _brute_slack(s: config.Scenario, xy) -> float:
     return best - (s.robot.axle_length / 2 + s.robot.safety_margin)
 
 
-def test_a_post_that_leaves_room_but_not_the_margin_is_refused_by_the_pose_search():
-    # 3.0 ft from e0: 2.5 ft from its surface, room for w/2 = 2.15 but not for ε = 1 more
+def test_a_post_that_leaves_room_but_not_the_margin_lets_the_run_go_on():
+    # 3.0 ft from e0: 2.5 ft from its surface, room for w/2 = 2.15 but not for ε = 1 more; a
+    # pose inside D exists (the side towards the post), so no verdict: law (13) may converge
     s = _load(f"{{route: {{mode: plan}}, rods: [{_post(10.0, -7.0, 0.5)}]}}")
     slack = _brute_slack(s, s.goal.pseudo_target)
     assert -s.robot.safety_margin < slack < 0.0
     P = potentials.LbcsParameters.from_scenario(s)
     verdict = goal.pose_verdict(P, s.simulation.convergence_tolerance)
-    assert not verdict.found and verdict.reason.startswith("no pose at the goal keeps")
+    assert verdict.found
+    x = verdict.state
+    ev = potentials.evaluate(x, P, 2)
+    assert ev.in_domain and np.linalg.norm(ev.end_effector - P.target) <= (
+        s.simulation.convergence_tolerance)
     problem = resolve(s)
-    assert problem.route_plan.found and problem.unreachable == verdict.reason
+    assert problem.route_plan.found and problem.unreachable == ""
 
 
 def test_a_post_beside_the_pseudo_target_is_named_by_the_verdict_and_ends_the_run():

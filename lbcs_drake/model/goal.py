@@ -6,9 +6,9 @@ the target ea, kept a margin from every obstacle; and the choice of e0 itself.
   arm's azimuth). The arm's avoidance functions do not depend on the heading, nor the
   platform's on the arm, so the two are searched apart: a pose is the best arm with the best
   heading. ``validation.reach_problems`` is its margin-0 case (the pose inside D).
-- :func:`pose_verdict`: why no pose with the platform at e0 keeps the safety margin ε: no room
-  for the platform there (the floor plan's slack, :mod:`lbcs_drake.model.route`), or the best
-  pose's worst constraint. A run with a planned route ends ``unreachable`` at t = 0 with it.
+- :func:`pose_verdict`: why no pose with the platform at e0 reaches the target: no room for
+  the platform there (w/2 beside it on the floor plan, :mod:`lbcs_drake.model.route`), or no
+  pose inside D, with the best pose's worst constraint. A run with a planned route ends ``unreachable`` at t = 0 with it.
 - :func:`choose_pseudo_target`: ``goal: {pseudo_target: auto}``: rings round the target's
   (p1, p2) at several radii within the reach of 𝒩 (definition 4.1, ERRATA E14), several
   directions each; the candidate whose best pose has the largest clearance (capped at
@@ -315,9 +315,11 @@ def search_pose(P: potentials.LbcsParameters, e0, *, margin: float, convergence:
 
 def pose_verdict(P: potentials.LbcsParameters, convergence: float,
                  plan: FloorPlan | None = None) -> GoalPose:
-    """Whether a pose with the platform at the pseudo-target keeps the safety margin ε while
-    the arm reaches the target: first the platform's room (the floor plan's slack), then
-    :func:`search_pose` with margin ε.
+    """Whether a pose with the platform at the pseudo-target keeps its margin while the arm
+    reaches the target: first the platform's room (the floor plan's slack, w/2 beside it,
+    as the route's goal), then :func:`search_pose` for a pose inside D. Asking ε of every
+    body as well refused 13 of seed 1's 200 fields where law (13) converges (the clutter
+    study): the verdict says only what no run can reach.
 
     Args:
         P: the scheme's parameters.
@@ -333,18 +335,17 @@ def pose_verdict(P: potentials.LbcsParameters, convergence: float,
     slack = float(plan.slack_at(e0)[0])
     margin = float(P.robot.safety_margin)
     # the platform rests at e0 and may give up ε beside it there, as the route's goal does
-    # (its safety box has ε fore and aft): the pose search below decides with ε everywhere
+    # (its safety box has ε fore and aft); the pose search below asks for a pose in D
     if slack < -margin:
         name = nearest_name(plan, e0)
         return GoalPose(False, None, math.nan, math.nan, (name, slack), (
             f"no pose at the goal keeps the safety margin: the platform has no room at the "
             f"pseudo-target {point(e0)}, {name} is {-slack - margin:.2f} ft too close "
             f"(w/2 = {plan.need - margin:.2f} ft beside its centre line)"))
-    pose = search_pose(P, e0, margin=margin, convergence=convergence)
+    pose = search_pose(P, e0, margin=0.0, convergence=convergence)
     if pose.found:
         return pose
-    return dataclasses.replace(pose, reason="no pose at the goal keeps the safety margin: "
-                               + pose.reason)
+    return dataclasses.replace(pose, reason="no pose at the goal is inside D: " + pose.reason)
 
 
 # ---- the choice of e0 -----------------------------------------------------------------------

@@ -61,7 +61,7 @@ class Problem:
     run: RunSettings  # the run's own settings
     route: RouteSettings = dataclasses.field(default_factory=RouteSettings)  # ERRATA E23
     route_plan: Route | None = None  # the route planned before the run, if route.mode plan
-    #: the pose at the pseudo-target that keeps the safety margin, searched before the run
+    #: a pose at the pseudo-target inside D with the arm on its target, searched before the run
     #: with route.mode plan (:func:`lbcs_drake.model.goal.pose_verdict`); None otherwise
     goal_pose: GoalPose | None = None
     #: the choice of ``goal: {pseudo_target: auto}`` (:func:`~lbcs_drake.model.goal.
@@ -72,8 +72,9 @@ class Problem:
     def unreachable(self) -> str:
         """Why the goal cannot be reached, found before the run ("" when nothing says so):
         no route for the platform (the obstacles that close the way are named), no
-        pseudo-target found for ``pseudo_target: auto``, or no pose at the pseudo-target that
-        keeps the safety margin (the obstacle too close, or the best pose's worst constraint)."""
+        pseudo-target found for ``pseudo_target: auto``, or no pose at the pseudo-target inside
+        D with the arm on its target (the obstacle too close, or the best pose's worst
+        constraint)."""
         if self.route_plan is not None and not self.route_plan.found:
             return self.route_plan.reason
         if self.pseudo_target_auto is not None and not self.pseudo_target_auto.found:
