@@ -302,3 +302,14 @@ def test_the_route_plans_again_while_another_group_has_given_up_and_then_lets_th
     waypoints = np.array(controller.query("route_waypoints", context))
     np.testing.assert_allclose(waypoints, expected.waypoints)
     assert not np.allclose(waypoints[0], plan.waypoints[0])  # not the first plan's
+
+
+def test_a_straight_way_with_room_is_the_pseudo_target_alone():
+    """Where the straight line from the start keeps w/2 + ε beside the platform, the route is
+    the pseudo-target itself: law (13) as without a route (in seed 1's fields the route's legs
+    made worse what law (13) and the escape get round themselves)."""
+    params = _params(rods=[_post(0.0, 15.0)])  # far off the straight line
+    r = route.plan_route(params, (-15.0, 10.0), (10.0, -10.0))
+    assert r.found and np.array_equal(r.waypoints, [[10.0, -10.0]])
+    assert r.length == pytest.approx(math.hypot(25.0, 20.0))
+    assert r.clearance >= 0.0

@@ -257,6 +257,12 @@ def plan_route(params, start, goal, *, resolution: float = RESOLUTION,
         name = nearest_name(plan, goal)
         return _no_route(clock, (name,), f"the platform has no room at its goal "
                          f"({_xy(goal)}): {name} is {-slack - margin:.2f} ft too close")
+    if _segment_free(plan, start, goal, lambda points: np.zeros(len(points))):
+        # the straight way keeps w/2 + ε beside the platform: the pseudo-target alone
+        length = float(np.hypot(*(goal - start)))
+        return Route(goal[None, :].copy(), length, float(min(plan.slack_at(
+            np.linspace(start, goal, max(2, math.ceil(length / plan.resolution)))))),
+            time.perf_counter() - clock)
     rows, cols = np.indices(plan.slack.shape)
     centres = plan.origin + plan.resolution * np.stack([cols, rows], axis=-1)
     near = [np.hypot(*(centres - p).transpose(2, 0, 1)) <= params.robot.half_length
