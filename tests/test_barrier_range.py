@@ -11,7 +11,7 @@ import pytest
 from pydrake.autodiffutils import ExtractGradient, InitializeAutoDiff
 
 from lbcs_drake import config
-from lbcs_drake.model import kernel, potentials
+from lbcs_drake.model import kernel, kinematics, potentials
 
 R = 6.0
 
@@ -110,3 +110,21 @@ def test_the_kernel_skips_far_obstacles_and_agrees_with_the_reference():
         assert np.all(clearance[skipped] >= 3.0)
         assert skipped.sum() > 100  # most of the map is out of reach
     assert checked >= 5
+
+
+def test_a_body_on_a_rods_axis_evaluates_with_a_range():
+    """A link that crosses a rod's axis has distance 0 to it (the rod's radius keeps W < 0,
+    outside D): both evaluations give finite numbers, as without a range, and agree."""
+    s = config.load_scenario(name="scenario1")
+    P = dataclasses.replace(potentials.LbcsParameters.from_scenario(s), barrier_range=4.0)
+    x = P.initial_state(s)
+    joints = kinematics.joint_positions(x, P.robot)
+    middle = 0.5 * (joints[1] + joints[2])  # the middle of link 2
+    rod = np.array([[middle[0], middle[1], 0.0]]), np.array([[middle[0], middle[1], 9.0]])
+    P = dataclasses.replace(P, rod_starts=rod[0], rod_ends=rod[1], rod_radii=np.array([0.5]))
+    ev = potentials.evaluate(x, P)
+    assert ev.rods.distance[5, 0] == pytest.approx(0.0, abs=1e-12) and not ev.in_domain
+    assert np.all(np.isfinite(ev.gradient)) and np.all(np.isfinite(ev.control))
+    control, lyap, _, _ = kernel.evaluate_fast(x, kernel.FastParameters(P))
+    np.testing.assert_allclose(control, ev.control, rtol=1e-9)
+    assert lyap[0] == pytest.approx(ev.lyapunov, rel=1e-12)

@@ -490,7 +490,11 @@ def _kernel(x, phase, mode, geom, lengths, limits, theta0, e0, ea, eta, bound_al
                 chi, dchi = _cutoff(dist[b, j] - radii[j], cut)
                 if chi == 0.0:
                     continue
-                wgt = gain * G * (dchi / (WR[b, j] * dist[b, j]) - chi / (WR[b, j] * WR[b, j]))
+                term = -chi / (WR[b, j] * WR[b, j])
+                if dchi != 0.0:  # in the band only, where d > r > 0 (a body on a rod's axis
+                    # has d = 0 near contact, where χ' = 0)
+                    term += dchi / (WR[b, j] * dist[b, j])
+                wgt = gain * G * term
             else:
                 wgt = -gain * G / (WR[b, j] * WR[b, j])
             g0 = wgt * (body_p[b, j, 0] - obst_p[b, j, 0])

@@ -257,7 +257,8 @@ def _obstacle_terms(points, radii, W, barrier_range: float):
     with k = χ'/(W d) − χ/W² (ERRATA E22)."""
     d = points.distance
     chi, dchi = cutoff(d - radii, barrier_range)
-    return chi / W, dchi / (W * d) - chi / W**2
+    band = dchi != 0.0  # χ' ≠ 0 in the band only, where d > r > 0 (d = 0 on a rod's axis)
+    return chi / W, np.where(band, dchi, 0.0 * dchi) / np.where(band, W * d, 1.0) - chi / W**2
 
 
 def _weights(h_c_mode: str, phase: int, d2: float, P: LbcsParameters):
