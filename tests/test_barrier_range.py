@@ -128,3 +128,23 @@ def test_a_body_on_a_rods_axis_evaluates_with_a_range():
     control, lyap, _, _ = kernel.evaluate_fast(x, kernel.FastParameters(P))
     np.testing.assert_allclose(control, ev.control, rtol=1e-9)
     assert lyap[0] == pytest.approx(ev.lyapunov, rel=1e-12)
+
+
+@pytest.mark.parametrize("barrier_range", [0.0, 4.0])
+def test_a_state_on_the_boundary_of_d_is_outside_it_and_raises_nothing(barrier_range):
+    """A sphere exactly its radius from the platform's front face (W = 0, in exact
+    arithmetic): the kernel says outside D, as the reference does, and raises nothing (a
+    landmark candidate of the escape once stood there)."""
+    s = config.load_scenario(name="scenario1")
+    P = potentials.LbcsParameters.from_scenario(s)
+    x = P.initial_state(s)  # at (−15, 10), heading 0: the front face at x = −15 + 3.5
+    front = x[0] + P.robot.half_length
+    P = dataclasses.replace(P, barrier_range=barrier_range,
+                            sphere_centers=np.array([[front + 0.5, 10.0, 0.5]]),
+                            sphere_radii=np.array([0.5]))
+    with np.errstate(all="ignore"):
+        ev = potentials.evaluate(x, P)
+    assert ev.avoidance.W[0, 0] == 0.0 and not ev.in_domain
+    _, lyap, clearance, info = kernel.evaluate_fast(x, kernel.FastParameters(P))
+    assert clearance[0] == 0.0
+    assert info[kernel.INFO.index("in_domain")] == 0.0 and not np.isfinite(lyap[0])

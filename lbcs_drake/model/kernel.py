@@ -28,11 +28,14 @@ _COMPILED: dict[str, dict] = {}
 
 
 def _compiled(**options):
-    """Marks a function for numba (``njit(cache=True, **options)``) without importing numba:
-    the module's functions stay plain Python until :func:`_jit` replaces them."""
+    """Marks a function for numba (``njit(cache=True, error_model="numpy", **options)``)
+    without importing numba: the module's functions stay plain Python until :func:`_jit`
+    replaces them. A division by zero gives inf or NaN, as in the NumPy reference, where a
+    state lies on the boundary of D (an avoidance function exactly 0): the domain check then
+    says it is outside, instead of the call raising ZeroDivisionError."""
 
     def mark(f):
-        _COMPILED[f.__name__] = options
+        _COMPILED[f.__name__] = {"error_model": "numpy", **options}
         return f
 
     return mark
