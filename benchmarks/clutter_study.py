@@ -68,8 +68,21 @@ def run(kind: str, configuration: str, workers: int | None, max_wall_time: float
     print(f"{kind} {configuration}: {dict(report.counts)} in {folder}", flush=True)
 
 
+#: Sweeps already published with the same fields and options: read where this study has not
+#: run its own (the escape study's last configuration is "today's").
+PUBLISHED = {("fields", "today"): ROOT / "docs" / "sweeps" / "escape200_rejection"}
+
+
+def _folder(kind: str, configuration: str) -> Path:
+    own = OUT / f"{kind}_{configuration}"
+    published = PUBLISHED.get((kind, configuration))
+    if not (own / "results.csv").exists() and published is not None:
+        return published
+    return own
+
+
 def _rows(kind: str, configuration: str) -> list[dict]:
-    path = OUT / f"{kind}_{configuration}" / "results.csv"
+    path = _folder(kind, configuration) / "results.csv"
     if not path.exists():
         return []
     with path.open() as f:
@@ -123,8 +136,13 @@ def table(kind: str) -> list[str]:
                     if k not in ("converged", "unreachable", "stalled", "constraint_violated"))
         plans = [(_json(r.get("route")) or {}).get("plan_time_s", math.nan) for r in rows]
         n = len(rows)
+        where = _folder(kind, configuration)
+        label = TITLES[configuration] + (
+            " (the [escape study](escape200.md)'s fourth sweep: a 60 s wall-time limit, the "
+            "code and the machine's hour of that study)"
+            if where != OUT / f"{kind}_{configuration}" else "")
         lines.append(
-            f"| {TITLES[configuration]} | {n} | {counts['converged']} "
+            f"| {label} | {n} | {counts['converged']} "
             f"({100 * counts['converged'] / n:.1f} %) | {counts['unreachable']} "
             f"| {counts['stalled']} | {counts['constraint_violated']} | {other} "
             f"| {_median_max([_float(r['time_to_converge']) for r in rows])} "
