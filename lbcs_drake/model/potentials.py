@@ -363,6 +363,9 @@ class _Terms:
     n_corners: int
     sphere_terms: np.ndarray  # (n+4, q): each pair's 1/W (χ/W with a barrier range)
     rod_terms: np.ndarray  # (n+4, m): 1/R, or χ/R
+    #: with a barrier range, each pair's gradient factor k of ∇(χ/W) = k (p_body − p_obstacle),
+    #: spheres and rods (:func:`_obstacle_terms`); None without one (the paper's −1/W²)
+    obstacle_factors: tuple | None
     A: object
     L: object
     spheres: geometry.ClosestPoints
@@ -419,10 +422,11 @@ def _terms(x, P: LbcsParameters, phase: int) -> _Terms:
     n_corners = 4 if P.bound_all_corners else 2
 
     if P.barrier_range > 0.0:  # ERRATA E22: each pair's term fades out beyond the range
-        sphere_terms = _obstacle_terms(sph, P.sphere_radii, W, P.barrier_range)[0]
-        rod_terms = _obstacle_terms(rod, P.rod_radii, R, P.barrier_range)[0]
+        sphere_terms, kW = _obstacle_terms(sph, P.sphere_radii, W, P.barrier_range)
+        rod_terms, kR = _obstacle_terms(rod, P.rod_radii, R, P.barrier_range)
+        factors = (kW, kR)
     else:
-        sphere_terms, rod_terms = 1.0 / W, 1.0 / R
+        sphere_terms, rod_terms, factors = 1.0 / W, 1.0 / R, None
     A = (
         P.velocity_limits * np.sum(1.0 / U)
         + P.joint_limits * np.sum(1.0 / S)
@@ -440,8 +444,8 @@ def _terms(x, P: LbcsParameters, phase: int) -> _Terms:
         + G * A
     )
     return _Terms(joints, sides, corners, dxy, d2, e_E, E2, h, k3, dh_dd2, dk3_dd2, dtheta,
-                  sum_dtheta2, G, U, S, rel, W, R, B, H, n_corners, sphere_terms, rod_terms, A,
-                  L, sph, rod)
+                  sum_dtheta2, G, U, S, rel, W, R, B, H, n_corners, sphere_terms, rod_terms,
+                  factors, A, L, sph, rod)
 
 
 def lyapunov(x, P: LbcsParameters, phase: int = 1):
@@ -487,9 +491,8 @@ def _law(x, P: LbcsParameters, t: _Terms):
     grad[idx.omega] = omega * denominators[2:]
 
     # point forces: G ∇A for the obstacle and workspace terms, (1 + A) ∇(h/2 E²) at p_WE
-    if P.barrier_range > 0.0:  # ERRATA E22
-        kW = _obstacle_terms(sph, P.sphere_radii, W, P.barrier_range)[1]
-        kR = _obstacle_terms(rod, P.rod_radii, R, P.barrier_range)[1]
+    if t.obstacle_factors is not None:  # ERRATA E22
+        kW, kR = t.obstacle_factors
         gW = (zeta * G * kW)[..., None] * (sph.body_points - sph.obstacle_points)
         gR = (xi * G * kR)[..., None] * (rod.body_points - rod.obstacle_points)
     else:

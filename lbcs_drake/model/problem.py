@@ -119,8 +119,10 @@ def resolve(scenario, *, params: LbcsParameters | None = None,
         The :class:`Problem`.
     """
     if isinstance(scenario, Problem):
-        if (params is None or params is scenario.params) and fixed_phase is None:
-            return scenario
+        if params is None or params is scenario.params:  # the route and the choices stand
+            if fixed_phase is None or fixed_phase == scenario.fixed_phase:
+                return scenario
+            return dataclasses.replace(scenario, fixed_phase=fixed_phase)
         return resolve(scenario.scenario, params=scenario.params if params is None else params,
                        fixed_phase=scenario.fixed_phase if fixed_phase is None else fixed_phase)
     params = LbcsParameters.from_scenario(scenario) if params is None else params
