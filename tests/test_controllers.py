@@ -3,6 +3,8 @@ scenario, through build_diagram, simulate and the command line."""
 
 from __future__ import annotations
 
+import dataclasses
+import itertools
 import json
 import math
 
@@ -13,6 +15,7 @@ from pydrake.systems.framework import BasicVector, LeafSystem
 from lbcs_drake import cli, config
 from lbcs_drake.model import potentials
 from lbcs_drake.model.kinematics import StateIndex, end_effector
+from lbcs_drake.model.problem import resolve
 from lbcs_drake.run.simulate import LYAPUNOV_FIELDS, OUTCOMES, simulate
 from lbcs_drake.systems.builders import build_diagram
 
@@ -46,23 +49,16 @@ class GoToGoal(LeafSystem):
 class Brake(LeafSystem):
     """u = −k ν: the robot, starting at rest, stays at rest away from its goal."""
 
-    def __init__(self, n: int, lyapunov: bool = False, gain: float = 1.0):
+    def __init__(self, n: int, gain: float = 1.0):
         super().__init__()
         index = StateIndex(n)
-        self._speeds = np.r_[3, 4, np.arange(index.omega.start, index.omega.stop)]
+        self._speeds = _speeds(n)
         self._gain = gain
         self.DeclareVectorInputPort("state", index.size)
         self.DeclareVectorOutputPort("control", index.control_size, self._calc)
-        if lyapunov:  # the kinetic energy ½|ν|²: dL/dt = ν·u = −k|ν|² (system (3): ν̇ = u)
-            self.DeclareVectorOutputPort("lyapunov", 3, self._calc_lyapunov)
 
     def _calc(self, context, output):
         output.SetFromVector(-self._gain * self.get_input_port(0).Eval(context)[self._speeds])
-
-    def _calc_lyapunov(self, context, output):
-        nu = self.get_input_port(0).Eval(context)[self._speeds]
-        energy = float(nu @ nu)
-        output.SetFromVector([0.5 * energy, -self._gain * energy, -self._gain * energy])
 
 
 def _scenario(text: str = "", name: str = "scenario1"):
@@ -115,17 +111,115 @@ def test_a_controller_at_rest_without_l_stalls_after_stall_time():
     assert "at rest" in s["message"] and s["lyapunov_available"] is False
 
 
+#: The ``lyapunov`` port's elements, in the order build_diagram and simulate read them.
+LYAPUNOV_PORT = ("lyapunov", "rate", "dissipation")
+
+
+class EnergyBrake(LeafSystem):
+    """u = −K ν (K = diag(k), one gain per speed) with L = ½|ν|² on its ``lyapunov`` port, its
+    elements in the order ``order``.
+
+    System (3) integrates the speeds' derivatives straight from the control (ν̇ = u), so from
+    ν(0) the speeds are νi(0) e^{−ki t} and L = ½ Σ νi(0)² e^{−2 ki t}. dL/dt is ν·u of the
+    control actually sent; the dissipation claimed is −k_d |ν|² (k_d: the smallest gain, a
+    bound on the decay that is the rate itself when the gains are equal).
+    """
+
+    def __init__(self, n: int, gains, order=LYAPUNOV_PORT):
+        super().__init__()
+        index = StateIndex(n)
+        self._speeds = _speeds(n)
+        self._gains = np.broadcast_to(np.asarray(gains, float), self._speeds.shape)
+        self._order = [LYAPUNOV_PORT.index(name) for name in order]
+        self.DeclareVectorInputPort("state", index.size)
+        self.DeclareVectorOutputPort("control", index.control_size, self._calc)
+        self.DeclareVectorOutputPort("lyapunov", 3, self._calc_lyapunov)
+
+    def _control(self, context):
+        return -self._gains * self.get_input_port(0).Eval(context)[self._speeds]
+
+    def _calc(self, context, output):
+        output.SetFromVector(self._control(context))
+
+    def _calc_lyapunov(self, context, output):
+        nu = self.get_input_port(0).Eval(context)[self._speeds]
+        values = np.array([0.5 * (nu @ nu), nu @ self._control(context),
+                           -self._gains.min() * (nu @ nu)])
+        output.SetFromVector(values[self._order])
+
+
+def _speeds(n: int) -> np.ndarray:
+    """The state's indices of ν = (v, ϖ, ω0..ωn), in the control's order."""
+    index = StateIndex(n)
+    return np.r_[3, 4, np.arange(index.omega.start, index.omega.stop)]
+
+
+def _energy_brake_run(gains, order=LYAPUNOV_PORT):
+    """EnergyBrake for 2 s from scenario 1's start pose with the speeds ν(0) (a Problem with
+    its x(0) replaced); returns (result, ν(0), the gains per speed)."""
+    problem = resolve(_scenario("{simulation: {duration: 2}}"))
+    P = problem.params
+    nu0 = np.r_[0.5 * P.v_max, -0.3 * P.varpi_max, np.linspace(0.2, -0.15, P.n + 1) * P.u_max]
+    x0 = problem.initial_state.copy()
+    x0[_speeds(P.n)] = nu0
+    problem = dataclasses.replace(problem, initial_state=x0)
+    controller = EnergyBrake(P.n, gains, order)
+    result = simulate(problem, "s", controller=controller, crosscheck="off")
+    return result, nu0, np.broadcast_to(np.asarray(gains, float), nu0.shape)
+
+
+def _energy_mismatches(result, nu0, gains) -> list[str]:
+    """The run's L fields that disagree with EnergyBrake's closed form, by name."""
+    s, t = result.summary, result.time
+    squares = nu0**2 * np.exp(-2.0 * np.outer(t, gains))  # νi(t)², (samples, speeds)
+    L = 0.5 * squares.sum(axis=1)
+    rate = -(squares * gains).sum(axis=1)
+    dissipation = -gains.min() * squares.sum(axis=1)
+    identity = np.abs(rate - dissipation).max() / max(1.0, np.abs(dissipation).max())
+    checks = {
+        "lyapunov_initial": s["lyapunov_initial"] == pytest.approx(0.5 * nu0 @ nu0, rel=1e-12),
+        "lyapunov_final": s["lyapunov_final"] == pytest.approx(L[-1], rel=1e-6),
+        "logged L": np.allclose(result.lyapunov, L, rtol=1e-6, atol=0.0),
+        "logged dL/dt": np.allclose(result.lyapunov_rate, rate, rtol=1e-6, atol=0.0),
+        "logged dissipation": np.allclose(result.dissipation, dissipation, rtol=1e-6, atol=0.0),
+        "lyapunov_identity_error": (
+            s["lyapunov_identity_error"] == pytest.approx(identity, rel=1e-6, abs=1e-9)),
+    }
+    return [name for name, ok in checks.items() if not ok]
+
+
 def test_a_controller_with_a_lyapunov_output_gets_the_l_fields():
-    # pushed into motion by a nonzero start speed, the brake's kinetic energy decays
     scenario = _scenario("{simulation: {duration: 2}}")
     P = potentials.LbcsParameters.from_scenario(scenario)
-    _, handles = build_diagram(scenario, controller=Brake(P.n, lyapunov=True))
+    _, handles = build_diagram(scenario, controller=EnergyBrake(P.n, 1.0))
     assert set(handles.loggers) == {"state", "control", "lyapunov"}
-    result = simulate(scenario, "s", controller=Brake(P.n, lyapunov=True), crosscheck="off")
+    result, nu0, gains = _energy_brake_run(0.8)
     s = result.summary
-    assert s["lyapunov_available"] is True
-    # at rest throughout, L = 0 and the identity dL/dt = dissipation holds exactly
-    assert s["lyapunov_initial"] == 0.0 and s["lyapunov_identity_error"] == 0.0
+    assert s["lyapunov_available"] is True and s["outcome"] == "time_limit", s["message"]
+    assert s["controller"] == "EnergyBrake"
+    # the run started from ν(0) and system (3) braked it as ν̇ = u = −k ν: ν(0) e^{−kt}
+    assert result.time[-1] == pytest.approx(2.0) and len(result.time) > 10
+    np.testing.assert_allclose(result.state[:, _speeds(P.n)],
+                               nu0 * np.exp(-np.outer(result.time, gains)), rtol=1e-6)
+    # L(0) = ½|ν(0)|² by hand, L = L(0) e^{−2kt} and dL/dt = −2k L logged in their fields (to
+    # the integrator's accuracy), and the identity dL/dt = dissipation holds
+    assert _energy_mismatches(result, nu0, gains) == []
+    assert s["lyapunov_identity_error"] < 1e-9
+    assert s["lyapunov_initial"] > 1.0 and s["lyapunov_final"] < 0.05 * s["lyapunov_initial"]
+
+
+@pytest.mark.parametrize("order", list(itertools.permutations(LYAPUNOV_PORT)), ids="-".join)
+def test_each_element_of_the_lyapunov_port_lands_in_its_field(order):
+    # unequal gains: L, dL/dt and the dissipation claimed (−k_min |ν|²) all differ, so any
+    # other order of the port's elements shows in a field; the port as declared shows in none
+    result, nu0, gains = _energy_brake_run([0.8, 0.5, 1.2, 0.9, 1.5], order)  # v, ϖ, ω0..ω2
+    assert result.summary["outcome"] == "time_limit", result.summary["message"]
+    wrong = _energy_mismatches(result, nu0, gains)
+    if order == LYAPUNOV_PORT:
+        assert wrong == []
+        assert result.summary["lyapunov_identity_error"] > 0.1  # the claim is a bound only
+    else:
+        assert wrong, order
 
 
 def test_a_system_without_the_ports_is_a_clear_error():
