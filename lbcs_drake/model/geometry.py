@@ -343,3 +343,55 @@ def closest_points_to_rods(
         rod_edges, side_edges, p_, q[None], sc[:, None], su[:, None], se[:, None]
     )
     return _result(side, rod_on_side, on_body[:n], on_rod[:n])
+
+
+def closest_points_coplanar_rectangles(c_a, u_a, e_a, c_b, u_b, e_b):
+    """Closest points between two rectangles that lie in one plane.
+
+    Each rectangle is {c + s·u + t·e : s, t ∈ [−1, 1]} with u ⟂ e, and both lie in the same
+    plane (e.g. two platforms' footprints on the ground). The candidates are (i) each of the
+    first rectangle's four edges against each of the second's, and (ii) a centre inside the
+    other rectangle (distance 0, both points that centre). They contain a global minimiser:
+    two disjoint convex polygons are nearest on their boundaries; two that meet either cross
+    at their edges (an edge pair at distance 0) or one holds the other, and then its centre.
+    The nearest candidate is returned (the first of equally near ones, in the order above).
+
+    Args:
+        c_a, u_a, e_a: the first rectangle's centre and half-extent vectors, (..., 3) [ft].
+        c_b, u_b, e_b: the second's, (..., 3) [ft], in the first one's plane.
+
+    Returns:
+        (p_a, p_b): the closest point on each rectangle, (..., 3) [ft].
+    """
+    c_a, u_a, e_a, c_b, u_b, e_b = _as_arrays(c_a, u_a, e_a, c_b, u_b, e_b)
+    shape = np.broadcast_shapes(c_a.shape, u_a.shape, e_a.shape, c_b.shape, u_b.shape,
+                                e_b.shape)[:-1]
+    # (i) 4 × 4 edge pairs on a new axis -2: edge k of a against edge l of b at 4k + l.
+    starts_a, dirs_a = _rectangle_edges(c_a, u_a, e_a)  # (..., 4, 3)
+    starts_b, dirs_b = _rectangle_edges(c_b, u_b, e_b)
+    sa, da = starts_a[..., :, None, :], dirs_a[..., :, None, :]
+    sb, db = starts_b[..., None, :, :], dirs_b[..., None, :, :]
+    s, t = _segment_segment(sa, da, sb, db)  # (..., 4, 4)
+    on_a = np.broadcast_to(sa + s[..., None] * da, shape + (4, 4, 3)).reshape(shape + (16, 3))
+    on_b = np.broadcast_to(sb + t[..., None] * db, shape + (4, 4, 3)).reshape(shape + (16, 3))
+
+    # (ii) the centre of b inside a, and the centre of a inside b.
+    def inside(p, c, u, e):
+        w = p - c
+        return (np.abs(_dot(w, u)) <= _dot(u, u)) & (np.abs(_dot(w, e)) <= _dot(e, e))
+
+    centres = np.broadcast_to(np.stack(np.broadcast_arrays(c_b, c_a), axis=-2), shape + (2, 3))
+    held = np.stack(np.broadcast_arrays(inside(c_b, c_a, u_a, e_a),
+                                        inside(c_a, c_b, u_b, e_b)), axis=-1)
+
+    p_a = np.concatenate([on_a, centres], axis=-2)
+    p_b = np.concatenate([on_b, centres], axis=-2)
+    diff = p_a - p_b
+    dist2 = _dot(diff, diff)
+    dist2[..., 16:] = np.where(held, 0.0, np.inf)
+    size = dist2[..., 0].size
+    rows, k = np.arange(size), np.argmin(dist2.reshape(size, 18), axis=-1)
+    return (
+        p_a.reshape(size, 18, 3)[rows, k].reshape(shape + (3,)),
+        p_b.reshape(size, 18, 3)[rows, k].reshape(shape + (3,)),
+    )
