@@ -1,8 +1,9 @@
 """Scalar conversion of the controller and the closed loop, the generic law (13), and the
 linearization at the goal (lbcs_drake.run.stability, ERRATA E17).
 
-Truths: potentials.evaluate (the reference) for the generic law, central differences for
-every Jacobian, a closed-form inverse kinematics for the goal, Drake's own queries
+Truths: law (13) built from AutoDiffXd's gradient of L (12) alone, and L's central difference
+along the closed loop's vector field, for the generic law; central differences for every
+Jacobian, a closed-form inverse kinematics for the goal, Drake's own queries
 (HasDirectFeedthrough, Linearize) for the ports and the equilibrium.
 """
 
@@ -18,6 +19,7 @@ from lbcs_drake import cli
 from lbcs_drake.config import load_scenario
 from lbcs_drake.model import kernel, potentials
 from lbcs_drake.model.escape import EscapeSettings
+from lbcs_drake.model.kinematics import StateIndex, dynamics
 from lbcs_drake.model.potentials import LbcsParameters
 from lbcs_drake.run import stability
 from lbcs_drake.systems.builders import build_diagram
@@ -76,20 +78,76 @@ def _central_jacobian(f, x, eps=1e-6):
 # ---- the generic law (13) ----
 
 
+def _gradient_of_l(x, P, phase, monkeypatch, hold_h=False):
+    """∇L by AutoDiffXd through L (12) alone (:func:`potentials.lyapunov`), not the law's
+    analytic gradient. hold_h: the two-step weights h and k3 held at their values at x, as
+    gain_scheduled's law takes them (a gain, ERRATA E11)."""
+    with monkeypatch.context() as patch:
+        if hold_h:
+            dxy = x[:2] - P.pseudo_target
+            h, k3, _, _ = potentials._weights(P.two_step, phase, float(dxy @ dxy), P)
+            patch.setattr(potentials, "_weights", lambda *_: (h, k3, 0.0, 0.0))
+        L = potentials.lyapunov(InitializeAutoDiff(x).ravel(), P, phase)
+    return ExtractGradient(np.array([L])).ravel()
+
+
+def _law_13(x, P, grad):
+    """Law (13) from a gradient of L: each speed's acceleration is the one that makes the
+    terms of ∇L·f(x, u) it multiplies sum to −δ speed², with system (3)'s f:
+    (ẋ0, ẏ0) = v (cos ϑ, sin ϑ) + ℓ0/2 ϖ (−sin ϑ, cos ϑ), ϑ̇ = ϖ, θ̇i = ωi, ν̇ = u."""
+    idx = StateIndex(P.n)
+    delta, half = P.convergence, 0.5 * P.robot.axle_distance
+    c, s = math.cos(x[2]), math.sin(x[2])
+    v, varpi, omega = x[3], x[4], x[idx.omega]
+    u = np.empty(idx.control_size)
+    # v (δ v + Lx cos ϑ + Ly sin ϑ) + Lv ρ1 = 0, likewise ϖ (with Lϑ) and each ωi (with Lθi)
+    u[0] = -(delta * v + grad[0] * c + grad[1] * s) * v / grad[3]
+    u[1] = -(delta * varpi - grad[0] * half * s + grad[1] * half * c + grad[2]) * varpi / grad[4]
+    u[2:] = -(delta * omega + grad[idx.theta]) * omega / grad[idx.omega]
+    return u
+
+
 @pytest.mark.parametrize("two_step, phase", MODES)
 @pytest.mark.parametrize("inside", [False, True])
-def test_control_law_on_doubles_is_evaluate(two_step, phase, inside):
-    scenario = _scenario(two_step)
+@pytest.mark.parametrize("barrier_range", [0.0, 16.0])  # 16 ft: the rod's cut-off band at the start
+def test_control_law_is_the_gradient_law_of_l(two_step, phase, inside, barrier_range,
+                                              monkeypatch):
+    scenario = load_scenario(name="scenario1", text=(
+        f"{{two_step: {two_step}, barriers: {{range: {barrier_range}}}}}"))
     P = LbcsParameters.from_scenario(scenario)
+    idx = StateIndex(P.n)
     rng = np.random.default_rng(3)
+    phase = phase or 1
     for _ in range(5):
         x = _moving_state(P, scenario, rng, inside)
-        ev = potentials.evaluate(x, P, phase or 1)
-        control, L, rate, dissipation = potentials.control_law(x, P, phase or 1)
-        np.testing.assert_allclose(control, ev.control, rtol=1e-12, atol=1e-12)
-        np.testing.assert_allclose([L, rate, dissipation],
-                                   [ev.lyapunov, ev.lyapunov_rate, ev.dissipation],
-                                   rtol=1e-12, atol=1e-12)
+        control, L, rate, dissipation = potentials.control_law(x, P, phase)
+        grad = _gradient_of_l(x, P, phase, monkeypatch)
+        law_grad = _gradient_of_l(x, P, phase, monkeypatch, hold_h=two_step == "gain_scheduled")
+        # law (13) built from AutoDiffXd's ∇L (h a gain in gain_scheduled)
+        np.testing.assert_allclose(control, _law_13(x, P, law_grad), rtol=1e-10,
+                                   atol=1e-10 * np.abs(control).max())
+        assert L == pytest.approx(potentials.lyapunov(x, P, phase), rel=1e-14)
+        # dL/dt: L's central difference along the closed loop's vector field f(x, u(x))
+        f = dynamics(x, control, P.robot)
+        step = 1e-6
+        along = (potentials.lyapunov(x + step * f, P, phase)
+                 - potentials.lyapunov(x - step * f, P, phase)) / (2 * step)
+        assert rate == pytest.approx(along, rel=1e-6, abs=1e-6)
+        assert rate == pytest.approx(grad @ f, rel=1e-10)
+        # the dissipation by hand; dL/dt is it but for gain_scheduled's ∇h term
+        omega = x[idx.omega]
+        by_hand = -P.convergence * (x[3] ** 2 + x[4] ** 2 + omega @ omega)
+        assert dissipation == pytest.approx(by_hand, rel=1e-14)
+        assert rate - dissipation == pytest.approx((grad - law_grad) @ f, abs=1e-9 * abs(rate))
+        if two_step != "gain_scheduled" or not inside:
+            assert rate == pytest.approx(dissipation, rel=1e-10)
+        else:  # the term law (13) leaves out here
+            assert abs(rate - dissipation) > 1.0
+        # on AutoDiffXd the values are the same
+        values = potentials.control_law(InitializeAutoDiff(x).ravel(), P, phase)
+        np.testing.assert_allclose(ExtractValue(values[0]).ravel(), control, rtol=1e-14,
+                                   atol=1e-14)
+        assert values[2].value() == pytest.approx(rate, rel=1e-14)
 
 
 @pytest.mark.parametrize("two_step, phase", MODES)
