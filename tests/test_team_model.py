@@ -404,13 +404,14 @@ def test_a_team_of_one_is_the_plain_scheme_bit_for_bit(rng, n, mode, phase, insi
     ev = potentials.evaluate(x, P, phase)
     one = team.team_evaluate([x], [P], _pairs(P), [phase])
     assert one.lyapunov == ev.lyapunov
-    np.testing.assert_array_equal(one.gradients[0], ev.gradient)
-    np.testing.assert_array_equal(one.law_gradients[0], ev.law_gradient)
-    np.testing.assert_array_equal(one.controls[0], ev.control)
+    for mine, plain in [(one.gradients[0], ev.gradient), (one.law_gradients[0], ev.law_gradient),
+                        (one.controls[0], ev.control)]:
+        assert mine.tobytes() == plain.tobytes()  # every bit, the signs of zeros too
     assert one.lyapunov_rate == ev.lyapunov_rate
     assert one.dissipation == ev.dissipation
     assert team.team_lyapunov([x], [P], _pairs(P), [phase]) == ev.lyapunov
     assert one.pairs == [] and one.pair_clearance == math.inf
+    assert one.in_domain == ev.in_domain
 
 
 @pytest.mark.parametrize("robots", [2, 3])

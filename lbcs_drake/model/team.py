@@ -19,20 +19,20 @@ always overlap and the distance between the two boxes is the planar distance bet
 safety rectangles (ℓ0 + 2ε by w): one term per pair of robots, not sixteen side–side terms
 that would count the near corner up to four times. A link against the other robot's
 platform is a rod against it: one term per side face (4 per link). Each pair of bodies at
-distance d has the avoidance function P = ½ (d² − r²), like W (8) and R (9), with r_p and
+distance d has the avoidance function Q = ½ (d² − r²), like W (8) and R (9), with r_p and
 r_l the platforms' and the links' radii of :class:`PairParameters`, and the term ξ_p / P
-(χ/P with a barrier range, ERRATA E22).
+(χ/Q with a barrier range, ERRATA E22).
 
 The team's Lyapunov function is
 
-    L_team = Σ_a L_a(x_a) + Σ_{a<b} (G_a + G_b) A_ab,   A_ab = ξ_p Σ_{bodies} 1/P,
+    L_team = Σ_a L_a(x_a) + Σ_{a<b} (G_a + G_b) A_ab,   A_ab = ξ_p Σ_{bodies} 1/Q,
 
 the pair's terms multiplied by the sum of the two robots' auxiliary functions G. Why the
 sum: L_team = Σ_a [L_a + G_a Σ_{b≠a} A_ab], so each robot simply counts the other robots'
 bodies among the obstacles of its own (12), multiplied by its own G, and every property of
 the single-robot argument carries over robot by robot: L_team ≥ 0 on the team's domain (every
-own avoidance function and every P positive); L_team = 0 exactly where every L_a = 0, i.e.
-at the team's goal, provided the robots' goal poses keep their bodies apart (P > 0, A_ab
+own avoidance function and every Q positive); L_team = 0 exactly where every L_a = 0, i.e.
+at the team's goal, provided the robots' goal poses keep their bodies apart (Q > 0, A_ab
 finite), for then G_a = G_b = 0 there; and L_team grows without bound as two bodies meet
 while either robot is away from its goal. A product G_a G_b would vanish as soon as one robot
 reached its goal, and a parked robot would become transparent to the other; the sum keeps
@@ -42,7 +42,7 @@ symmetric in a and b.
 
 The team's law is law (13) for each robot with the gradient of L_team with respect to that
 robot's state: ∂L_team/∂x_a = ∇L_a with A_a replaced by A_a + Σ_b A_ab (the ∇G_a part),
-plus (G_a + G_b) ξ_p ∇_a(1/P) at every pair of bodies, a force at the closest point on
+plus (G_a + G_b) ξ_p ∇_a(1/Q) at every pair of bodies, a force at the closest point on
 robot a mapped by its body's Jacobian (envelope theorem, E6; ``potentials._point_gradient``).
 The pair terms depend on positions only, so ∂L_team/∂v_a = v_a (1 + G_a α/U1²) as before and
 law (13)'s denominators are robot a's own. Then, exactly as in theorem 6.1,
@@ -61,7 +61,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from lbcs_drake.model import geometry
+from lbcs_drake.model import geometry, potentials
 from lbcs_drake.model.kinematics import (
     StateIndex,
     dynamics,
@@ -112,7 +112,7 @@ class PairParameters:
                    link_radius=link_radius, barrier_range=P.barrier_range)
 
     def radii(self) -> tuple[float, float, float, float]:
-        """r of P = ½ (d² − r²) for each of :data:`PAIR_KINDS` [ft]."""
+        """r of Q = ½ (d² − r²) for each of :data:`PAIR_KINDS` [ft]."""
         side_link = self.platform_radius + self.link_radius
         return 2.0 * self.platform_radius, side_link, side_link, 2.0 * self.link_radius
 
@@ -229,10 +229,10 @@ class PairTerms:
     Attributes:
         a, b: the robots' indices in the team.
         distances: the closest points, robot a's first.
-        avoidance: P = ½ (d² − r²) for each of :data:`PAIR_KINDS`, shaped as the distances;
+        avoidance: Q = ½ (d² − r²) for each of :data:`PAIR_KINDS`, shaped as the distances;
             all must be > 0 in the team's domain.
-        terms: ξ_p/P (ξ_p χ/P with a barrier range) for each kind.
-        factors: for each kind, k of ∇(ξ_p χ/P) = k (p_a − p_b) at a's point (−ξ_p/P²
+        terms: ξ_p/Q (ξ_p χ/Q with a barrier range) for each kind.
+        factors: for each kind, k of ∇(ξ_p χ/Q) = k (p_a − p_b) at a's point (−ξ_p/Q²
             without a barrier range).
         A: A_ab = the sum of ``terms``; the pair adds (G_a + G_b) A_ab to L.
         radii: r of each kind [ft] (:meth:`PairParameters.radii`).
@@ -261,12 +261,12 @@ def _pair_terms(a: int, b: int, distances: PairDistances, pair: PairParameters) 
     radii = pair.radii()
     avoidance, terms, factors = [], [], []
     for cp, r in zip(distances.kinds(), radii, strict=True):
-        W = 0.5 * (cp.distance**2 - r * r)
+        Q = 0.5 * (cp.distance**2 - r * r)
         if pair.barrier_range > 0.0:  # ERRATA E22
-            term, k = _obstacle_terms(cp, r, W, pair.barrier_range)
+            term, k = _obstacle_terms(cp, r, Q, pair.barrier_range)
         else:
-            term, k = 1.0 / W, -1.0 / W**2
-        avoidance.append(W)
+            term, k = 1.0 / Q, -1.0 / Q**2
+        avoidance.append(Q)
         terms.append(pair.gain * term)
         factors.append(pair.gain * k)
     A = sum(np.sum(term) for term in terms)
@@ -343,6 +343,7 @@ class TeamEvaluation:
     lyapunov_rates: list  # ∂L_team/∂x_a · f(x_a, u_a) per robot
     dissipations: list  # −(δ v² + δ ϖ² + Σ δ ωi²) per robot
     auxiliaries: list  # G_a
+    avoidance: list  # each robot's own avoidance functions (potentials.AvoidanceFunctions)
     pairs: list  # PairTerms for every a < b
 
     @property
@@ -363,15 +364,29 @@ class TeamEvaluation:
 
     @property
     def pairs_apart(self) -> bool:
-        """Every pair avoidance function P positive and finite."""
+        """Every pair avoidance function Q positive and finite."""
         return all(
-            bool(np.all([_value(w) > 0.0 for w in np.ravel(W)]))
-            for p in self.pairs for W in p.avoidance
+            _positive(Q) for p in self.pairs for Q in p.avoidance
         )
+
+    @property
+    def in_domain(self) -> bool:
+        """Every robot inside its own domain D (every avoidance function of (6)–(11), all
+        four corners, ERRATA E5) and every two robots' bodies apart."""
+        own = all(_positive(f) for a in self.avoidance for f in dataclasses.astuple(a))
+        return own and self.pairs_apart
 
 
 def _value(a) -> float:
     return float(a.value()) if hasattr(a, "value") else float(a)
+
+
+def _positive(values) -> bool:
+    """Every value (floats or AutoDiffXd) positive and finite."""
+    values = np.ravel(values)
+    if values.dtype == object:
+        values = np.array([_value(a) for a in values])
+    return bool(np.all(np.isfinite(values)) and np.all(values > 0.0))
 
 
 def _check(xs, params_list, phases):
@@ -413,8 +428,13 @@ def team_lyapunov(xs: Sequence, params_list: Sequence[LbcsParameters],
         L_team, of the states' scalar type.
     """
     robots = _check(xs, params_list, phases)
+    return _team_L(robots, _team_pairs(robots, pair_params))
+
+
+def _team_L(robots, pairs):
+    """Σ_a L_a + Σ_{a<b} (G_a + G_b) A_ab."""
     L = sum((r.terms.L for r in robots[1:]), robots[0].terms.L)
-    for p in _team_pairs(robots, pair_params):
+    for p in pairs:
         L = L + (robots[p.a].terms.G + robots[p.b].terms.G) * p.A
     return L
 
@@ -439,32 +459,36 @@ def team_evaluate(xs: Sequence, params_list: Sequence[LbcsParameters],
     for p in pairs:
         pair_A[p.a] = pair_A[p.a] + p.A
         pair_A[p.b] = pair_A[p.b] + p.A
-    pair_grads = [np.zeros(StateIndex(r.P.n).size, dtype=r.x.dtype) for r in robots]
+    pair_grads = [None] * len(robots)  # a robot in no pair keeps _law's gradient bit for bit
     for p in pairs:
         weight = G[p.a] + G[p.b]
         forward = _pair_gradient(robots[p.a], p.distances, p.factors, weight)
         # seen from b the points swap and ∇_b(term) = k (p_b − p_a), the same k per body pair
         factors_b = (p.factors[0], p.factors[2].T, p.factors[1].T, p.factors[3].T)
         backward = _pair_gradient(robots[p.b], p.distances.swapped(), factors_b, weight)
-        pair_grads[p.a] = pair_grads[p.a] + forward
-        pair_grads[p.b] = pair_grads[p.b] + backward
+        pair_grads[p.a] = forward if pair_grads[p.a] is None else pair_grads[p.a] + forward
+        pair_grads[p.b] = backward if pair_grads[p.b] is None else pair_grads[p.b] + backward
 
-    L = sum((r.terms.L for r in robots[1:]), robots[0].terms.L)
-    for p in pairs:
-        L = L + (G[p.a] + G[p.b]) * p.A
+    L = _team_L(robots, pairs)
     gradients, law_gradients, controls, rates, dissipations = [], [], [], [], []
     for r, A_pairs, pair_grad in zip(robots, pair_A, pair_grads, strict=True):
-        t = dataclasses.replace(r.terms, A=r.terms.A + A_pairs)
+        t = r.terms if pair_grad is None else dataclasses.replace(r.terms, A=r.terms.A + A_pairs)
         grad, law_grad, _, _, dissipation = _law(r.x, r.P, t)
-        grad = grad + pair_grad
-        law_grad = law_grad + pair_grad  # the pair terms hold no h_c gradient (E11)
+        if pair_grad is not None:
+            grad = grad + pair_grad
+            law_grad = law_grad + pair_grad  # the pair terms hold no h_c gradient (E11)
         control = _law_13(r.x, r.P, r.terms, law_grad)
         gradients.append(grad)
         law_gradients.append(law_grad)
         controls.append(control)
         rates.append(grad @ dynamics(r.x, control, r.P.robot))
         dissipations.append(dissipation)
-    return TeamEvaluation(L, gradients, law_gradients, controls, rates, dissipations, G, pairs)
+    avoidance = [
+        potentials.AvoidanceFunctions(U=t.U, S=t.S, W=t.W, R=t.R, B=t.B, H=t.H)
+        for t in (r.terms for r in robots)
+    ]
+    return TeamEvaluation(L, gradients, law_gradients, controls, rates, dissipations, G,
+                          avoidance, pairs)
 
 
 def team_control_law(xs: Sequence, params_list: Sequence[LbcsParameters],
