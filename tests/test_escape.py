@@ -223,10 +223,87 @@ def test_landmark_is_lower_and_inside_the_domain_with_margin(rng):
     assert ev.lyapunov < (1 - 2 * escape.DESCENT_FRACTION) * star
     assert ev.in_domain and ev.clearance.min() >= settings.margin
     assert ev.min_workspace_margin >= settings.margin
-    # every lower feasible candidate is path-blocked or higher
     assert escape.return_level(star, landmark_L) < star
+    # the best of every candidate by brute force: the lowest L, none path-blocked here
+    candidates = _brute_force_candidates(x, params, settings, star)
+    best = _brute_force_best(candidates)
+    assert not best["blocked"] and sum(c["feasible"] for c in candidates) > 10
+    np.testing.assert_allclose(escape.candidates(x, settings), [c["point"] for c in candidates],
+                               rtol=0, atol=1e-12)  # the same set as the chooser's
+    np.testing.assert_allclose(landmark, best["point"], rtol=0, atol=1e-12)
+    assert landmark_L == pytest.approx(best["L"], rel=1e-9)
     # no candidate at all when L* is already the lowest
     assert escape.choose_landmark(x, params, 1, settings, 0.0)[0] is None
+
+
+def _brute_force_candidates(x, params, settings, star, avoid=()):
+    """Every landmark candidate of a stall at x, as the escape's module docstring defines
+    them, enumerated and judged here with the NumPy reference (the chooser uses the kernel):
+    rings of DIRECTIONS points at RADII × distance around the platform; feasible when the
+    pose there (heading and arm as at x, at rest) has L < (1 − 2ε) L*, is in D and keeps
+    ``margin`` from every obstacle and workspace bound; blocked when one of PATH_SAMPLES
+    evenly spaced poses strictly between x and the candidate is outside D; skipped within
+    AVOID_RADIUS × distance of a failed landmark."""
+    rest = np.array(x, dtype=float)
+    rest[3:5] = 0.0
+    rest[6 + params.n:] = 0.0
+    start = rest[:2].copy()
+    rows = []
+    for radius in escape.RADII:
+        for k in range(escape.DIRECTIONS):
+            angle = 2.0 * math.pi * k / escape.DIRECTIONS
+            point = start + radius * settings.distance * np.array([math.cos(angle),
+                                                                   math.sin(angle)])
+            if any(np.linalg.norm(point - np.asarray(a)) < escape.AVOID_RADIUS
+                   * settings.distance for a in avoid):
+                continue
+            y = rest.copy()
+            y[:2] = point
+            with np.errstate(divide="ignore"):  # a candidate on a workspace bound: L = inf
+                ev = potentials.evaluate(y, params, 1)
+                path = [start + (point - start) * j / (escape.PATH_SAMPLES + 1)
+                        for j in range(1, escape.PATH_SAMPLES + 1)]
+                blocked = not all(
+                    potentials.evaluate(np.r_[p, rest[2:]], params, 1).in_domain for p in path)
+            feasible = (ev.lyapunov < (1.0 - 2.0 * escape.DESCENT_FRACTION) * star
+                        and ev.in_domain and ev.clearance.min() >= settings.margin
+                        and ev.min_workspace_margin >= settings.margin)
+            rows.append({"point": point, "L": ev.lyapunov, "feasible": bool(feasible),
+                         "blocked": blocked})
+    return rows
+
+
+def _brute_force_best(candidates):
+    """The feasible candidate the escape claims to choose: a clear path first, then the
+    lowest L (None when none is feasible)."""
+    feasible = [c for c in candidates if c["feasible"]]
+    return min(feasible, key=lambda c: (c["blocked"], c["L"])) if feasible else None
+
+
+def test_landmark_is_the_best_candidate_by_brute_force():
+    """Beside field 2's sphere, moving: the lowest feasible candidates lie behind the sphere,
+    so the chosen landmark is the lowest one with a clear path, at rest; a failed landmark is
+    skipped with its neighbours."""
+    params, x, _, settings = _field_start()
+    x = x.copy()
+    x[:2] = (-5.0, -9.0)  # heading 0 towards the sphere at (-2.98, -8.31), radius 1.36
+    x[3:5] = (0.05 * params.v_max, -0.05 * params.varpi_max)  # creeping: judged at rest
+    x[6 + params.n:] = 0.03 * params.u_max
+    star = potentials.lyapunov(np.r_[x[:3], 0.0, 0.0, x[5:6 + params.n], np.zeros(params.n + 1)],
+                               params, 1)  # L* at the stall, at rest
+    candidates = _brute_force_candidates(x, params, settings, star)
+    best = _brute_force_best(candidates)
+    lowest = min((c for c in candidates if c["feasible"]), key=lambda c: c["L"])
+    assert lowest["blocked"] and not best["blocked"] and best["L"] > lowest["L"]
+    landmark, landmark_L = escape.choose_landmark(x, params, 1, settings, star)
+    np.testing.assert_allclose(landmark, best["point"], rtol=0, atol=1e-12)
+    assert landmark_L == pytest.approx(best["L"], rel=1e-9)
+    # a failed landmark: the next best away from it
+    avoided = _brute_force_best(_brute_force_candidates(x, params, settings, star, [landmark]))
+    assert np.linalg.norm(avoided["point"] - landmark) >= escape.AVOID_RADIUS * settings.distance
+    again, again_L = escape.choose_landmark(x, params, 1, settings, star, avoid=[landmark])
+    np.testing.assert_allclose(again, avoided["point"], rtol=0, atol=1e-12)
+    assert again_L == pytest.approx(avoided["L"], rel=1e-9)
 
 
 def test_the_stall_of_field_2_is_nonholonomic_and_escaped():
