@@ -72,19 +72,23 @@ def _state(P, rng, centre):
     return x
 
 
-def _team_state(rng, params_list, pair, phases=None, near=2.0, spread=7.0):
-    """Random states of the robots, every one inside its own D, the bodies of every two
-    apart, and some two within ``near`` ft of each other (the pair terms matter)."""
-    for _ in range(5000):
-        centre = np.array([-10.0, 8.0])
-        xs = [_state(params_list[0], rng, centre)]
-        for P in params_list[1:]:
-            xs.append(_state(P, rng, centre + rng.uniform(-spread, spread, size=2)))
+def _team_state(rng, params_list, pair, phases=None, near=2.0):
+    """Random states of the robots about a circle around (−10, 8), every one inside its own
+    D, the bodies of every two apart, and some two within ``near`` ft of each other (the pair
+    terms matter)."""
+    count = len(params_list)
+    radii = (3.0, 5.0) if count == 2 else (4.5, 6.5)
+    for _ in range(2000):
+        angles = (rng.uniform(0.0, 2 * math.pi) + 2 * math.pi * np.arange(count) / count
+                  + rng.uniform(-0.3, 0.3, size=count))
+        centres = np.array([-10.0, 8.0]) + rng.uniform(*radii, size=count)[:, None] * np.column_stack(
+            [np.cos(angles), np.sin(angles)])
+        xs = [_state(P, rng, c) for P, c in zip(params_list, centres, strict=True)]
         if not all(potentials.is_in_domain(potentials.evaluate(x, P)) for x, P in
                    zip(xs, params_list, strict=True)):
             continue
         ev = team.team_evaluate(xs, params_list, pair, phases)
-        if ev.pairs_apart and ev.pair_clearance < near and math.isfinite(ev.lyapunov):
+        if ev.in_domain and ev.pair_clearance < near and math.isfinite(ev.lyapunov):
             return xs
     raise RuntimeError("no random team state with the robots near each other")
 
@@ -139,12 +143,30 @@ def test_overlapping_rectangles_are_at_distance_zero(c_b, u_b, e_b):
     assert np.linalg.norm(p_a - p_b) == pytest.approx(0.0, abs=1e-12)
 
 
-def _rectangle_boundary(c, u, e, k=400):
+def _rectangle_boundary(c, u, e, k=1000):
     s = np.linspace(-1.0, 1.0, k)[:, None]
     return np.concatenate([c + s * u + e, c + s * u - e, c + u + s * e, c - u + s * e])
 
 
+def _to_rectangle(points, c, u, e):
+    """The distances of points (k, 3) to the solid rectangle (c, u, e), u ⟂ e: clamp the
+    coordinates along u and e."""
+    w = points - c
+    s = np.clip(w @ u / (u @ u), -1.0, 1.0)
+    t = np.clip(w @ e / (e @ e), -1.0, 1.0)
+    return np.linalg.norm(points - (c + s[:, None] * u + t[:, None] * e), axis=1)
+
+
+def _to_segment(points, p, q):
+    """The distances of points (k, 3) to the segment [p, q]."""
+    d = q - p
+    t = np.clip((points - p) @ d / (d @ d), 0.0, 1.0)
+    return np.linalg.norm(points - (p + t[:, None] * d), axis=1)
+
+
 def test_rectangle_distance_against_sampling(rng):
+    """One rectangle's boundary sampled every ≤ 6 mm against the other, solid."""
+    checked = 0
     for _ in range(20):
         angles = rng.uniform(-math.pi, math.pi, size=2)
         halves = rng.uniform(0.5, 3.0, size=(2, 2))
@@ -157,12 +179,13 @@ def test_rectangle_distance_against_sampling(rng):
         ]
         p_a, p_b = geometry.closest_points_coplanar_rectangles(*rects[0], *rects[1])
         distance = np.linalg.norm(p_a - p_b)
-        a, b = _rectangle_boundary(*rects[0]), _rectangle_boundary(*rects[1])
-        sampled = np.sqrt(((a[:, None] - b[None]) ** 2).sum(-1)).min()
-        if sampled < 0.05:  # the boundaries meet or one holds the other: skip the overlaps
+        sampled = _to_rectangle(_rectangle_boundary(*rects[0]), *rects[1]).min()
+        if sampled < 0.01:  # they meet: the overlaps have their own test
             continue
+        checked += 1
         assert distance <= sampled + 1e-12
-        assert sampled <= distance + 2 * 6.0 / 400  # the samples' spacing
+        assert sampled <= distance + 6.0 / 1000
+    assert checked >= 10
 
 
 def _two_robots(params, xa, xb):
@@ -222,21 +245,12 @@ def test_a_vertical_link_before_a_front_face(params):
                                [robot.half_length + ahead, 0.5, robot.base_height], atol=1e-12)
 
 
-def _face_samples(c, u, e, k=60):
-    s, t = np.meshgrid(np.linspace(-1, 1, k), np.linspace(-1, 1, k))
-    return c + s.reshape(-1, 1) * u + t.reshape(-1, 1) * e
-
-
-def _segment_samples(p, q, k=400):
+def _segment_samples(p, q, k=2000):
     return p + np.linspace(0.0, 1.0, k)[:, None] * (q - p)
 
 
-def _sampled_distance(a, b):
-    return np.sqrt(((a[:, None] - b[None]) ** 2).sum(-1)).min()
-
-
 def test_pair_distances_against_sampling(rng, params):
-    """Every kind of pair against the minimum over points sampled on both bodies."""
+    """Every kind of pair against one body sampled every ≤ 3 mm, measured to the other."""
     robot = params.robot
     for _ in range(4):
         xa = _state(params, rng, np.zeros(2))
@@ -246,21 +260,24 @@ def test_pair_distances_against_sampling(rng, params):
         sa, sb = platform_sides(xa, robot), platform_sides(xb, robot)
         links_a = [_segment_samples(ja[i], ja[i + 1]) for i in range(params.n)]
         links_b = [_segment_samples(jb[i], jb[i + 1]) for i in range(params.n)]
-        faces_a = [_face_samples(*(s[k] for s in sa)) for k in range(4)]
-        faces_b = [_face_samples(*(s[k] for s in sb)) for k in range(4)]
-        foot_a = _rectangle_boundary(*(np.append(v, 0.0) for v in _footprint2(xa, params)))
-        foot_b = _rectangle_boundary(*(np.append(v, 0.0) for v in _footprint2(xb, params)))
+        faces_a = [tuple(side[k] for side in sa) for k in range(4)]
+        faces_b = [tuple(side[k] for side in sb) for k in range(4)]
+        foot_a = [np.append(v, 0.0) for v in _footprint2(xa, params)]
+        foot_b = [np.append(v, 0.0) for v in _footprint2(xb, params)]
         expected = {
-            "platforms": [[_sampled_distance(foot_a, foot_b)]],
-            "sides_links": [[_sampled_distance(f, link) for link in links_b] for f in faces_a],
-            "links_sides": [[_sampled_distance(link, f) for f in faces_b] for link in links_a],
-            "links_links": [[_sampled_distance(p, q) for q in links_b] for p in links_a],
+            "platforms": [[_to_rectangle(_rectangle_boundary(*foot_a), *foot_b).min()]],
+            "sides_links": [[_to_rectangle(link, *f).min() for link in links_b] for f in faces_a],
+            "links_sides": [[_to_rectangle(link, *f).min() for f in faces_b] for link in links_a],
+            "links_links": [[_to_segment(p, jb[j], jb[j + 1]).min() for j in range(params.n)]
+                            for p in links_a],
         }
-        spacing = max(2 * robot.half_length / 60, robot.base_height / 60, 6.0 / 400)
         for kind, cp in zip(team.PAIR_KINDS, d.kinds(), strict=True):
             sampled = np.array(expected[kind])
+            if kind == "platforms" and sampled[0, 0] < 0.01:  # the footprints meet
+                assert cp.distance[0, 0] == pytest.approx(0.0, abs=1e-12)
+                continue
             assert np.all(cp.distance <= sampled + 1e-12), kind
-            assert np.all(sampled <= cp.distance + 2 * spacing), kind
+            assert np.all(sampled <= cp.distance + 3e-3), kind
             np.testing.assert_allclose(np.linalg.norm(cp.body_points - cp.obstacle_points,
                                                       axis=-1), cp.distance, rtol=1e-14)
 
@@ -316,23 +333,23 @@ def test_team_gradient_matches_central_differences(rng, team_params, barrier_ran
 
 
 def test_team_gradient_with_h_c_matches_autodiff(rng, params):
-    """The exact two-step mode inside the switch disc: the pair terms' G carries h_c and its
-    gradient (ERRATA E3)."""
-    exact = dataclasses.replace(params, two_step="exact")
-    second = dataclasses.replace(exact, pseudo_target=np.array([-12.0, 13.0]))
-    params_list = [exact, second]
-    pair = _pairs(exact)
+    """The exact two-step mode, both robots inside their switch discs, 7 ft apart: the pair
+    terms' G carries h_c and its gradient (ERRATA E3)."""
+    first = dataclasses.replace(params, two_step="exact", pseudo_target=np.array([-10.0, 8.0]),
+                                target=np.array([-6.0, 8.0, 5.0]))
+    second = dataclasses.replace(first, pseudo_target=np.array([-10.0, 15.0]),
+                                 target=np.array([-6.0, 15.0, 5.0]))
+    params_list = [first, second]
+    pair = _pairs(first)
     for _ in range(1000):
-        xs = _team_state(rng, params_list, pair, near=3.0)
-        xs[0][0:2] = exact.pseudo_target + rng.uniform(-0.5, 0.5, size=2)
-        xs[1][0:2] = second.pseudo_target + rng.uniform(-0.5, 0.5, size=2)
+        xs = [_state(P, rng, P.pseudo_target) for P in params_list]
+        for x, P in zip(xs, params_list, strict=True):
+            x[0:2] = P.pseudo_target + rng.uniform(-0.6, 0.6, size=2)
         ev = team.team_evaluate(xs, params_list, pair)
-        if ev.pairs_apart and math.isfinite(ev.lyapunov) and all(
-            potentials.is_in_domain(potentials.evaluate(x, P))
-            for x, P in zip(xs, params_list, strict=True)
-        ):
+        if ev.in_domain and ev.pair_clearance < 3.0:
             break
-    assert potentials.evaluate(xs[0], exact).h > 0.0
+    assert ev.in_domain
+    assert all(potentials.evaluate(x, P).h > 0.0 for x, P in zip(xs, params_list, strict=True))
     value = team.team_lyapunov(_split(InitializeAutoDiff(np.concatenate(xs)).ravel(),
                                       params_list), params_list, pair)
     expected = ExtractGradient(np.array([value])).ravel()
