@@ -516,3 +516,24 @@ def test_mismatched_inputs_are_refused(params):
         team.team_lyapunov([x[:-1]], [params], pair)
     with pytest.raises(ValueError, match="gain must be positive"):
         team.PairParameters(gain=0.0)
+
+
+def test_rectangle_distances_broadcast_over_leading_axes(rng):
+    """A batch of rectangle pairs gives, row by row, what each pair gives alone."""
+    k = 7
+    angles = rng.uniform(-math.pi, math.pi, size=(2, k))
+    halves = rng.uniform(0.5, 3.0, size=(2, k, 2))
+    centres = np.zeros((2, k, 3))
+    centres[1, :, :2] = rng.uniform(-6.0, 6.0, size=(k, 2))
+    u = np.stack([[_rotation(a) @ [h[0], 0, 0] for a, h in zip(angles[i], halves[i],
+                                                                 strict=True)] for i in range(2)])
+    e = np.stack([[_rotation(a) @ [0, h[1], 0] for a, h in zip(angles[i], halves[i],
+                                                                 strict=True)] for i in range(2)])
+    p_a, p_b = geometry.closest_points_coplanar_rectangles(centres[0], u[0], e[0],
+                                                           centres[1], u[1], e[1])
+    assert p_a.shape == p_b.shape == (k, 3)
+    for j in range(k):
+        q_a, q_b = geometry.closest_points_coplanar_rectangles(centres[0, j], u[0, j], e[0, j],
+                                                               centres[1, j], u[1, j], e[1, j])
+        np.testing.assert_array_equal(p_a[j], q_a)
+        np.testing.assert_array_equal(p_b[j], q_b)

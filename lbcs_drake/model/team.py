@@ -6,22 +6,25 @@ phase, and its own L_a (12). The team adds, for every two robots a < b, avoidanc
 between their bodies, built as (8)–(9) build the obstacle terms (the minimum-distance
 technique, ERRATA E6):
 
-===================  ==========================================  =====================
-bodies               closest points                              radius r of W
-===================  ==========================================  =====================
+===================  ==========================================  ==========
+bodies               closest points                              r of Q
+===================  ==========================================  ==========
 platform–platform    the two footprints in the plane (one term)   2 r_p
 side face–link       segment–rectangle, as a rod against a side   r_p + r_l
 link–link            segment–segment, as a rod against a link     2 r_l
-===================  ==========================================  =====================
+===================  ==========================================  ==========
 
 Both platforms stand on the ground, from z = 0 to their heights a, so their vertical extents
 always overlap and the distance between the two boxes is the planar distance between their
 safety rectangles (ℓ0 + 2ε by w): one term per pair of robots, not sixteen side–side terms
 that would count the near corner up to four times. A link against the other robot's
-platform is a rod against it: one term per side face (4 per link). Each pair of bodies at
-distance d has the avoidance function Q = ½ (d² − r²), like W (8) and R (9), with r_p and
-r_l the platforms' and the links' radii of :class:`PairParameters`, and the term ξ_p / P
-(χ/Q with a barrier range, ERRATA E22).
+platform is a rod against it: one term per side face (4 per link), so, as for a rod, only
+the faces are seen, not the open top of the box. Each pair of bodies at distance d has the
+avoidance function Q = ½ (d² − r²), like W (8) and R (9), with r_p and r_l the platforms'
+and the links' radii of :class:`PairParameters`, and the term ξ_p/Q (ξ_p χ/Q with a barrier
+range, ERRATA E22). Where two edges or links are parallel the minimum distance has a kink
+(ERRATA E7: two platforms side by side with one heading); any minimiser is taken, and the
+gradient there is one of the one-sided slopes.
 
 The team's Lyapunov function is
 
