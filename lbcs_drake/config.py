@@ -157,7 +157,7 @@ class Simulation:
 
 
 CONTROLLERS = ("lbcs", "cbf_qp")  # the `controller` key
-CBF_QP_SOLVERS = ("clarabel", "osqp")  # bundled with pydrake
+CBF_QP_SOLVERS = ("dense", "clarabel", "osqp")  # lbcs_drake.model.qp; the others bundled with pydrake
 
 
 @dataclasses.dataclass

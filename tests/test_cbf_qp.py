@@ -12,7 +12,7 @@ from pydrake.systems.analysis import Simulator
 
 from lbcs_drake import config
 from lbcs_drake.config import ScenarioError, load_scenario
-from lbcs_drake.model import barriers, nominal
+from lbcs_drake.model import barriers, nominal, qp
 from lbcs_drake.model.kinematics import dynamics, joint_positions
 from lbcs_drake.model.potentials import LbcsParameters, minimum_distances
 from lbcs_drake.systems.cbf_qp import (
@@ -20,6 +20,7 @@ from lbcs_drake.systems.cbf_qp import (
     SOLVED,
     CbfQpController,
     CbfQpSettings,
+    SafetyFilter,
     brake,
     build_cbf_qp_diagram,
 )
@@ -269,10 +270,41 @@ def test_phase_two_moves_the_end_effector_towards_its_target():
     assert controller.GetOutputPort("phase").Eval(context)[0] == 2.0
     u = controller.GetOutputPort("control").Eval(context)
     # from rest the joint accelerations set the first joint rates: the end-effector's velocity
-    # after a short time is J_θ σ dt, which must point towards ea
-    J = nominal.arm_jacobian(x, P.robot)
+    # after a short time is J_θ σ dt, which must point towards ea (J_θ by central differences
+    # of the forward kinematics, not the controller's own Jacobian)
+    J = _finite_difference_jacobian(x, P.robot, -1)[:, 3:]
     p_E = joint_positions(x, P.robot)[-1]
     assert (J @ u[2:]) @ (P.target - p_E) > 0
+
+
+def _finite_difference_jacobian(x, robot, row, step=1e-6):
+    """∂/∂q of joint_positions(x)[row], q = (x0, y0, ϑ, θ0..θn), by central differences."""
+    n = robot.n
+    indices = [0, 1, 2, *range(5, 6 + n)]
+    J = np.zeros((3, len(indices)))
+    for k, i in enumerate(indices):
+        e = np.zeros_like(x)
+        e[i] = step
+        J[:, k] = (joint_positions(x + e, robot)[row] - joint_positions(x - e, robot)[row]) / (
+            2 * step)
+    return J
+
+
+@pytest.mark.parametrize("n", [1, 2, 4])
+def test_arm_jacobians_are_finite_differences_of_the_kinematics(rng, n):
+    """nominal.arm_jacobian (phase 2's law) and barriers.point_jacobians (every link end's
+    barrier rows) against central differences of kinematics.joint_positions."""
+    scenario = random_scenario(rng, n)
+    P = LbcsParameters.from_scenario(scenario)
+    for _ in range(5):
+        x = random_state(rng, P, scenario)
+        ends = joint_positions(x, P.robot)[1:]
+        points = barriers.point_jacobians(x, P.robot, ends, np.arange(1, n + 1), np.ones(n))
+        for j in range(1, n + 1):
+            J = _finite_difference_jacobian(x, P.robot, j)
+            np.testing.assert_allclose(points[j - 1], J, atol=1e-7)
+        np.testing.assert_allclose(nominal.arm_jacobian(x, P.robot),
+                                   _finite_difference_jacobian(x, P.robot, -1)[:, 3:], atol=1e-7)
 
 
 # ---- a short closed-loop run -----------------------------------------------------------
@@ -320,7 +352,7 @@ def test_default_controller_is_lbcs_and_the_section_loads():
         ("{cbf_qp: {alpha1: 0}}", r"cbf_qp.alpha1: must be positive, got 0"),
         ("{cbf_qp: {safety_margin: -0.1}}", r"cbf_qp.safety_margin: must be non-negative"),
         ("{cbf_qp: {limit_fraction: 1.5}}", r"cbf_qp.limit_fraction: must be in \(0, 1\]"),
-        ("{cbf_qp: {solver: gurobi}}", r"cbf_qp.solver: must be one of clarabel, osqp"),
+        ("{cbf_qp: {solver: gurobi}}", r"cbf_qp.solver: must be one of dense, clarabel, osqp"),
         ("{cbf_qp: {alpha3: 1.0}}", r"cbf_qp.alpha3: unknown key"),
         ("{cbf_qp: {alpha2: .nan}}", r"cbf_qp.alpha2: must be finite"),
         ("{cbf_qp: {brake_gain: fast}}", r"cbf_qp.brake_gain: expected a number"),
@@ -330,3 +362,125 @@ def test_a_bad_cbf_qp_value_is_one_clear_line(text, match):
     with pytest.raises(ScenarioError, match=match) as info:
         load_scenario(text=text)
     assert "\n" not in str(info.value)
+
+
+# ---- the dense solver (model.qp) -------------------------------------------------------
+
+
+def _clarabel(weights, u_nom, A, b, lower, upper):
+    """The reference: the same program through Drake's Clarabel at tight tolerances."""
+    from pydrake.solvers import ClarabelSolver, MathematicalProgram, SolverOptions
+
+    prog = MathematicalProgram()
+    u = prog.NewContinuousVariables(len(weights))
+    prog.AddQuadraticCost(np.diag(2 * weights), -2 * weights * u_nom, u, is_convex=True)
+    if len(b):
+        prog.AddLinearConstraint(A, b, np.full(len(b), np.inf), u)
+    prog.AddBoundingBoxConstraint(lower, upper, u)
+    solver = ClarabelSolver()
+    options = SolverOptions()
+    for key in ("tol_gap_abs", "tol_gap_rel", "tol_feas", "tol_ktratio"):
+        options.SetOption(solver.solver_id(), key, 1e-12)
+    result = solver.Solve(prog, None, options)
+    return (result.GetSolution(u), SOLVED) if result.is_success() else (None, INFEASIBLE)
+
+
+def _random_qp(rng, feasible: bool):
+    n = int(rng.integers(2, 7))
+    K = int(rng.integers(0, 25))
+    weights = rng.uniform(0.1, 10.0, n)
+    u_nom = rng.normal(0.0, 3.0, n)
+    A = rng.normal(size=(K, n))
+    x0 = rng.normal(0.0, 1.0, n)  # inside every row and the box: feasible
+    b = A @ x0 - rng.uniform(0.0, 2.0, K)
+    if K > 3:
+        A[1], b[1] = A[0], b[0] + rng.choice([0.0, 0.1])  # a duplicate, or a parallel row
+        A[2], b[2] = 2.0 * A[0], 2.0 * b[0]  # the same half-space, scaled
+        A[3] *= 1e-12  # a (nearly) constant row, 0·u ≥ b
+        b[3] = -abs(b[3])
+    lower = np.minimum(-rng.uniform(0.5, 5.0, n), x0 - 0.1)
+    upper = np.maximum(rng.uniform(0.5, 5.0, n), x0 + 0.1)
+    if rng.random() < 0.3:
+        lower[0] = -np.inf
+    if not feasible:
+        if K and rng.random() < 0.5:
+            b[-1] += 100.0  # beyond the box
+        else:
+            A = np.vstack([A, A[:1] if K else np.eye(n)[:1], -(A[:1] if K else np.eye(n)[:1])])
+            b = np.concatenate([b, [1.0], [-0.5]])  # a·u ≥ 1 and a·u ≤ 0.5
+    return weights, u_nom, A, b, lower, upper
+
+
+@pytest.mark.parametrize("feasible", [True, False])
+def test_dense_solver_is_clarabel_on_random_qps(rng, feasible):
+    active = 0
+    for _ in range(150):
+        problem = _random_qp(rng, feasible)
+        u, status = qp.solve(*problem)
+        u_ref, status_ref = _clarabel(*problem)
+        assert status == status_ref
+        if status_ref == SOLVED:
+            np.testing.assert_allclose(u, u_ref, atol=1e-6)
+            _, _, A, b, lower, upper = problem
+            assert np.all(A @ u >= b - 1e-9)
+            assert np.all((lower - 1e-12 <= u) & (u <= upper + 1e-12))
+            active += np.count_nonzero(np.abs(A @ u - b) < 1e-8)
+    if feasible:
+        assert active > 50  # the rows bind: these are not just u_nom
+
+
+def test_dense_solver_projects_onto_one_half_space():
+    rng = np.random.default_rng(7)
+    for _ in range(50):
+        n = int(rng.integers(1, 6))
+        w, u_nom, a = rng.uniform(0.1, 10.0, n), rng.normal(size=n), rng.normal(size=n)
+        b = a @ u_nom + rng.normal()
+        # the W-weighted projection: u = u_nom + max(0, b − a·u_nom) W⁻¹a / (aᵀW⁻¹a)
+        expected = u_nom + max(0.0, b - a @ u_nom) * (a / w) / (a @ (a / w))
+        free = np.full(n, np.inf)
+        u, status = qp.solve(w, u_nom, a[None, :], [b], -free, free)
+        assert status == SOLVED
+        np.testing.assert_allclose(u, expected, atol=1e-12)
+
+
+def test_dense_solver_clips_to_a_box():
+    rng = np.random.default_rng(8)
+    for _ in range(50):
+        n = int(rng.integers(1, 6))
+        w, u_nom = rng.uniform(0.1, 10.0, n), rng.normal(0.0, 3.0, n)
+        lower, upper = -rng.uniform(0.0, 2.0, n), rng.uniform(0.0, 2.0, n)
+        u, status = qp.solve(w, u_nom, np.zeros((0, n)), np.zeros(0), lower, upper)
+        assert status == SOLVED
+        np.testing.assert_allclose(u, np.clip(u_nom, lower, upper), atol=1e-12)
+
+
+def test_dense_solver_reports_infeasibility():
+    free = np.full(2, np.inf)
+    a = np.array([[1.0, 1.0], [-1.0, -1.0]])
+    assert qp.solve(np.ones(2), np.zeros(2), a, [1.0, -0.5], -free, free)[1] == INFEASIBLE
+    assert qp.solve(np.ones(2), np.zeros(2), a, [1.0, -1.0], -free, free)[1] == SOLVED  # a line
+    # a constant row that cannot hold, and a box crossed
+    assert qp.solve(np.ones(2), np.zeros(2), np.zeros((1, 2)), [0.1], -free, free)[1] == INFEASIBLE
+    assert qp.solve(np.ones(2), np.zeros(2), np.zeros((0, 2)), [], [0.0, 1.0], [1.0, 0.0])[1] \
+        == INFEASIBLE
+
+
+def test_dense_filter_is_clarabels_near_obstacles_and_brakes_when_infeasible(rng):
+    scenario = load_scenario(name="scenario1")
+    _, dense = _settings(scenario, solver="dense")
+    P = dense.scheme
+    for x in _near_obstacle_states(rng, scenario, 5):
+        u_nom = nominal.control(x, P.robot, P.pseudo_target, P.theta_initial, P.target, 1,
+                                dense.nominal)
+        c = barriers.constraints(x, dense.barriers, dense.alpha1, dense.alpha2, dense.alpha_speed)
+        u, status, _ = SafetyFilter(dense).solve(u_nom, c)
+        scale = 1.0 / np.linalg.norm(c.A, axis=1)[:, None]
+        u_ref, status_ref = _clarabel(dense.weights, u_nom, c.A * scale, c.b * scale[:, 0],
+                                      c.lower, c.upper)
+        assert status == status_ref == SOLVED
+        np.testing.assert_allclose(u, u_ref, atol=1e-6)
+    _, settings, x = _infeasible_case()
+    settings = dataclasses.replace(settings, solver="dense")
+    controller, context = _evaluate(settings, x)
+    assert controller.GetOutputPort("qp_status").Eval(context)[0] == INFEASIBLE
+    np.testing.assert_allclose(controller.GetOutputPort("control").Eval(context), brake(x, settings))

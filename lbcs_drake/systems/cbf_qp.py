@@ -11,8 +11,12 @@ the same domain D and the same two-step task. At every state
 with u_nom the two-step nominal law of :mod:`nominal` and the barriers of :mod:`barriers`
 (obstacles by the minimum-distance technique, the arm's workspace box, all four platform
 corners, the joint angles, the speeds). The program is built once (a quadratic cost, one
-linear constraint, one bounding box) and its coefficients are rewritten at every evaluation;
-it is solved by Clarabel or OSQP through ``pydrake.solvers``.
+linear constraint, one bounding box) and its coefficients are rewritten at every evaluation.
+``cbf_qp.solver: clarabel`` (the default) and ``osqp`` solve it through ``pydrake.solvers``,
+at about a millisecond a call; ``dense`` solves the same program exactly by the compiled dual
+active-set method of :mod:`lbcs_drake.model.qp`, in tens of microseconds with the Python
+around it (Clarabel's solutions lie within its tolerances of the exact one: up to 4e-4 apart on
+scenario 1's QPs, ``benchmarks/cbf_qp_speed.py``).
 
 **The fallback.** When the QP is infeasible (status 1) or the solver fails (status 2), the
 control is a brake, u = −k_brake ν clipped to the acceleration bounds: every speed decays
@@ -54,7 +58,7 @@ from pydrake.systems.framework import (
     WitnessFunctionDirection,
 )
 
-from lbcs_drake.model import barriers, nominal
+from lbcs_drake.model import barriers, nominal, qp
 from lbcs_drake.model.kinematics import RobotGeometry, StateIndex
 from lbcs_drake.model.potentials import LbcsParameters
 from lbcs_drake.systems.plant import MobileManipulatorPlant
@@ -79,7 +83,7 @@ class CbfQpSettings:
     weights: np.ndarray  # (n+3,) QP weights of (ρ1, ρ2, σ0..σn)
     input_bound: np.ndarray  # (n+3,) |u| bound in the QP, inf where none
     brake_gain: float  # [1/s]
-    solver: str  # "clarabel" | "osqp"
+    solver: str  # "dense" | "clarabel" | "osqp"
 
     @property
     def scheme(self) -> LbcsParameters:
@@ -147,12 +151,19 @@ class CbfQpEvaluation:
 class SafetyFilter:
     """The QP, built once; :meth:`solve` rewrites its coefficients and solves it.
 
-    The program is scratch space rewritten in full by every call, not state: two contexts
-    never share a value through it.
+    With ``solver: dense`` there is no program: :func:`lbcs_drake.model.qp.solve` takes the
+    coefficients. Otherwise the program is scratch space rewritten in full by every call, not
+    state: two contexts never share a value through it.
     """
 
     def __init__(self, settings: CbfQpSettings):
         self._settings = settings
+        if settings.solver == "dense":
+            # compiled (or loaded from numba's cache) here, not inside the first timed solve
+            size = len(settings.weights)
+            qp.solve(np.ones(size), np.zeros(size), np.zeros((0, size)), np.zeros(0),
+                     np.full(size, -1.0), np.ones(size))
+            return
         size = settings.barriers.n + 3
         K = settings.barriers.num_position_barriers
         self._W = np.diag(settings.weights)
@@ -185,6 +196,11 @@ class SafetyFilter:
         upper = np.minimum(c.upper, s.input_bound)
         if np.any(lower > upper):
             return None, INFEASIBLE, 0.0
+        if s.solver == "dense":
+            start = time.perf_counter()
+            u, status = qp.solve(s.weights, u_nom, c.A, c.b, lower, upper)
+            elapsed = time.perf_counter() - start
+            return (u if status == SOLVED else None), status, elapsed
         # rows scaled to unit norm: the same half-spaces, better conditioned
         norms = np.linalg.norm(c.A, axis=1)
         scale = 1.0 / np.where(norms > 1e-9, norms, 1.0)
