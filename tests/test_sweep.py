@@ -192,7 +192,7 @@ def _wait_for_rows(path, count, timeout=120.0):
     raise AssertionError(f"{path}: fewer than {count} rows after {timeout} s")
 
 
-def test_resume_after_ctrl_c_neither_repeats_nor_loses_a_row(tmp_path):
+def test_resume_after_ctrl_c_neither_repeats_nor_loses_a_row(tmp_path, capsys):
     out = tmp_path / "sweep"
     grid = ["gains.convergence=10,12,15,20", "two_step=exact,latched"]  # 8 runs
     args = [
@@ -207,6 +207,7 @@ def test_resume_after_ctrl_c_neither_repeats_nor_loses_a_row(tmp_path):
         "--no_figures",
         "--quiet",
     ]
+    planned = [r.run_id for r in sweep.plan_sweep(None, "scenario1", SHORT, grid).runs]
     command = [sys.executable, "-m", "lbcs_drake.cli", *args]
     # Ctrl-C on a terminal signals the whole process group: the sweep and its workers.
     process = subprocess.Popen(command, start_new_session=True, stderr=subprocess.PIPE)
@@ -214,16 +215,19 @@ def test_resume_after_ctrl_c_neither_repeats_nor_loses_a_row(tmp_path):
     os.killpg(process.pid, signal.SIGINT)
     _, err = process.communicate(timeout=120)
     assert process.returncode == 130, err.decode()
-    _, before = read_rows(out / "results.csv")
-    # One worker: the rows written, plus the one run in flight; the rest cancelled.
-    assert 1 <= len(before) <= 3, err.decode()
     assert "interrupted" in err.decode()
+    # How many runs finished before Ctrl-C took effect depends on timing; what was written
+    # is complete rows of distinct runs of the plan.
+    _, before = read_rows(out / "results.csv")
     assert (out / "results.csv").read_text().count("\n") == len(before) + 1  # complete rows
+    ids = [r["run_id"] for r in before]
+    assert len(ids) >= 1 and len(set(ids)) == len(ids) and set(ids) <= set(planned)
 
+    capsys.readouterr()
     assert cli.main([*args, "--resume"]) == 0
+    assert f"({len(planned) - len(before)} new)" in capsys.readouterr().out  # only the missing
     _, after = read_rows(out / "results.csv")
-    plan = sweep.plan_sweep(None, "scenario1", SHORT, grid)
-    assert [r["run_id"] for r in after] == [r.run_id for r in plan.runs]
+    assert [r["run_id"] for r in after] == planned  # each run once, in plan order
     kept = {r["run_id"]: r for r in after}
     for row in before:  # the rows of the first call are kept as written (timings too)
         assert kept[row["run_id"]] == row
@@ -270,3 +274,127 @@ def test_run_one_takes_the_run_s_crosscheck_mode():
     assert row["distance_crosscheck_mode"] == "closest" and row["distance_crosscheck_ok"]
     row = sweep.run_one(dataclasses.replace(run, crosscheck="off"))
     assert "distance_crosscheck_ok" not in row
+
+
+# ---- figures: the numbers drawn, from hand-made rows ---------------------------------------
+
+FIGURE_GRID = [("gains.convergence", [10, 12.5]), ("two_step", ["exact", "latched"])]
+
+
+def _figures(monkeypatch, tmp_path, plan, rows) -> dict:
+    """The figures ``save_figures`` draws from ``rows``, by file name (written as usual)."""
+    drawn = {}
+    save = sweep.save_figure
+
+    def keep(fig, path):
+        drawn[path.name] = fig
+        return save(fig, path)
+
+    monkeypatch.setattr(sweep, "save_figure", keep)
+    written = sweep.save_figures(tmp_path, plan, rows)
+    assert sorted(p.name for p in written) == sorted(drawn)
+    assert all(p.is_file() for p in written)
+    return drawn
+
+
+def _grid_row(convergence: str, two_step: str, outcome: str, time_to_converge: str = ""):
+    """A row as read from results.csv (every cell a string)."""
+    return {
+        "run_id": f"{convergence}-{two_step}-{outcome}-{time_to_converge}",
+        "gains.convergence": convergence,
+        "two_step": two_step,
+        "outcome": outcome,
+        "time_to_converge": time_to_converge,
+    }
+
+
+def _cell_texts(ax) -> dict:
+    """(column, row) -> the text written there."""
+    return {tuple(np.round(t.get_position()).astype(int)): t.get_text() for t in ax.texts}
+
+
+def test_grid_figures_show_the_success_rates_counted_by_hand(monkeypatch, tmp_path):
+    plan = sweep.Plan("hand", FIGURE_GRID, 0, [])
+    rows = [
+        _grid_row("10", "exact", "converged", "20.0"),
+        _grid_row("10", "exact", "converged", "40.0"),
+        _grid_row("10", "exact", "stalled"),
+        _grid_row("12.5", "exact", "stalled"),
+        _grid_row("10", "latched", "converged", "31.6"),
+        # (12.5, latched): no run yet
+    ]
+    # By hand: convergence 10 has 3 of 4 converged, 12.5 none of 1; exact 2 of 4, latched 1/1.
+    # The heat map: rows two_step (exact, latched), columns convergence (10, 12.5).
+    by_hand = np.array([[2 / 3, 0.0], [1.0, np.nan]])
+    table = sweep._grid_table(plan, rows)
+    np.testing.assert_allclose(table.rate, by_hand)
+    assert table.text == [["2/3", "stalled"], ["32 s", ""]]
+    assert not table.single
+
+    drawn = _figures(monkeypatch, tmp_path, plan, rows)
+    assert set(drawn) == {"success_rate.png", "time_to_converge.png", "heatmap.png"}
+    rate_convergence, rate_two_step = drawn["success_rate.png"].axes
+    assert [b.get_height() for b in rate_convergence.patches] == pytest.approx([3 / 4, 0.0])
+    assert [b.get_height() for b in rate_two_step.patches] == pytest.approx([2 / 4, 1.0])
+    times = drawn["time_to_converge.png"].axes[0]  # against gains.convergence
+    points, median = times.lines[0], times.lines[1]
+    assert sorted(points.get_ydata()) == [20.0, 31.6, 40.0]
+    assert list(median.get_ydata()) == [31.6, 31.6]
+    ax = drawn["heatmap.png"].axes[0]
+    np.testing.assert_allclose(np.ma.filled(ax.images[0].get_array(), np.nan), by_hand)
+    assert _cell_texts(ax) == {(0, 0): "2/3", (1, 0): "stalled", (0, 1): "32 s"}
+    assert [t.get_text() for t in ax.get_xticklabels()] == ["10", "12.5"]
+    assert [t.get_text() for t in ax.get_yticklabels()] == ["exact", "latched"]
+
+
+def test_heatmap_of_one_run_a_cell_shows_each_outcome(monkeypatch, tmp_path):
+    from matplotlib.colors import to_rgb
+
+    plan = sweep.Plan("hand", FIGURE_GRID, 0, [])
+    rows = [
+        _grid_row("10", "exact", "converged", "25.4"),
+        _grid_row("12.5", "exact", sweep.WORKER_LOST),
+        _grid_row("10", "latched", "stalled"),
+    ]
+    del rows[1]["time_to_converge"]  # a worker_lost row has no summary fields
+    table = sweep._grid_table(plan, rows)
+    assert table.single
+    assert table.outcome == [["converged", sweep.WORKER_LOST], ["stalled", ""]]
+
+    ax = _figures(monkeypatch, tmp_path, plan, rows)["heatmap.png"].axes[0]
+    image = ax.images[0].get_array()
+
+    def light(name):  # the outcome's colour, lightened as the cells are
+        return 0.45 + 0.55 * np.array(to_rgb(name))
+
+    np.testing.assert_allclose(image[0, 0], light("tab:green"))  # converged
+    np.testing.assert_allclose(image[0, 1], light("tab:pink"))  # worker_lost
+    np.testing.assert_allclose(image[1, 0], light("tab:orange"))  # stalled
+    np.testing.assert_allclose(image[1, 1], [1.0, 1.0, 1.0])  # no run: white
+    assert _cell_texts(ax) == {(0, 0): "25 s", (1, 0): "worker\nlost", (0, 1): "stalled"}
+    legend = [t.get_text() for t in ax.get_legend().get_texts()]
+    assert legend == ["converged", "stalled", sweep.WORKER_LOST]
+
+
+def test_workspace_figures_count_the_outcomes_by_hand(monkeypatch, tmp_path):
+    plan = sweep.Plan("hand", [], 6, [])
+    clearances = {"converged": ["0.5", "1.0", "2.0"], "stalled": ["-0.1"]}
+    rows = [
+        {"run_id": f"{o}{i}", "outcome": o, "min_clearance": c}
+        for o, cs in clearances.items()
+        for i, c in enumerate(cs)
+    ]
+    rows += [{"run_id": f"lost{i}", "outcome": sweep.WORKER_LOST} for i in range(2)]
+    assert sweep._outcome_counts(rows) == {"converged": 3, "stalled": 1, sweep.WORKER_LOST: 2}
+
+    drawn = _figures(monkeypatch, tmp_path, plan, rows)
+    assert set(drawn) == {"outcomes.png", "clearance.png"}
+    ax = drawn["outcomes.png"].axes[0]
+    assert [t.get_text() for t in ax.get_xticklabels()] == ["converged", "stalled", "worker_lost"]
+    assert [b.get_height() for b in ax.patches] == [3, 1, 2]
+    assert [t.get_text() for t in ax.texts] == ["3", "1", "2"]  # the bars' labels
+    assert ax.get_title() == "hand: 6 random workspaces"
+    ax = drawn["clearance.png"].axes[0]
+    stacked = [sum(b.get_height() for b in bars) for bars in ax.containers]
+    assert stacked == [3, 1, 0]  # the finite clearances of each outcome (none for lost runs)
+    assert [t.get_text() for t in ax.get_legend().get_texts()] == list(sweep._outcome_counts(rows))

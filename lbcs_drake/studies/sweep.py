@@ -9,10 +9,14 @@ A sweep is planned, then run:
   :class:`config.ScenarioError` before any run starts.
 - :func:`run_sweep` sends the runs to a local process pool or to a Dask distributed cluster
   and appends one row per finished run to ``results.csv``: ``run_id``, the parameters,
-  ``scenario_text``, then the fields of ``summary.json``. A run is plain data (the scenario
-  file, its name and the YAML text merged over it); each worker loads the scenario and builds
-  its own diagram, since Drake diagrams do not pickle. ``run_id`` is a hash of the resolved
-  scenario, so ``--resume`` skips exactly the rows already written.
+  ``scenario_text``, then the fields of ``summary.json`` and ``retries``. A run is plain data
+  (the scenario file, its name and the YAML text merged over it); each worker loads the
+  scenario and builds its own diagram, since Drake diagrams do not pickle. ``run_id`` is a
+  hash of the resolved scenario, so ``--resume`` skips exactly the rows already written.
+
+A run whose worker process dies (the OOM killer, a crash in native code) is started again on
+another worker (``retries`` 1); if that one dies too, its row is outcome ``worker_lost``, with
+how the workers ended in ``message``, and the sweep goes on. Dask retries such a task itself.
 
 Ctrl-C cancels the runs not yet started and waits for the running ones (a second Ctrl-C
 abandons them); ``results.csv`` only ever holds complete rows. Any row can be re-run with
@@ -22,7 +26,6 @@ abandons them); ``results.csv`` only ever holds complete rows. Any row can be re
 from __future__ import annotations
 
 import collections
-import concurrent.futures
 import csv
 import dataclasses
 import hashlib
@@ -30,12 +33,15 @@ import itertools
 import json
 import math
 import multiprocessing
+import multiprocessing.connection
 import os
+import pickle
 import signal
 import sys
 import time
 import warnings
 from pathlib import Path
+from typing import TYPE_CHECKING, NamedTuple
 
 import yaml
 
@@ -43,9 +49,14 @@ from lbcs_drake import config
 from lbcs_drake.views import plotting
 from lbcs_drake.views.plotting import save_figure
 
+if TYPE_CHECKING:
+    import numpy as np
+
 RESULTS = "results.csv"
 #: The outcome of a run stopped by ``max_wall_time``.
 WALL_TIME_LIMIT = "wall_time_limit"
+#: The outcome of a run whose worker process died on every attempt (the sweep's, not a run's).
+WORKER_LOST = "worker_lost"
 #: The columns that differ between two runs of the same scenario (wall-clock timings).
 TIMING_FIELDS = ("wall_time_s", "realtime_factor", "wall_us_per_derivative_evaluation",
                  "qp_us_per_evaluation")
@@ -59,6 +70,7 @@ _OUTCOME_COLOURS = {
     "interrupted": "black",
     WALL_TIME_LIMIT: "tab:brown",
     "unreachable": "tab:blue",
+    WORKER_LOST: "tab:pink",
 }
 
 
@@ -263,6 +275,11 @@ def plan_sweep(
 # ---- one run, in a worker ---------------------------------------------------------------
 
 
+def _row(run: Run, fields: dict) -> dict:
+    """A row of ``results.csv``: the run's id, parameters and text, then ``fields``."""
+    return {"run_id": run.run_id, **run.parameters, "scenario_text": run.scenario_text, **fields}
+
+
 def run_one(run: Run) -> dict:
     """Loads and simulates one run; returns its row (``run_id``, parameters, summary)."""
     with warnings.catch_warnings():
@@ -279,76 +296,171 @@ def run_one(run: Run) -> dict:
     if run.keep_dir:
         result.save(run.keep_dir)
         plotting.save_figures(result, run.keep_dir)
-    return {
-        "run_id": run.run_id,
-        **run.parameters,
-        "scenario_text": run.scenario_text,
-        **result.summary,
-    }
+    return _row(run, result.summary)
 
 
-def _ignore_sigint():
+def _lost_row(run: Run, message: str, retries: int) -> dict:
+    """The row of a run whose workers died on every attempt: outcome ``worker_lost``."""
+    return _row(run, {"outcome": WORKER_LOST, "message": message, "retries": retries})
+
+
+def _death(exitcode: int | None) -> str:
+    """How a worker process ended, from its exit code: ``killed by SIGKILL (signal 9)``."""
+    if exitcode is None:
+        return "gone (exit code unknown)"
+    if exitcode < 0:
+        try:
+            name = signal.Signals(-exitcode).name
+        except ValueError:
+            name = "a signal"
+        return f"killed by {name} (signal {-exitcode})"
+    return f"exited with code {exitcode}"
+
+
+def _work(connection):
+    """A local worker's loop: runs each :class:`Run` received on ``connection`` and sends back
+    its row, or the exception it raised; ends at ``None`` or when the sweep is gone."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent handles Ctrl-C
+    try:
+        while (run := connection.recv()) is not None:
+            try:
+                reply = run_one(run)
+            except Exception as error:  # noqa: BLE001 - reported like any run that raised
+                reply = error
+            try:
+                connection.send(reply)
+            except (pickle.PicklingError, TypeError, AttributeError):  # it does not pickle
+                connection.send(SweepError(" ".join(str(reply).split())))
+    except (EOFError, OSError):  # the sweep ended without a word
+        pass
 
 
 _TICK = 5.0  # seconds between redraws of the progress bar while no run finishes
+#: How many times a run is started on the local pool before it is written ``worker_lost``.
+_ATTEMPTS = 2
 
 
 class _LocalPool:
-    """A process pool of ``spawn``ed workers (no Drake state is forked), fed one run per idle
-    worker, so that the runs in flight are the runs actually running."""
+    """``spawn``ed worker processes (no Drake state is forked), fed one run per idle worker,
+    so that the runs in flight are the runs actually running.
+
+    Each worker has its own pipe, so the pool knows which run each holds. A worker that dies
+    (the OOM killer, a crash in native code) is charged to that run alone: the run is started
+    again on another worker (a new one, unless one is idle), and written as outcome
+    ``worker_lost`` (with how the workers ended) if that one dies too. The other workers run
+    on undisturbed.
+    """
 
     def __init__(self, runs: list[Run], workers: int):
-        context = multiprocessing.get_context("spawn")
-        self._pool = concurrent.futures.ProcessPoolExecutor(
-            max_workers=workers, mp_context=context, initializer=_ignore_sigint
-        )
+        self._context = multiprocessing.get_context("spawn")
+        self._size = min(workers, len(runs))
         self._queue = collections.deque(runs)
-        self._futures = {}
-        for _ in range(min(workers, len(runs))):
-            self._submit()
+        self._running = {}  # connection -> (process, run)
+        self._idle = []  # (connection, process) of the workers without a run
+        self._deaths = collections.defaultdict(list)  # run_id -> how its workers ended
+        self._cancelled = False
+        self._fill()
 
-    def _submit(self):
-        if self._queue:
-            run = self._queue.popleft()
-            try:
-                self._futures[self._pool.submit(run_one, run)] = run
-            except concurrent.futures.BrokenExecutor:  # a worker died: its run reports it
-                self._queue.clear()  # the rest stay to do; --resume runs them
+    def _fill(self):
+        """Gives the queued runs to the idle workers, then to new ones up to the pool's size."""
+        while self._queue and self._idle:
+            connection, process = self._idle.pop()
+            if process.is_alive():  # one that died idle takes no run with it
+                self._give(connection, process, self._queue.popleft())
+            else:
+                connection.close()
+        while self._queue and len(self._running) < self._size:
+            ours, theirs = self._context.Pipe()
+            # A daemon: ended with the sweep, should it leave without closing the pool.
+            process = self._context.Process(target=_work, args=(theirs,), daemon=True)
+            process.start()
+            theirs.close()  # the worker's end is the worker's only: its death closes the pipe
+            self._give(ours, process, self._queue.popleft())
+
+    def _give(self, connection, process, run: Run):
+        self._running[connection] = (process, run)  # from here on, its death is the run's
+        try:
+            connection.send(run)
+        except OSError:  # already dead: the next wait reads the end of its pipe
+            pass
 
     def results(self, tick: float = _TICK):
         """Yields (run, row or exception) as runs finish, skipping those already yielded,
         and (None, None) after ``tick`` seconds without one."""
-        while self._futures:
-            done, _ = concurrent.futures.wait(
-                list(self._futures), tick, return_when=concurrent.futures.FIRST_COMPLETED
-            )
-            if not done:
+        while self._running:
+            ready = multiprocessing.connection.wait(list(self._running), tick)
+            if not ready:
                 yield None, None
-            for future in done:
-                run = self._futures.pop(future)
-                self._submit()
-                yield run, future.exception() or future.result()
+            for connection in ready:
+                process, run = self._running.pop(connection)
+                reply = self._reply(connection, process, run)
+                self._fill()
+                if reply is not None:
+                    yield run, reply
+
+    def _reply(self, connection, process, run: Run):
+        """The run's row (with ``retries``) or exception; ``None`` when it is started again."""
+        try:
+            reply = connection.recv()
+        except (EOFError, OSError):  # the worker died with the run
+            connection.close()
+            return self._lost(process, run)
+        except (pickle.UnpicklingError, TypeError, AttributeError, ImportError) as error:
+            # sent, but it does not unpickle here
+            reply = SweepError(f"its result could not be read: {' '.join(str(error).split())}")
+        self._idle.append((connection, process))
+        if isinstance(reply, dict):
+            reply["retries"] = len(self._deaths[run.run_id])
+        return reply
+
+    def _lost(self, process, run: Run):
+        """Charges a dead worker to its run: ``None`` (queued again), or the run's row or
+        exception when it has had its attempts or the sweep was interrupted."""
+        process.join(5.0)  # its exit code
+        if process.exitcode is None:  # its pipe closed, but it lives on: end it
+            process.kill()
+            process.join()
+        deaths = self._deaths[run.run_id]
+        deaths.append(_death(process.exitcode))
+        if self._cancelled:
+            return SweepError(f"the worker running it was lost after Ctrl-C: {deaths[-1]}")
+        if len(deaths) < _ATTEMPTS:
+            self._queue.appendleft(run)  # next, on another worker
+            return None
+        message = f"the worker running it was lost on {len(deaths)} attempts: {'; '.join(deaths)}"
+        return _lost_row(run, message, retries=len(deaths) - 1)
 
     def cancel(self) -> int:
         """Drops the runs not started; returns how many are still running."""
+        self._cancelled = True
         self._queue.clear()
-        return len(self._futures)
+        return len(self._running)
 
     def close(self, abandon: bool = False):
-        if abandon:
-            # Python 3.14's terminate_workers(); before it, the pool's processes directly.
-            terminate = getattr(self._pool, "terminate_workers", None)
-            if terminate is not None:
-                terminate()
+        """Ends the workers: after their runs, or at once (``abandon``, SIGTERM)."""
+        workers = [*self._idle, *((c, process) for c, (process, _) in self._running.items())]
+        for connection, process in workers:
+            if abandon:
+                process.terminate()
             else:
-                for process in list(getattr(self._pool, "_processes", {}).values()):
-                    process.terminate()
-        self._pool.shutdown(wait=not abandon, cancel_futures=True)
+                try:
+                    connection.send(None)
+                except OSError:  # already gone
+                    pass
+        for connection, process in workers:
+            process.join()
+            connection.close()
+        self._running.clear()
+        self._idle.clear()
 
 
 class _DaskPool:
-    """The same runs on an existing Dask distributed cluster (``distributed.Client``)."""
+    """The same runs on an existing Dask distributed cluster (``distributed.Client``).
+
+    Dask starts a task whose worker died again on another worker, up to the scheduler's
+    ``allowed-failures``; a task it then gives up on (``KilledWorker``) becomes a
+    ``worker_lost`` row. ``retries`` is the scheduler's count of the deaths.
+    """
 
     def __init__(self, runs: list[Run], address: str):
         from distributed import Client
@@ -366,10 +478,41 @@ class _DaskPool:
             except TimeoutError:
                 yield None, None
                 continue
+            deaths = self._deaths(done)
             for future in done:
                 run = self._futures.pop(future)
                 if future.status != "cancelled":
-                    yield run, future.exception() or future.result()
+                    yield run, self._reply(future, run, deaths.get(future.key, 0))
+
+    def _deaths(self, futures) -> dict:
+        """How many workers died running each future's task (the scheduler's ``suspicious``
+        count); empty if the scheduler does not say."""
+
+        # Defined here, so that it is pickled by value: the scheduler needs no lbcs_drake.
+        def suspicious(dask_scheduler, keys):
+            tasks = dask_scheduler.tasks
+            return {key: tasks[key].suspicious for key in keys if key in tasks}
+
+        try:
+            return self._client.run_on_scheduler(suspicious, keys=[f.key for f in futures])
+        except Exception:  # noqa: BLE001 - a count only: a scheduler that refuses leaves 0
+            return {}
+
+    @staticmethod
+    def _reply(future, run: Run, deaths: int):
+        from distributed import KilledWorker
+
+        error = future.exception()
+        if isinstance(error, KilledWorker):
+            attempts = error.allowed_failures + 1
+            message = (
+                f"the Dask worker running it was lost on {attempts} attempt(s) (the last "
+                f"{error.last_worker.address}; its nanny's log has the signal)"
+            )
+            return _lost_row(run, message, retries=attempts - 1)
+        if error is not None:
+            return error
+        return {**future.result(), "retries": deaths}
 
     def cancel(self) -> int:
         self._client.cancel(list(self._futures))  # running tasks cannot be stopped: drop them
@@ -428,10 +571,18 @@ class _ResultsFile:
         os.replace(partial, self.path)
 
     def append(self, row: dict):
+        """Writes a row; one with new columns (a run's summary after a ``worker_lost`` row, or
+        ``retries`` on resuming an older file) rewrites the file with them added at the end."""
         row = {key: _cell(value) for key, value in row.items()}
         if not self.header:
             self.header = list(row)
             csv.writer(self._file).writerow(self.header)
+        elif new := [key for key in row if key not in self.header]:
+            self._file.close()
+            self.header += new
+            self._rewrite(self.rows)
+            self._file = self.path.open("a", newline="", encoding="utf-8")
+            self._writer = None
         if self._writer is None:
             self._writer = csv.DictWriter(
                 self._file, self.header, restval="", extrasaction="ignore"
@@ -559,11 +710,18 @@ def run_sweep(
         crosscheck: each run's distance cross-check: ``closest`` (every obstacle's closest
             approach and a sparse grid), ``full`` (every logged state) or ``off``.
 
+    Returns:
+        The report; a run whose local workers died on both its attempts (or that Dask gave up
+        on) is a row of outcome ``worker_lost``, not a failure.
+
     Raises:
-        SweepError: ``results.csv`` exists and neither ``resume`` nor ``overwrite`` is given.
+        SweepError: ``results.csv`` exists and neither ``resume`` nor ``overwrite`` is given,
+            or ``workers`` is below 1.
     """
     out = Path(output_dir)
     path = out / RESULTS
+    if workers is not None and workers < 1:
+        raise SweepError(f"--workers must be at least 1, got {workers}")
     if path.exists() and not (resume or overwrite):
         raise SweepError(f"{path} exists; pass --resume to finish it, or --overwrite")
     out.mkdir(parents=True, exist_ok=True)
@@ -635,7 +793,7 @@ def run_sweep(
 # ---- figures ------------------------------------------------------------------------------
 
 
-def _number(cell: str) -> float:
+def _number(cell: str | None) -> float:
     try:
         return float(cell)
     except (TypeError, ValueError):
@@ -645,23 +803,95 @@ def _number(cell: str) -> float:
 _pyplot = plotting._pyplot  # matplotlib.pyplot, Agg unless a backend was chosen already
 
 
+def _outcome_order(found) -> list[str]:
+    """The outcomes among ``found`` in the order of the figures' legends: a run's outcomes
+    (:data:`lbcs_drake.run.simulate.OUTCOMES`), ``worker_lost``, then any other."""
+    from lbcs_drake.run.simulate import OUTCOMES
+
+    order = [*OUTCOMES, WORKER_LOST]
+    return [o for o in order if o in found] + sorted(set(found) - set(order))
+
+
+def _colour(outcome: str, light: bool = False):
+    """An outcome's colour (grey for one not known here); ``light``: as the heat map's cells."""
+    import numpy as np
+    from matplotlib.colors import to_rgb
+
+    rgb = np.array(to_rgb(_OUTCOME_COLOURS.get(outcome, "tab:grey")))
+    return 0.45 + 0.55 * rgb if light else rgb
+
+
+def _success_rate(rows: list[dict]) -> float:
+    """The share of the rows converged; NaN for none."""
+    return sum(r["outcome"] == "converged" for r in rows) / len(rows) if rows else math.nan
+
+
+def _converge_time(row: dict) -> float:
+    """A row's time to converge [s]; NaN for a run that did not converge (or has no summary)."""
+    return _number(row.get("time_to_converge"))
+
+
+def _grid_labels(plan: Plan) -> list[list[str]]:
+    """Each swept key's values as they read in ``results.csv``."""
+    return [[_cell(v) for v in values] for _, values in plan.grid]
+
+
+def _per_value(plan: Plan, rows: list[dict]) -> list[list[list[dict]]]:
+    """For each swept key, for each of its values, the rows with that value."""
+    return [
+        [[r for r in rows if r[key] == value] for value in values]
+        for (key, _), values in zip(plan.grid, _grid_labels(plan))
+    ]
+
+
+class _GridTable(NamedTuple):
+    """What the heat map of two swept keys shows: axis 0 runs over the second key's values,
+    axis 1 over the first's (the image's rows and columns)."""
+
+    rate: np.ndarray  # share of the cell's runs converged; NaN for a cell without runs
+    outcome: list[list[str]]  # the outcome of a cell's only run; "" for none or several
+    text: list[list[str]]  # the label written in the cell
+    single: bool  # no cell has more than one run: the cells are coloured by outcome
+
+
+def _cell_text(here: list[dict]) -> str:
+    """A heat-map cell's label: one run's time to converge or outcome; n runs' converged/n."""
+    if len(here) == 1:
+        t = _converge_time(here[0])
+        return f"{t:.0f} s" if math.isfinite(t) else here[0]["outcome"].replace("_", "\n")
+    if here:
+        return f"{sum(r['outcome'] == 'converged' for r in here)}/{len(here)}"
+    return ""
+
+
+def _grid_table(plan: Plan, rows: list[dict]) -> _GridTable:
+    """The heat map's cells (``plan.grid`` holds two keys)."""
+    import numpy as np
+
+    (kx, _), (ky, _) = plan.grid
+    xs, ys = _grid_labels(plan)
+    cells = [[[r for r in rows if r[kx] == x and r[ky] == y] for x in xs] for y in ys]
+    rate = np.array([[_success_rate(here) for here in line] for line in cells]).reshape(
+        len(ys), len(xs)
+    )
+    outcome = [[here[0]["outcome"] if len(here) == 1 else "" for here in line] for line in cells]
+    text = [[_cell_text(here) for here in line] for line in cells]
+    single = all(len(here) <= 1 for line in cells for here in line)
+    return _GridTable(rate, outcome, text, single)
+
+
 def _grid_figures(out: Path, plan: Plan, rows: list[dict]) -> list[Path]:
     """Success rate and time to converge against each swept key; a heat map for two keys."""
     import numpy as np
 
     plt = _pyplot()
     written = []
-    labels = [[_cell(v) for v in values] for _, values in plan.grid]
-
-    def cells(key, value):
-        return [r for r in rows if r[key] == value]
+    labels = _grid_labels(plan)
+    per_value = _per_value(plan, rows)
 
     fig, axes = plt.subplots(1, len(plan.grid), figsize=(4.5 * len(plan.grid), 3.6), squeeze=False)
-    for ax, (key, _), names in zip(axes[0], plan.grid, labels):
-        rate = [
-            np.mean([r["outcome"] == "converged" for r in cells(key, v)] or [np.nan]) for v in names
-        ]
-        ax.bar(range(len(names)), rate, color="tab:green")
+    for ax, (key, _), names, groups in zip(axes[0], plan.grid, labels, per_value):
+        ax.bar(range(len(names)), [_success_rate(g) for g in groups], color="tab:green")
         ax.set(
             xticks=range(len(names)),
             xticklabels=names,
@@ -674,10 +904,9 @@ def _grid_figures(out: Path, plan: Plan, rows: list[dict]) -> list[Path]:
     written.append(save_figure(fig, out / "success_rate.png"))
 
     fig, axes = plt.subplots(1, len(plan.grid), figsize=(4.5 * len(plan.grid), 3.6), squeeze=False)
-    for ax, (key, _), names in zip(axes[0], plan.grid, labels):
-        for i, v in enumerate(names):
-            t = [_number(r["time_to_converge"]) for r in cells(key, v)]
-            t = [x for x in t if math.isfinite(x)]
+    for ax, (key, _), names, groups in zip(axes[0], plan.grid, labels, per_value):
+        for i, group in enumerate(groups):
+            t = [x for x in map(_converge_time, group) if math.isfinite(x)]
             ax.plot([i] * len(t), t, "o", color="tab:blue", alpha=0.6)
             if t:
                 ax.plot([i - 0.3, i + 0.3], [np.median(t)] * 2, color="black")
@@ -700,47 +929,28 @@ def _grid_figures(out: Path, plan: Plan, rows: list[dict]) -> list[Path]:
 def _heatmap(out: Path, plan: Plan, rows: list[dict], labels: list[list[str]]) -> Path:
     """Two swept keys: a cell per pair, coloured by its outcome (one run) or success rate."""
     import numpy as np
-    from matplotlib.colors import to_rgb
     from matplotlib.patches import Patch
 
     plt = _pyplot()
     (kx, _), (ky, _) = plan.grid
-    shape = (len(labels[1]), len(labels[0]))
-    cells = {
-        (j, i): [r for r in rows if r[kx] == vx and r[ky] == vy]
-        for (j, vy), (i, vx) in itertools.product(enumerate(labels[1]), enumerate(labels[0]))
-    }
-    single = all(len(here) <= 1 for here in cells.values())
+    table = _grid_table(plan, rows)
+    shape = table.rate.shape
     fig, ax = plt.subplots(figsize=(1.3 * shape[1] + 3.0, 0.9 * shape[0] + 1.8))
-    if single:  # one run per cell: its outcome's colour, lightened
+    if table.single:  # one run per cell: its outcome's colour, lightened
         image = np.ones((*shape, 3))
-        for (j, i), here in cells.items():
-            if here:
-                image[j, i] = 0.45 + 0.55 * np.array(to_rgb(_OUTCOME_COLOURS[here[0]["outcome"]]))
+        for (j, i), outcome in np.ndenumerate(np.array(table.outcome, dtype=object)):
+            if outcome:
+                image[j, i] = _colour(outcome, light=True)
         ax.imshow(image, origin="lower", aspect="auto")
-        from lbcs_drake.run.simulate import OUTCOMES
-
-        found = {here[0]["outcome"] for here in cells.values() if here}
-        present = [o for o in OUTCOMES if o in found]
-        handles = [
-            Patch(color=0.45 + 0.55 * np.array(to_rgb(_OUTCOME_COLOURS[o])), label=o)
-            for o in present
-        ]
+        present = _outcome_order({o for line in table.outcome for o in line if o})
+        handles = [Patch(color=_colour(o, light=True), label=o) for o in present]
         ax.legend(handles=handles, loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize=8)
     else:
-        rate = np.full(shape, np.nan)
-        for (j, i), here in cells.items():
-            if here:
-                rate[j, i] = np.mean([r["outcome"] == "converged" for r in here])
-        shown = ax.imshow(rate, origin="lower", cmap="RdYlGn", vmin=0, vmax=1, aspect="auto")
+        shown = ax.imshow(table.rate, origin="lower", cmap="RdYlGn", vmin=0, vmax=1, aspect="auto")
         fig.colorbar(shown, ax=ax, label="success rate")
-    for (j, i), here in cells.items():
-        if len(here) == 1:
-            t = _number(here[0]["time_to_converge"])
-            text = f"{t:.0f} s" if math.isfinite(t) else here[0]["outcome"].replace("_", "\n")
-        else:
-            text = f"{sum(r['outcome'] == 'converged' for r in here)}/{len(here)}"
-        ax.text(i, j, text, ha="center", va="center", fontsize=8)
+    for (j, i), text in np.ndenumerate(np.array(table.text, dtype=object)):
+        if text:
+            ax.text(i, j, text, ha="center", va="center", fontsize=8)
     ax.set(
         xticks=range(shape[1]),
         xticklabels=labels[0],
@@ -756,15 +966,30 @@ def _heatmap(out: Path, plan: Plan, rows: list[dict], labels: list[list[str]]) -
     return path
 
 
+def _outcome_counts(rows: list[dict]) -> dict[str, int]:
+    """The number of rows of each outcome present, in the legends' order."""
+    counts = collections.Counter(r["outcome"] for r in rows)
+    return {o: counts[o] for o in _outcome_order(counts)}
+
+
+def _clearances(rows: list[dict], outcomes: list[str]) -> list[list[float]]:
+    """For each outcome, the finite minimum clearances of its rows [ft]."""
+    values = {o: [] for o in outcomes}
+    for r in rows:
+        c = _number(r.get("min_clearance"))
+        if r["outcome"] in values and math.isfinite(c):
+            values[r["outcome"]].append(c)
+    return list(values.values())
+
+
 def _workspace_figures(out: Path, plan: Plan, rows: list[dict]) -> list[Path]:
     """The outcome counts and the distribution of the minimum clearance."""
-    from lbcs_drake.run.simulate import OUTCOMES
-
     plt = _pyplot()
-    counts = collections.Counter(r["outcome"] for r in rows)
-    names = [o for o in OUTCOMES if counts[o]]
+    counts = _outcome_counts(rows)
+    names = list(counts)
+    colours = [_colour(o) for o in names]
     fig, ax = plt.subplots(figsize=(6, 3.6))
-    bars = ax.bar(names, [counts[o] for o in names], color=[_OUTCOME_COLOURS[o] for o in names])
+    bars = ax.bar(names, list(counts.values()), color=colours)
     ax.bar_label(bars)
     ax.margins(y=0.12)
     ax.set(ylabel="runs", title=f"{plan.scenario_name}: {len(rows)} random workspaces")
@@ -773,11 +998,7 @@ def _workspace_figures(out: Path, plan: Plan, rows: list[dict]) -> list[Path]:
     written = [save_figure(fig, out / "outcomes.png")]
 
     fig, ax = plt.subplots(figsize=(6, 3.6))
-    values = [
-        [c for r in rows if r["outcome"] == o if math.isfinite(c := _number(r["min_clearance"]))]
-        for o in names
-    ]
-    ax.hist(values, bins=25, stacked=True, label=names, color=[_OUTCOME_COLOURS[o] for o in names])
+    ax.hist(_clearances(rows, names), bins=25, stacked=True, label=names, color=colours)
     ax.axvline(0.0, color="black", linewidth=0.8)
     ax.set(
         xlabel="minimum clearance over the run [ft]",
