@@ -78,3 +78,17 @@ def test_run_ids_of_the_published_studies_are_still_their_ids():
         assert sweep.run_id(row["scenario"], scenario) == row["run_id"], row["scenario_text"]
     changed = config.load_scenario(name="scenario1", text="{route: {mode: plan}}")
     assert sweep.run_id("scenario1", changed) != rows[0]["run_id"]
+
+
+def test_the_cbf_qp_solver_names_only_cbf_qp_runs():
+    """An LbCS run never reads cbf_qp.solver: its id is the same for every solver, so the
+    published LbCS studies keep their ids; CBF-QP runs with different solvers differ."""
+
+    def run_id(text):
+        return sweep.run_id("scenario1", config.load_scenario(name="scenario1", text=text))
+
+    lbcs = {run_id(f"{{cbf_qp: {{solver: {s}}}}}") for s in config.CBF_QP_SOLVERS}
+    assert len(lbcs) == 1
+    cbf = {run_id(f"{{controller: cbf_qp, cbf_qp: {{solver: {s}}}}}") for s in config.CBF_QP_SOLVERS}
+    assert len(cbf) == len(config.CBF_QP_SOLVERS) > 1
+    assert lbcs.isdisjoint(cbf)

@@ -155,9 +155,18 @@ def _text(data: dict) -> str:
 
 
 def run_id(scenario_name: str, scenario: config.Scenario) -> str:
-    """A 12-hex-digit hash of the resolved scenario: equal ids, equal runs."""
+    """A 12-hex-digit hash of the resolved scenario: equal ids, equal runs.
+
+    The CBF-QP's ``solver`` is hashed as ``clarabel``, the value the first ids were made with,
+    unless the run is a CBF-QP run: an LbCS run never reads it, so two LbCS runs that differ
+    in it alone are the same run (and keep the ids they had before ``dense`` became the
+    default).
+    """
     from pydrake.common.yaml import yaml_dump_typed
 
+    if scenario.controller != "cbf_qp" and scenario.cbf_qp.solver != _FIRST_SOLVER:
+        scenario = dataclasses.replace(
+            scenario, cbf_qp=dataclasses.replace(scenario.cbf_qp, solver=_FIRST_SOLVER))
     text = yaml_dump_typed(scenario, schema=config.Scenario, child_name=scenario_name)
     return hashlib.sha1(_without_later_defaults(text).encode()).hexdigest()[:12]
 
@@ -184,6 +193,9 @@ def _without_later_defaults(text: str) -> str:
         kept.extend(section)
     return "".join(kept)
 
+
+#: The CBF-QP solver of the first studies (hashed for every run that does not use it).
+_FIRST_SOLVER = "clarabel"
 
 #: The scenario keys added after the first studies, at their defaults: a run that leaves them
 #: so hashes as it did before they existed (``--resume`` of an older results.csv).
