@@ -1,17 +1,22 @@
 """LbCS, LbCS with the escape, and the CBF-QP baseline head to head (docs/comparison.md).
 
     python benchmarks/compare_controllers.py [--fields 200] [--seed 1] [--workers W]
+        [--contenders lbcs,lbcs_escape,cbf_qp] [--tuned benchmarks/cbf_qp_tuning/winner.yaml]
         [--max_wall_time 60] [--paper_max_wall_time 600] [--duration SECONDS] [--no_paper]
         [--resume] [--crosscheck closest|full|off]
         [--out_dir benchmarks/comparison] [--doc docs/comparison.md]
 
-Three controllers, each on the paper's scenarios (scenario1, scenario2, scenario3, their own
+The contenders (``--contenders``, by default the first three), each on the paper's scenarios (scenario1, scenario2, scenario3, their own
 durations) and on ``--fields`` random obstacle fields of scenario 1 (``--seed``, every platform
 corner bounded: ``workspace: {bound_all_corners: true}``, ERRATA E5):
 
 - ``lbcs``: law (13), no escape;
 - ``lbcs_escape``: law (13) with ``escape: {mode: landmark}`` (ERRATA E16);
-- ``cbf_qp``: the CBF-QP safety filter (``controller: cbf_qp``, docs/cbf_qp.md).
+- ``cbf_qp``: the CBF-QP safety filter (``controller: cbf_qp``, docs/cbf_qp.md);
+- ``lbcs_cluttered``: law (13) with ``preset: cluttered`` (the route, the barriers' range,
+  the escape, the damping boost; docs/guide/route.md);
+- ``cbf_qp_tuned``: the CBF-QP with the gains of ``--tuned`` (the winner.yaml written by
+  ``benchmarks/tune_cbf_qp.py``, whose tables the page then shows).
 
 Every run goes through ``lbcs_drake.studies.sweep`` (one ``results.csv`` per controller and group under
 ``--out_dir``; ``--resume`` finishes them) and the same monitor, so the outcomes are decided
@@ -40,6 +45,7 @@ import yaml
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
+from lbcs_drake import config
 from lbcs_drake.studies import sweep
 
 #: The contenders: name -> YAML merged over every scenario.
@@ -47,8 +53,20 @@ CONTROLLERS = {
     "lbcs": {"controller": "lbcs"},
     "lbcs_escape": {"controller": "lbcs", "escape": {"mode": "landmark"}},
     "cbf_qp": {"controller": "cbf_qp"},
+    "lbcs_cluttered": {"controller": "lbcs", "preset": "cluttered"},
+    "cbf_qp_tuned": {"controller": "cbf_qp"},  # and the cbf_qp mapping of --tuned
 }
-LABELS = {"lbcs": "LbCS", "lbcs_escape": "LbCS + escape", "cbf_qp": "CBF-QP"}
+LABELS = {"lbcs": "LbCS", "lbcs_escape": "LbCS + escape", "cbf_qp": "CBF-QP",
+          "lbcs_cluttered": "LbCS, preset cluttered", "cbf_qp_tuned": "CBF-QP, tuned"}
+DEFAULT_CONTENDERS = ("lbcs", "lbcs_escape", "cbf_qp")
+DESCRIPTIONS = {
+    "lbcs": "law (13), no escape",
+    "lbcs_escape": "`escape: {mode: landmark}`, ERRATA E16",
+    "cbf_qp": "`controller: cbf_qp` with its default gains, docs/cbf_qp.md",
+    "lbcs_cluttered": "law (13) with `preset: cluttered`: route, barriers' range, escape, "
+                      "damping boost, ERRATA E16, E22",
+    "cbf_qp_tuned": "`controller: cbf_qp` with the gains tuned below",
+}
 PAPER = ("scenario1", "scenario2", "scenario3")
 FIELDS_BASE = "scenario1"
 FIELDS_TEXT = {"workspace": {"bound_all_corners": True}}
@@ -57,16 +75,17 @@ FIELDS_TEXT = {"workspace": {"bound_all_corners": True}}
 def _text(*mappings, duration=None) -> str:
     data = {}
     for m in mappings:
-        data = sweep._merge(data, m)
+        data = config.merge_mappings(data, m)
     if duration is not None:
-        data = sweep._merge(data, {"simulation": {"duration": duration}})
+        data = config.merge_mappings(data, {"simulation": {"duration": duration}})
     return yaml.safe_dump(data, default_flow_style=True, width=10**6).strip()
 
 
-def plans(fields: int, seed: int, duration, paper: bool):
+def plans(fields: int, seed: int, duration, paper: bool, contenders=None):
     """{(controller, group): Plan}; group "paper" or "fields"."""
     out = {}
-    for name, overrides in CONTROLLERS.items():
+    for name in contenders or CONTROLLERS:
+        overrides = CONTROLLERS[name]
         if paper:
             runs = []
             for scenario in PAPER:
@@ -199,20 +218,26 @@ def pick_wins(rows_by: dict, a: str, b: str) -> dict:
     return out
 
 
-#: The two contenders of "where each wins".
-RIVALS = ("lbcs_escape", "cbf_qp")
+#: The two contenders of "where each wins": the first pair of these both run.
+RIVAL_PAIRS = (("lbcs_cluttered", "cbf_qp_tuned"), ("lbcs_escape", "cbf_qp_tuned"),
+               ("lbcs_cluttered", "cbf_qp"), ("lbcs_escape", "cbf_qp"))
+RIVALS = RIVAL_PAIRS[-1]
 
 
-def rerun_wins(plans_by: dict, wins: dict, max_wall_time: float, figures_dir: Path) -> list[str]:
+def rivals(contenders) -> tuple[str, str] | None:
+    return next((pair for pair in RIVAL_PAIRS if set(pair) <= set(contenders)), None)
+
+
+def rerun_wins(plans_by: dict, wins: dict, max_wall_time: float, figures_dir: Path,
+               pair=RIVALS) -> list[str]:
     """Runs both rivals again on each picked field, draws their paths; the doc's lines."""
-    from lbcs_drake import config
-    from lbcs_drake.views import plotting
     from lbcs_drake.run.simulate import simulate
+    from lbcs_drake.views import plotting
 
     lines = []
     for winner, workspace in wins.items():
         results = {}
-        for name in RIVALS:
+        for name in pair:
             (run,) = [r for r in plans_by[name, "fields"].runs
                       if r.parameters.get("workspace") == workspace]
             scenario = config.load_scenario(run.scenario_file, run.scenario_name, run.scenario_text)
@@ -260,16 +285,16 @@ def figure(results: dict, path: Path) -> Path:
     return path
 
 
-def warm_up() -> None:
+def warm_up(contenders=None) -> None:
     """Builds the compiled kernel and the CBF-QP's compiled barriers once, in this process,
     before any worker starts: otherwise the first run of each worker pays the build (tens of
     seconds) in its wall time per evaluation."""
     import warnings
 
-    from lbcs_drake import config
     from lbcs_drake.run.simulate import simulate
 
-    for overrides in CONTROLLERS.values():
+    for overrides in {CONTROLLERS[n]["controller"]: CONTROLLERS[n]
+                      for n in contenders or CONTROLLERS}.values():
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", config.ScenarioWarning)
             scenario = config.load_scenario(None, FIELDS_BASE, _text(overrides, duration=0.05))
@@ -288,6 +313,11 @@ def main(argv=None) -> int:
     parser.add_argument("--duration", type=float, default=None,
                         help="override every run's simulation.duration [s]")
     parser.add_argument("--no_paper", action="store_true", help="skip the paper's scenarios")
+    parser.add_argument("--contenders", default=",".join(DEFAULT_CONTENDERS),
+                        help=f"comma-separated, of {', '.join(CONTROLLERS)}")
+    parser.add_argument("--tuned", type=Path, default=None,
+                        help="cbf_qp_tuned's gains: a winner.yaml of benchmarks/tune_cbf_qp.py "
+                        "(its tuning.md beside it goes into the page)")
     parser.add_argument("--resume", action="store_true")
     parser.add_argument("--crosscheck", choices=("closest", "full", "off"), default="closest",
                         help="every run's distance cross-check against Drake's")
@@ -295,10 +325,18 @@ def main(argv=None) -> int:
     parser.add_argument("--doc", type=Path, default=ROOT / "docs" / "comparison.md")
     parser.add_argument("--figure", type=Path, default=ROOT / "docs" / "figures" / "comparison.png")
     args = parser.parse_args(argv)
+    contenders = [c.strip() for c in args.contenders.split(",") if c.strip()]
+    if unknown := [c for c in contenders if c not in CONTROLLERS]:
+        parser.error(f"unknown contender {unknown[0]!r}; choose from {', '.join(CONTROLLERS)}")
+    if "cbf_qp_tuned" in contenders:
+        if args.tuned is None or not args.tuned.exists():
+            parser.error("cbf_qp_tuned needs --tuned FILE (run benchmarks/tune_cbf_qp.py first)")
+        tuned = yaml.safe_load(args.tuned.read_text(encoding="utf-8"))
+        CONTROLLERS["cbf_qp_tuned"] = config.merge_mappings(CONTROLLERS["cbf_qp_tuned"], tuned)
 
     rows_by, results, walls, earlier = {}, {}, {}, {}
-    plans_by = plans(args.fields, args.seed, args.duration, not args.no_paper)
-    warm_up()
+    plans_by = plans(args.fields, args.seed, args.duration, not args.no_paper, contenders)
+    warm_up(contenders)
     for (name, group), plan in plans_by.items():
         out = args.out_dir / name / group
         start = time.perf_counter()
@@ -324,19 +362,25 @@ def main(argv=None) -> int:
         f"`{args.out_dir.relative_to(ROOT) if args.out_dir.is_relative_to(ROOT) else args.out_dir}"
         "/<controller>/<group>/results.csv`)."),
         "",
-        "Contenders: **LbCS** (law (13), no escape), **LbCS + escape** (`escape: {mode: "
-        "landmark}`, ERRATA E16), **CBF-QP** (`controller: cbf_qp`, docs/cbf_qp.md). Every run "
+        "Contenders: " + ", ".join(f"**{LABELS[n]}** ({DESCRIPTIONS[n]})" for n in contenders)
+        + ". Every run "
         "is decided by the same monitor; a CBF-QP run, having no Lyapunov function, stalls when "
         "it is at rest away from the goal for `stall_time` (`stall_kind` `at_rest`). Times to "
         "converge and path lengths are medians over the converged runs; the minimum clearance "
         "is the smallest over all runs (the median of the runs' minima in brackets); the "
         "compute time is the median over runs of wall time per derivative evaluation (the "
-        "control law, the plant and the run's monitor; for CBF-QP the controller's own evaluation, barriers and QP, in "
+        "control law, the plant and the run's monitor; for CBF-QP the controller's own "
+        "evaluation, barriers and QP, in "
         f"brackets). Runs were stopped after {args.paper_max_wall_time:g} s (paper scenarios) "
         f"and {args.max_wall_time:g} s (random fields) of wall time"
         + (f" and {args.duration:g} s simulated" if args.duration else "") + ".",
         "",
     ]
+    if "cbf_qp_tuned" in contenders:
+        tuning = args.tuned.parent / "tuning.md"
+        lines += ["## The CBF-QP's gains, tuned", "",
+                  *(tuning.read_text(encoding="utf-8").splitlines() if tuning.exists() else
+                    [f"The gains of `{args.tuned}`."]), ""]
     if not args.no_paper:
         lines += ["## The paper's scenarios", "", *table(results, "paper"), "", *paper_rows(rows_by), ""]
     if args.fields:
@@ -346,12 +390,13 @@ def main(argv=None) -> int:
         ]
     lines += ["![outcomes and clearances](figures/comparison.png)", ""]
     if args.fields:
-        wins = pick_wins(rows_by, *RIVALS)
+        pair = rivals(contenders)
+        wins = pick_wins(rows_by, *pair) if pair else {}
         lines += ["## Where each wins", "",
                   ("One field each controller wins (it converges and the other does not, or, "
                   "failing that, it converges soonest ahead), both runs repeated and drawn "
                   "from above:"), "",
-                  *rerun_wins(plans_by, wins, args.max_wall_time, args.figure.parent)]
+                  *rerun_wins(plans_by, wins, args.max_wall_time, args.figure.parent, pair)]
     lines += [
               "Wall time of each group: " + ", ".join(
                   f"{LABELS[n]} {g} {w:.0f} s" for (n, g), w in walls.items())
