@@ -1038,6 +1038,110 @@ def plot_mode_comparison(results: dict):
     return fig
 
 
+# --- which obstacles the top views name ---------------------------------------------------
+
+#: A workspace of more obstacles than this names only the ones that matter on its maps
+#: (:func:`labelled_obstacles`); one of this many or fewer names every obstacle.
+LABEL_LIMIT = 12
+
+
+def path_distances(scenario, path) -> np.ndarray:
+    """(q + m,) each obstacle's distance from a path on the floor, seen from above [ft].
+
+    The distance, in the floor's plane, from the nearest point of ``path`` to the obstacle's
+    footprint: the disc of a sphere (its centre, its radius), the stadium of a rod (its axis
+    projected on the floor, its radius); negative where the path enters the footprint.
+
+    Args:
+        scenario: a ``config.Scenario``: its spheres, then its rods, as
+            :func:`_obstacle_labels` orders them.
+        path: (T, 2) points (x, y) [ft], e.g. the logged platform centres; rows that are not
+            finite are ignored.
+    """
+    starts = [s.center[:2] for s in scenario.spheres] + [r.start[:2] for r in scenario.rods]
+    ends = [s.center[:2] for s in scenario.spheres] + [r.end[:2] for r in scenario.rods]
+    radii = np.array([s.radius for s in scenario.spheres] + [r.radius for r in scenario.rods],
+                     dtype=float)
+    path = np.asarray(path, dtype=float).reshape(-1, 2)
+    path = path[np.isfinite(path).all(axis=1)]
+    if len(radii) == 0 or len(path) == 0:
+        return np.full(len(radii), np.inf)
+    a = np.asarray(starts, dtype=float).reshape(-1, 2)
+    axis = np.asarray(ends, dtype=float).reshape(-1, 2) - a
+    length2 = np.maximum(np.einsum("ij,ij->i", axis, axis), 1e-300)  # a sphere's axis is 0
+    nearest = np.full(len(radii), np.inf)
+    for chunk in np.array_split(path, max(1, len(path) * len(radii) // 500_000)):
+        p = chunk[:, None, :] - a  # (T, N, 2), a few MB at a time
+        s = np.clip(np.einsum("tnj,nj->tn", p, axis) / length2, 0.0, 1.0)
+        gap = np.linalg.norm(p - s[..., None] * axis, axis=-1)
+        nearest = np.minimum(nearest, gap.min(axis=0))
+    return nearest - radii
+
+
+def label_points(scenario) -> np.ndarray:
+    """(q + m, 2) where each obstacle's name is written on a map: a sphere's centre, the
+    middle of a rod's axis, seen from above [ft]."""
+    points = [np.asarray(s.center[:2], dtype=float) for s in scenario.spheres]
+    points += [0.5 * (np.asarray(r.start[:2], dtype=float) + np.asarray(r.end[:2], dtype=float))
+               for r in scenario.rods]
+    return np.asarray(points, dtype=float).reshape(-1, 2)
+
+
+def _nearest_labels(scenario, distances, limit: int, named=(), apart=None) -> list[str]:
+    """:func:`labelled_obstacles` given each obstacle's distance from the path(s)."""
+    labels = _obstacle_labels(scenario)
+    if len(labels) <= limit:
+        return labels
+    index = {name: k for k, name in enumerate(labels)}
+    chosen = list(dict.fromkeys(name for name in named if name in index))[:max(limit, 0)]
+    points = label_points(scenario)
+    box = None if apart is None else np.asarray(apart, dtype=float)
+    for k in np.argsort(distances, kind="stable"):
+        if len(chosen) >= limit:
+            break
+        if labels[k] in chosen:
+            continue
+        if box is not None and chosen:  # not over a name written already
+            taken = points[[index[name] for name in chosen]]
+            if np.any(np.all(np.abs(taken - points[k]) < box, axis=1)):
+                continue
+        chosen.append(labels[k])
+    return chosen
+
+
+def labelled_obstacles(result, limit: int = LABEL_LIMIT, named=(), apart=None) -> list[str]:
+    """The obstacles a top view names on its map ("sphere k", "rod k", numbered from 1).
+
+    Every obstacle when the workspace has at most ``limit`` (the paper's scenarios: their
+    maps are drawn as they always were). Otherwise at most ``limit`` of them: first those of
+    ``named`` that are obstacles, in their order (those the stall's diagnosis names, those
+    closing the way), then the nearest to the platform-centre path (:func:`path_distances`),
+    the nearest first; a tie goes to spheres before rods, then to the lower number. With
+    ``apart``, an obstacle whose name would be written within (w, h) of a name chosen
+    before it (:func:`label_points`) is passed over: a cluster of posts gets one name.
+
+    Args:
+        result: a SimulationResult (its scenario's obstacles and its logged states).
+        limit: the most obstacles named [-].
+        named: names of families or obstacles to name first; the others are ignored.
+        apart: (w, h), how far apart in x and y two names' points must be (in one or the
+            other) [ft]; None: names may be written on each other.
+
+    Returns:
+        The names: every obstacle's in the order of :func:`_obstacle_labels`, or those
+        chosen, in the order chosen.
+    """
+    distances = path_distances(result.scenario, np.asarray(result.state)[:, :2])
+    return _nearest_labels(result.scenario, distances, limit, named, apart)
+
+
+def _label_box(params) -> tuple[float, float]:
+    """(w, h) about the size of an obstacle's name on a top view of the whole workspace [ft]:
+    a tenth of the map's larger side wide, a thirtieth high."""
+    side = 2.2 * float(max(params.eta[0], params.eta[1]))
+    return 0.1 * side, side / 30.0
+
+
 # --- ERRATA E16: what holds the robot at a stall -------------------------------------------
 
 #: Colours of the family arrows of :func:`plot_stall`, largest first.
@@ -1056,10 +1160,11 @@ def _stadium(start, end, radius, resolution: int = 24) -> np.ndarray:
     return np.vstack([cap_end, cap_start, cap_end[:1]])
 
 
-def _draw_top_view(ax, result, x, params, context: bool) -> None:
+def _draw_top_view(ax, result, x, params, context: bool, labelled=None) -> None:
     """Walls, obstacles, goal, platform (box and heading) and arm at state x, seen from above.
 
     With ``context``, also the platform-centre path, and legend labels for everything.
+    ``labelled``: the obstacles named on the map ("sphere k", "rod k"); None: every one.
     """
     from matplotlib.patches import Circle, Polygon, Rectangle
 
@@ -1069,17 +1174,29 @@ def _draw_top_view(ax, result, x, params, context: bool) -> None:
     eta = params.eta
     ax.add_patch(Rectangle((-eta[0], -eta[1]), 2 * eta[0], 2 * eta[1], fill=False,
                            edgecolor="black", linewidth=2.0, label=label("workspace walls")))
-    for k, (centre, radius) in enumerate(zip(params.sphere_centers, params.sphere_radii)):
-        ax.add_patch(Circle(centre[:2], radius, facecolor=_OBSTACLE_COLOUR, alpha=0.45,
-                            edgecolor="black", linewidth=0.8))
-        ax.annotate(f"sphere {k + 1}", centre[:2], ha="center", va="center", fontsize="small")
-    for k, (a, b, radius) in enumerate(zip(params.rod_starts, params.rod_ends,
-                                            params.rod_radii)):
-        ax.add_patch(Polygon(_stadium(a, b, radius), closed=True, facecolor=_OBSTACLE_COLOUR,
-                             alpha=0.45, edgecolor="black", linewidth=0.8))
-        ax.plot([a[0], b[0]], [a[1], b[1]], color="black", linewidth=1.0)
-        ax.annotate(f"rod {k + 1}", 0.5 * (a[:2] + b[:2]), ha="center", va="center",
-                    fontsize="small")
+    style = {"facecolor": _OBSTACLE_COLOUR, "alpha": 0.45, "edgecolor": "black",
+             "linewidth": 0.8}
+    shapes = [Circle(centre[:2], radius, **style)
+              for centre, radius in zip(params.sphere_centers, params.sphere_radii)]
+    shapes += [Polygon(_stadium(a, b, radius), closed=True, **style)
+               for a, b, radius in zip(params.rod_starts, params.rod_ends, params.rod_radii)]
+    axes = [[a[:2], b[:2]] for a, b in zip(params.rod_starts, params.rod_ends)]
+    if len(shapes) > LABEL_LIMIT:  # many: one collection each (a patch apiece costs 25 ms)
+        from matplotlib.collections import LineCollection, PatchCollection
+
+        ax.add_collection(PatchCollection(shapes, match_original=True))
+        ax.add_collection(LineCollection(axes, colors="black", linewidths=1.0))
+    else:
+        spheres = len(params.sphere_radii)
+        for k, shape in enumerate(shapes):
+            ax.add_patch(shape)
+            if k >= spheres:  # a rod's axis over its stadium
+                (a, b) = axes[k - spheres]
+                ax.plot([a[0], b[0]], [a[1], b[1]], color="black", linewidth=1.0)
+    centres = [c[:2] for c in params.sphere_centers] + [0.5 * (a + b) for a, b in axes]
+    for name, centre in zip(_obstacle_labels(result.scenario), centres):
+        if labelled is None or name in labelled:
+            ax.annotate(name, centre, ha="center", va="center", fontsize="small")
     if context:
         ax.plot(result.state[:, 0], result.state[:, 1], color="blue", linewidth=1.0,
                 label="platform-centre path")
@@ -1151,10 +1268,13 @@ def plot_stall(result, families: int = 4, radius: float | None = None):
     position = shares.gradients[:, 0:2]
     order = np.argsort(-np.linalg.norm(position, axis=1))[:max(families, 0)]
 
-    fig, (ax_all, ax_zoom) = _pyplot().subplots(1, 2, figsize=(14, 6.8))
-    _draw_top_view(ax_all, result, x, params, context=True)
-    _draw_top_view(ax_zoom, result, x, params, context=False)
     route = route_view(result)
+    named = [found.dominant, *(shares.names[k] for k in order)]
+    labelled = labelled_obstacles(result, named=named + list(route.blocked_by if route else ()),
+                                  apart=_label_box(params))
+    fig, (ax_all, ax_zoom) = _pyplot().subplots(1, 2, figsize=(14, 6.8))
+    _draw_top_view(ax_all, result, x, params, context=True, labelled=labelled)
+    _draw_top_view(ax_zoom, result, x, params, context=False, labelled=labelled)
     if route is not None:
         for ax, legend in ((ax_all, True), (ax_zoom, False)):
             _draw_blocking_top(ax, params, route, legend)
@@ -1222,7 +1342,11 @@ def plot_controller_paths(results: dict, title: str = ""):
     fig, ax = _pyplot().subplots(figsize=(8.5, 8.0))
     first = next(iter(results.values()))
     params = LbcsParameters.from_scenario(first.scenario)
-    _draw_top_view(ax, first, first.state[0], params, context=False)
+    # the obstacles nearest to any run's path are named, when there are many
+    distances = np.min([path_distances(first.scenario, np.asarray(r.state)[:, :2])
+                        for r in results.values()], axis=0)
+    labelled = _nearest_labels(first.scenario, distances, LABEL_LIMIT, apart=_label_box(params))
+    _draw_top_view(ax, first, first.state[0], params, context=False, labelled=labelled)
     for k, (label, result) in enumerate(results.items()):
         colour = _CONTROLLER_COLOURS[k % len(_CONTROLLER_COLOURS)]
         summary = result.summary

@@ -8,6 +8,12 @@ recording, and written with ``Meshcat.StaticHtml()``: one file that opens with n
 The platform-centre and end-effector paths are drawn as lines; a run with a route (ERRATA E23)
 also has the route's polyline and its waypoints (small spheres) under ``/lbcs/route``, and a
 run that found none its start and the obstacles that close the way.
+
+What keeps a long run among many obstacles small: a frame whose pose differs by less than
+:data:`REPLAY_TOLERANCE` from the last one kept is dropped (:func:`kept_frames`), and only
+the :data:`NEAREST_OVERLAYS` obstacles nearest the robot at a frame have their closest-point
+segments drawn then (an obstacle never among them has none at all). The camera frames the
+whole workspace and every path (:func:`lbcs_drake.systems.visualization.camera_pose`).
 """
 
 from __future__ import annotations
@@ -20,6 +26,8 @@ import numpy as np
 from pydrake.geometry import Capsule, Meshcat, Rgba, Sphere
 from pydrake.math import RigidTransform, RotationMatrix
 
+from lbcs_drake.model.kinematics import StateIndex
+from lbcs_drake.systems import visualization
 from lbcs_drake.systems.builders import build_scene_diagram
 from lbcs_drake.systems.visualization import OVERLAY_PREFIX, VISUALIZER_PREFIX, start_meshcat
 from lbcs_drake.views.plotting import route_view
@@ -29,6 +37,14 @@ REPLAY_FRAME_RATE = 5.0
 
 #: At most this many frames in a replay: long runs are recorded at a lower frame rate.
 REPLAY_MAX_FRAMES = 240
+
+#: A frame whose pose (x0, y0, ϑ, θ0..θn) differs by less than this from the last frame kept
+#: is dropped (:func:`kept_frames`) [ft, rad].
+REPLAY_TOLERANCE = 0.01
+
+#: At each frame the closest-point segments of only this many obstacles, the nearest the
+#: robot, are drawn (the live view's number).
+NEAREST_OVERLAYS = visualization.NEAREST_OVERLAYS
 
 PLATFORM_PATH_RGBA = Rgba(0.93, 0.45, 0.08, 1.0)
 END_EFFECTOR_PATH_RGBA = Rgba(0.10, 0.35, 0.85, 1.0)
@@ -61,13 +77,52 @@ def _frames(result, frame_rate: float):
     return times, states, phases
 
 
-def record_replay(result, meshcat: Meshcat, frame_rate: float = REPLAY_FRAME_RATE) -> None:
+def kept_frames(states, phases, n: int, tolerance: float = REPLAY_TOLERANCE) -> np.ndarray:
+    """The frames a replay keeps: where something moved.
+
+    A frame is kept when its pose (x0, y0, ϑ, θ0..θn) differs from the last frame kept by
+    ``tolerance`` or more in some element, or its phase from the frame before; then the
+    frame before it is kept too, so that a still spell stays still up to the motion's start
+    (the viewer interpolates between the frames kept). The first and last frames are kept.
+
+    Args:
+        states: (F, 2n+7) the frames' states.
+        phases: (F,) their phases.
+        n: the number of links.
+        tolerance: [ft, rad].
+
+    Returns:
+        The indices of the frames kept, increasing.
+    """
+    states = np.asarray(states, dtype=float)
+    phases = np.asarray(phases)
+    count = len(states)
+    if count <= 2:
+        return np.arange(count)
+    index = StateIndex(n)
+    pose = np.column_stack([states[:, :3], states[:, index.theta]])
+    keep = np.zeros(count, dtype=bool)
+    keep[[0, -1]] = True
+    last = pose[0]
+    for i in range(1, count):
+        moved = not np.all(np.abs(pose[i] - last) < tolerance)  # NaN counts as moved
+        if moved or phases[i] != phases[i - 1]:
+            keep[i - 1] = keep[i] = True
+            last = pose[i]
+    return np.flatnonzero(keep)
+
+
+def record_replay(result, meshcat: Meshcat, frame_rate: float = REPLAY_FRAME_RATE,
+                  tolerance: float = REPLAY_TOLERANCE, nearest: int = NEAREST_OVERLAYS) -> None:
     """Records the logged run into meshcat's animation and publishes it.
 
     Args:
         result: a ``simulate.SimulationResult``.
         meshcat: where to record (its current scene is replaced).
         frame_rate: frames per simulated second.
+        tolerance: frames that moved less than this are dropped (:func:`kept_frames`).
+        nearest: the closest-point segments of this many obstacles, the nearest the robot,
+            are drawn at each frame (:func:`visualization.nearest_obstacles`).
     """
     duration = float(result.time[-1] - result.time[0]) if len(result.time) else 0.0
     if duration * frame_rate > REPLAY_MAX_FRAMES:
@@ -77,24 +132,46 @@ def record_replay(result, meshcat: Meshcat, frame_rate: float = REPLAY_FRAME_RAT
     diagram, handles = build_scene_diagram(
         result.scenario, meshcat=meshcat, publish_period=1.0 / frame_rate
     )
-    overlay = handles.overlay
+    params = handles.params
     context = diagram.CreateDefaultContext()
     plant_context = handles.plant.GetMyContextFromRoot(context)
-    phase_port = overlay.GetInputPort("phase")
-    overlay_context = overlay.GetMyContextFromRoot(context)
+    visualizer_context = handles.visualizer.GetMyContextFromRoot(context)
     times, states, phases = _frames(result, frame_rate)
+    keep = kept_frames(states, phases, params.n, tolerance)
+    times, states, phases = times[keep], states[keep], phases[keep]
+    # the overlay is drawn here, not by the diagram's: only the obstacles ever near get one
+    near = [visualization.nearest_obstacles(visualization.closest_pairs(x, params)[2], nearest)
+            for x in states]
+    obstacles = np.unique(np.concatenate(near)) if near else np.arange(0)
+    meshcat.Delete(f"{OVERLAY_PREFIX}/closest")
+    paths = visualization.overlay_paths(params, obstacles)
+    visualization.add_overlay_objects(meshcat, paths)
     _draw_paths(meshcat, result)
     _draw_route(meshcat, result)
+    _frame_camera(meshcat, result, params)
+    sent = {}
     meshcat.StartRecording(frame_rate, set_visualizations_while_recording=False)
     for t, x, phase in zip(times, states, phases):
         context.SetTime(float(t))
         handles.plant.set_state(plant_context, x)
-        phase_port.FixValue(overlay_context, [float(phase)])
-        diagram.ForcedPublish(context)
+        handles.visualizer.ForcedPublish(visualizer_context)
+        visualization.draw_frame(meshcat, params, paths, x, int(phase), float(t), sent,
+                                 obstacles=obstacles, nearest=nearest)
     meshcat.StopRecording()
     animation = meshcat.get_mutable_recording()
     animation.set_autoplay(True)
     meshcat.PublishRecording()
+
+
+def _frame_camera(meshcat: Meshcat, result, params) -> None:
+    """The camera on the workspace, grown to hold every logged path (a run that left it)."""
+    lower, upper = visualization.workspace_box(params)
+    points = np.vstack([np.column_stack([result.state[:, :2], np.zeros(len(result.state))]),
+                        result.end_effector]) if len(result.time) else np.zeros((0, 3))
+    points = points[np.isfinite(points).all(axis=1)]
+    if len(points):
+        lower, upper = np.minimum(lower, points.min(axis=0)), np.maximum(upper, points.max(axis=0))
+    visualization.set_camera(meshcat, lower, upper)
 
 
 def _draw_paths(meshcat: Meshcat, result) -> None:
