@@ -10,7 +10,11 @@ up to ~1e-4 on some of these QPs). The same QPs with the box shrunk a hundredfol
 infeasible, check that every solver detects infeasibility alike. ``osqp_warm`` is OSQP given the previous QP's solution as its
 initial guess (the QPs of a run follow each other closely); ``quadprog`` (Goldfarb–Idnani in
 C, not a dependency) runs when the package is importable, and ``dense`` is then compared with
-it too: two exact solvers of the same program.
+it too: two exact solvers of the same program. Last, the whole ``CbfQpController.evaluate``
+(the nominal law, the barriers with their finite-difference drift, the QP by ``dense``) at
+every logged state, in CPU and wall µs: as the controller runs it (two compiled calls,
+``nominal.NominalLaw`` and ``barriers.CompiledConstraints``) and composed from the parts
+(``barriers.constraints_by_parts``, ``nominal.control``), the pipeline before them.
 
     python benchmarks/cbf_qp_speed.py [--scenario_name scenario1] [--count 3000] [--json out.json]
 """
@@ -19,6 +23,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import functools
 import json
 import sys
 import time
@@ -27,9 +32,15 @@ import numpy as np
 from pydrake.solvers import ClarabelSolver, MathematicalProgram, OsqpSolver, SolverOptions
 
 from lbcs_drake.config import CBF_QP_SOLVERS, load_scenario
-from lbcs_drake.model import barriers, qp
+from lbcs_drake.model import barriers, nominal, qp
 from lbcs_drake.run.simulate import simulate
-from lbcs_drake.systems.cbf_qp import INFEASIBLE, SOLVED, CbfQpSettings, SafetyFilter
+from lbcs_drake.systems.cbf_qp import (
+    INFEASIBLE,
+    SOLVED,
+    CbfQpController,
+    CbfQpSettings,
+    SafetyFilter,
+)
 
 
 @dataclasses.dataclass
@@ -43,10 +54,17 @@ class LoggedQp:
     constraints: barriers.BarrierConstraints
 
 
-def log_run(scenario) -> tuple[list[LoggedQp], dict]:
-    """Every QP the filter solves in one run of the scenario, and the run's summary."""
+def log_run(scenario) -> tuple[list[LoggedQp], dict, list]:
+    """Every QP the filter solves in one run of the scenario, the run's summary and the
+    (state, phase) of every evaluation."""
     logged: list[LoggedQp] = []
+    states = []
     original = SafetyFilter.solve
+    original_evaluate = CbfQpController.evaluate
+
+    def evaluate(self, x, phase):
+        states.append((np.array(x, float), int(phase)))
+        return original_evaluate(self, x, phase)
 
     def solve(self, u_nom, c):
         s = self._settings
@@ -56,11 +74,41 @@ def log_run(scenario) -> tuple[list[LoggedQp], dict]:
         return original(self, u_nom, c)
 
     SafetyFilter.solve = solve
+    CbfQpController.evaluate = evaluate
     try:
         result = simulate(scenario, "benchmark", crosscheck=False)
     finally:
         SafetyFilter.solve = original
-    return logged, result.summary
+        CbfQpController.evaluate = original_evaluate
+    return logged, result.summary, states
+
+
+def evaluation_times(settings: CbfQpSettings, states, by_parts: bool, repeat: int = 1):
+    """(CPU, wall) µs per ``CbfQpController.evaluate`` over the states with ``dense``, the
+    median over `repeat` passes; ``by_parts``: the nominal law and the constraints composed
+    from their NumPy parts, the closest points compiled."""
+    settings = dataclasses.replace(settings, solver="dense")
+    controller = CbfQpController(settings)
+    if by_parts:
+        P = settings.scheme
+        controller._nominal = functools.partial(_nominal_by_parts, P=P, g=settings.nominal)
+        controller._constraints = functools.partial(
+            barriers.constraints_by_parts, B=settings.barriers, alpha1=settings.alpha1,
+            alpha2=settings.alpha2, alpha_speed=settings.alpha_speed, compiled=True,
+        )
+    controller.evaluate(*states[0])
+    cpu, wall = [], []
+    for _ in range(repeat):
+        c0, w0 = time.process_time(), time.perf_counter()
+        for x, phase in states:
+            controller.evaluate(x, phase)
+        cpu.append(1e6 * (time.process_time() - c0) / len(states))
+        wall.append(1e6 * (time.perf_counter() - w0) / len(states))
+    return float(np.median(cpu)), float(np.median(wall))
+
+
+def _nominal_by_parts(x, phase, P, g):
+    return nominal.control(x, P.robot, P.pseudo_target, P.theta_initial, P.target, phase, g)
 
 
 def _program(size, K):
@@ -184,7 +232,7 @@ def main(argv=None) -> int:
                              text="{controller: cbf_qp, cbf_qp: {solver: clarabel}}")
     settings = CbfQpSettings.from_scenario(scenario)
     qp.solve(np.ones(1), np.zeros(1), np.zeros((0, 1)), np.zeros(0), -np.ones(1), np.ones(1))
-    logged, summary = log_run(scenario)
+    logged, summary, states = log_run(scenario)
     count = args.count or len(logged)
     qps = logged[:: max(1, len(logged) // count)][:count]
     print(f"{args.scenario_name}: {len(logged)} QPs in the run ({summary['outcome']}, "
@@ -237,10 +285,17 @@ def main(argv=None) -> int:
         print(f"dense against quadprog: max |Δu| {run['max_difference']:.2e}, status ≠ "
               f"{run['status_differs']}; shrunk: max |Δu| {box['max_difference']:.2e}, "
               f"status ≠ {box['status_differs']}")
+    evaluations = {}
+    for name, by_parts in (("compiled", False), ("by_parts", True)):
+        cpu, wall = evaluation_times(settings, states, by_parts, args.repeat)
+        evaluations[name] = {"cpu_us": cpu, "wall_us": wall}
+    print(f"CbfQpController.evaluate with dense, {len(states)} states of the run: "
+          + "; ".join(f"{k} {v['cpu_us']:.0f} µs CPU, {v['wall_us']:.0f} µs wall"
+                      for k, v in evaluations.items()))
     if args.json:
         with open(args.json, "w") as f:
             json.dump({"scenario": args.scenario_name, "qps": len(qps), "logged": len(logged),
-                       "solvers": results}, f, indent=1)
+                       "solvers": results, "evaluations": evaluations}, f, indent=1)
     return 0
 
 

@@ -183,7 +183,7 @@ class CbfQpGains:
     max_platform_acceleration: float = 0.0  # |ρ1| bound in the QP; 0: none [ft/s²]
     max_angular_acceleration: float = 0.0  # |ρ2|, |σi| bound in the QP; 0: none [rad/s²]
     brake_gain: float = 2.0  # the fallback u = −k ν (brake), when the QP fails [1/s]
-    solver: str = "clarabel"  # one of CBF_QP_SOLVERS
+    solver: str = "dense"  # one of CBF_QP_SOLVERS
 
 
 @dataclasses.dataclass

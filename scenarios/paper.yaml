@@ -89,7 +89,7 @@ scenario1:
     max_platform_acceleration: 0.0
     max_angular_acceleration: 0.0
     brake_gain: 2.0
-    solver: clarabel
+    solver: dense
   escape:                       # the hybrid escape from nonholonomic stalls (ERRATA E16)
     mode: none                  # none | landmark
     stall_time: 5.0             # no 0.1 % fall of L this long at rest starts an escape [s]
@@ -194,7 +194,7 @@ scenario2:
     max_platform_acceleration: 0.0
     max_angular_acceleration: 0.0
     brake_gain: 2.0
-    solver: clarabel
+    solver: dense
   escape:
     mode: none
     stall_time: 5.0
@@ -303,7 +303,7 @@ scenario3:
     max_platform_acceleration: 0.0
     max_angular_acceleration: 0.0
     brake_gain: 2.0
-    solver: clarabel
+    solver: dense
   escape:
     mode: none
     stall_time: 5.0
@@ -411,7 +411,7 @@ scenario3_tuned:
     max_platform_acceleration: 0.0
     max_angular_acceleration: 0.0
     brake_gain: 2.0
-    solver: clarabel
+    solver: dense
   escape:
     mode: none
     stall_time: 5.0
@@ -522,7 +522,7 @@ scenario3_escape:
     max_platform_acceleration: 0.0
     max_angular_acceleration: 0.0
     brake_gain: 2.0
-    solver: clarabel
+    solver: dense
   escape:
     mode: landmark
     stall_time: 5.0

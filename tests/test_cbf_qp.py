@@ -92,6 +92,70 @@ def test_compiled_barriers_are_the_numpy_reference(rng, n):
     assert len(ref.h) == B.num_position_barriers == len(barriers.position_barrier_names(B))
 
 
+def _case(rng, name):
+    """A scenario of the file, or a random obstacle field with n links (``random n``)."""
+    if name.startswith("random"):
+        return random_scenario(rng, int(name.split()[1]), spheres=3, rods=2)
+    return load_scenario(name=name)
+
+
+@pytest.mark.parametrize("name", ["scenario1", "scenario2", "scenario3", "random 1", "random 2",
+                                  "random 4"])
+def test_compiled_constraints_are_the_reference_by_parts(rng, name):
+    """One compiled call per state gives the rows of position_barriers, barrier_rate and
+    drift_of_rate: to rounding, and L_f ḣ to the rounding of its difference quotient,
+    u Σ|∂h/∂q_j q̇_j| / ε (the two compute ∇_q h · q̇ in a different order)."""
+    scenario = _case(rng, name)
+    params = LbcsParameters.from_scenario(scenario)
+    _, s = _settings(scenario)
+    B = s.barriers
+    fast = barriers.CompiledConstraints(B, s.alpha1, s.alpha2, s.alpha_speed)
+    states = [random_state(rng, params, scenario) for _ in range(25)]
+    states.append(params.initial_state(scenario))  # at rest: no drift
+    for x in states:
+        new = fast(x)
+        ref = barriers.constraints_by_parts(x, B, s.alpha1, s.alpha2, s.alpha_speed,
+                                            compiled=True)
+        for field in ("A", "lower", "upper", "h", "rate"):
+            np.testing.assert_allclose(getattr(new, field), getattr(ref, field), rtol=0,
+                                       atol=1e-12, err_msg=field)
+        for field in ("gradient", "clearance"):
+            np.testing.assert_allclose(getattr(new.barriers, field),
+                                       getattr(ref.barriers, field), rtol=0, atol=1e-12)
+        assert new.barriers.pseudo_target_distance == pytest.approx(
+            ref.barriers.pseudo_target_distance, abs=1e-12)
+        f0 = dynamics(x, np.zeros(params.n + 3), params.robot)
+        scale = np.max(np.abs(f0))
+        if scale == 0.0:
+            assert not new.drift.any() and not ref.drift.any()
+            continue
+        qdot = barriers.velocity_map(x, params.robot) @ barriers.speeds(x, params.n)
+        terms = np.abs(ref.barriers.gradient) @ np.abs(qdot)
+        floor = np.finfo(float).eps * (1.0 + terms) * scale / barriers.FD_STEP
+        assert np.all(np.abs(new.drift - ref.drift) <= 4.0 * floor)
+        assert np.all(np.abs(new.b - ref.b) <= 4.0 * floor + 1e-12)
+    # the default path of constraints() is the compiled one
+    c = barriers.constraints(states[0], B, s.alpha1, s.alpha2, s.alpha_speed)
+    np.testing.assert_array_equal(c.b, fast(states[0]).b)
+
+
+@pytest.mark.parametrize("name", ["scenario1", "random 3"])
+def test_compiled_nominal_law_is_the_numpy_law(rng, name):
+    scenario = _case(rng, name)
+    params = LbcsParameters.from_scenario(scenario)
+    _, s = _settings(scenario)
+    P = params
+    law = nominal.NominalLaw(P.robot, P.pseudo_target, P.theta_initial, P.target, s.nominal)
+    for k in range(20):
+        x = random_state(rng, params, scenario)
+        if k % 2:  # near e0, below the caps (far from it, capped)
+            x[:2] = P.pseudo_target + rng.normal(0.0, 0.3, size=2)
+        for phase in (1, 2):
+            ref = nominal.control(x, P.robot, P.pseudo_target, P.theta_initial, P.target,
+                                  phase, s.nominal)
+            np.testing.assert_allclose(law(x, phase), ref, rtol=0, atol=1e-12)
+
+
 @pytest.mark.parametrize("n", [1, 3])
 def test_barrier_gradient_is_the_finite_difference_of_h(rng, n):
     """∇_q h (envelope theorem, ERRATA E6) against central differences of h; generic states

@@ -36,7 +36,11 @@ only makes the constraint there stricter or, rarely, infeasible (the controller'
 
 The NumPy functions are the reference; with numba, :func:`position_barriers` runs a compiled
 twin built on the closest-point routines of :mod:`kernel` (the LbCS controller's fast path),
-held to the reference by the tests (about 25 µs against 3 ms per call).
+held to the reference by the tests (about 25 µs against 3 ms per call), and
+:func:`constraints` runs the whole pipeline for one state in one compiled call
+(:class:`CompiledConstraints`: the barriers at x and at x ± ε f(x, 0), the rates, the drift,
+the rows), held by the tests to :func:`constraints_by_parts`, the same composed from the
+functions here: to 1e-12, and L_f ḣ to the rounding of its difference quotient.
 
 A higher-order CBF (Xiao & Belta) for relative degree 2 asks
 
@@ -364,6 +368,83 @@ def _position_barriers(x, lengths, half_len, half_wid, a_h, sph_c, sph_r, rod_a,
     return h, grad, clearance
 
 
+@_compiled
+def _rate(x, gradient, half_axle, rate):
+    """rate = ∇_q h · J(ϑ) ν (:func:`barrier_rate`), J ν in :func:`velocity_map`'s order."""
+    n = (x.shape[0] - 7) // 2
+    c, s = math.cos(x[2]), math.sin(x[2])
+    qdot = np.empty(n + 4)
+    qdot[0] = c * x[3] + (-half_axle * s) * x[4]
+    qdot[1] = s * x[3] + (half_axle * c) * x[4]
+    qdot[2] = x[4]
+    for i in range(n + 1):
+        qdot[3 + i] = x[6 + n + i]
+    for k in range(gradient.shape[0]):
+        total = 0.0
+        for j in range(n + 4):
+            total += gradient[k, j] * qdot[j]
+        rate[k] = total
+
+
+@_compiled
+def _constraints(x, lengths, half_len, half_wid, a_h, half_axle, sph_c, sph_r, rod_a, rod_b,
+                 rod_r, eta, margin, joint_margin, speed_limits, alpha1, alpha2, alpha_speed):
+    """The compiled :func:`constraints`: the position barriers at x and at x ± ε f(x, 0),
+    the rates, the drift and the rows, in one call.
+
+    Returns (h, ∇_q h, clearance, A, b, ḣ, L_f ḣ, lower, upper).
+    """
+    n = lengths.shape[0]
+    h, gradient, clearance = _position_barriers(
+        x, lengths, half_len, half_wid, a_h, sph_c, sph_r, rod_a, rod_b, rod_r, eta, margin,
+        joint_margin,
+    )
+    K = h.shape[0]
+    rate = np.empty(K)
+    _rate(x, gradient, half_axle, rate)
+    # L_f ḣ by the central difference of drift_of_rate, f(x, 0) as kinematics.dynamics
+    c, s = math.cos(x[2]), math.sin(x[2])
+    f0 = np.zeros(x.shape[0])
+    f0[0] = x[3] * c - half_axle * x[4] * s
+    f0[1] = x[3] * s + half_axle * x[4] * c
+    f0[2] = x[4]
+    for i in range(n + 1):
+        f0[5 + i] = x[6 + n + i]
+    scale = 0.0
+    for i in range(f0.shape[0]):
+        scale = max(scale, abs(f0[i]))
+    drift = np.zeros(K)
+    if scale > 0.0:
+        eps = FD_STEP / scale
+        forward, backward = np.empty(K), np.empty(K)
+        for y, out in ((x + eps * f0, forward), (x - eps * f0, backward)):
+            g = _position_barriers(
+                y, lengths, half_len, half_wid, a_h, sph_c, sph_r, rod_a, rod_b, rod_r, eta,
+                margin, joint_margin,
+            )[1]
+            _rate(y, g, half_axle, out)
+        for k in range(K):
+            drift[k] = (forward[k] - backward[k]) / (2.0 * eps)
+    # A = ∇_q h · J(ϑ), b = −(L_f ḣ + (α1 + α2) ḣ + α1 α2 h)
+    A = np.empty((K, n + 3))
+    j01, j11 = -half_axle * s, half_axle * c
+    sum_alpha, prod_alpha = alpha1 + alpha2, alpha1 * alpha2
+    b = np.empty(K)
+    for k in range(K):
+        A[k, 0] = gradient[k, 0] * c + gradient[k, 1] * s
+        A[k, 1] = gradient[k, 0] * j01 + gradient[k, 1] * j11 + gradient[k, 2]
+        for i in range(n + 1):
+            A[k, 2 + i] = gradient[k, 3 + i]
+        b[k] = -(drift[k] + sum_alpha * rate[k] + prod_alpha * h[k])
+    # the speed barriers as input bounds: −α (ν_max + ν) ≤ u ≤ α (ν_max − ν)
+    lower, upper = np.empty(n + 3), np.empty(n + 3)
+    for i in range(n + 3):
+        nu = x[3 + i] if i < 2 else x[4 + n + i]
+        lower[i] = -alpha_speed * (speed_limits[i] + nu)
+        upper[i] = alpha_speed * (speed_limits[i] - nu)
+    return h, gradient, clearance, A, b, rate, drift, lower, upper
+
+
 def closest_points(x, B: BarrierParameters, compiled: bool | None = None):
     """(spheres, rods) as ``potentials.minimum_distances`` returns them (ERRATA E6).
 
@@ -540,13 +621,27 @@ def constraints(x, B: BarrierParameters, alpha1: float, alpha2: float,
                 alpha_speed: float, compiled: bool | None = None) -> BarrierConstraints:
     """The HOCBF conditions of every position barrier and the speed barriers' input bounds.
 
+    With numba the whole pipeline runs in one compiled call (:class:`CompiledConstraints`);
+    without, or with ``compiled=False``, :func:`constraints_by_parts` composes the NumPy
+    reference.
+
     Args:
         x: the state (2n+7,).
         B: the barriers.
         alpha1, alpha2: the HOCBF's class-K gains (linear) [1/s].
         alpha_speed: the speed barriers' gain [1/s].
-        compiled: the compiled barriers (:func:`position_barriers`).
+        compiled: the compiled pipeline; default: when numba is there.
     """
+    if kernel.AVAILABLE if compiled is None else compiled:
+        return CompiledConstraints(B, alpha1, alpha2, alpha_speed)(x)
+    return constraints_by_parts(x, B, alpha1, alpha2, alpha_speed, compiled=False)
+
+
+def constraints_by_parts(x, B: BarrierParameters, alpha1: float, alpha2: float,
+                         alpha_speed: float, compiled: bool | None = None) -> BarrierConstraints:
+    """:func:`constraints` from its parts, the reference of the compiled pipeline:
+    :func:`position_barriers`, :func:`barrier_rate`, :func:`drift_of_rate` (closest points
+    compiled or not, ``compiled``) and the rows by NumPy."""
     x = np.asarray(x, float)
     n = B.n
     barriers = position_barriers(x, B, compiled)
@@ -559,6 +654,41 @@ def constraints(x, B: BarrierParameters, alpha1: float, alpha2: float,
     lower = -alpha_speed * (B.speed_limits + nu)
     upper = alpha_speed * (B.speed_limits - nu)
     return BarrierConstraints(A, b, lower, upper, barriers.h, rate, drift, barriers)
+
+
+class CompiledConstraints:
+    """:func:`constraints` for one set of barriers and gains, in one compiled call per state.
+
+    The barriers' arrays are gathered once, here; each call finds the closest points, h, ∇_q h,
+    ḣ, L_f ḣ by the same central difference as :func:`drift_of_rate` (the barriers again at
+    x ± ε f(x, 0)), the rows A, b and the speed bounds in numba, within rounding of
+    :func:`constraints_by_parts` (the tests hold them to 1e-12 of it).
+    """
+
+    def __init__(self, B: BarrierParameters, alpha1: float, alpha2: float, alpha_speed: float):
+        P, robot = B.scheme, B.robot
+        self._pseudo_target = np.asarray(P.pseudo_target, float)
+        self._args = (
+            np.ascontiguousarray(robot.link_lengths, float), float(robot.half_length),
+            float(robot.half_width), float(robot.base_height), 0.5 * float(robot.axle_distance),
+            B.sphere_centers, np.ascontiguousarray(P.sphere_radii, float), B.rod_starts,
+            B.rod_ends, np.ascontiguousarray(P.rod_radii, float),
+            np.ascontiguousarray(P.eta, float), B.margin, B.joint_margin,
+            np.ascontiguousarray(B.speed_limits, float), float(alpha1), float(alpha2),
+            float(alpha_speed),
+        )
+        _jit()
+        if not _constraints.signatures:
+            # compiled (or loaded from numba's cache) here, not inside the first timed call
+            self(np.zeros(2 * B.n + 7))
+
+    def __call__(self, x) -> BarrierConstraints:
+        x = np.asarray(x, float)
+        h, gradient, clearance, A, b, rate, drift, lower, upper = _constraints(x, *self._args)
+        d = math.hypot(x[0] - self._pseudo_target[0], x[1] - self._pseudo_target[1])
+        return BarrierConstraints(
+            A, b, lower, upper, h, rate, drift, PositionBarriers(h, gradient, clearance, d)
+        )
 
 
 def speed_barriers(x, B: BarrierParameters) -> np.ndarray:

@@ -272,7 +272,8 @@ def solve(weights, u_nom, A, b, lower, upper, max_iterations: int = 1000):
     Returns:
         (u, status): status SOLVED, INFEASIBLE or FAILED; u is only meaningful when SOLVED.
     """
-    _jit()
+    if not hasattr(_solve, "py_func"):
+        _jit()
     f = np.asarray
     u, status = _solve(f(weights, float), f(u_nom, float), np.ascontiguousarray(A, float),
                        f(b, float), f(lower, float), f(upper, float), max_iterations)

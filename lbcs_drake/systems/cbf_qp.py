@@ -10,13 +10,18 @@ the same domain D and the same two-step task. At every state
 
 with u_nom the two-step nominal law of :mod:`nominal` and the barriers of :mod:`barriers`
 (obstacles by the minimum-distance technique, the arm's workspace box, all four platform
-corners, the joint angles, the speeds). The program is built once (a quadratic cost, one
-linear constraint, one bounding box) and its coefficients are rewritten at every evaluation.
-``cbf_qp.solver: clarabel`` (the default) and ``osqp`` solve it through ``pydrake.solvers``,
-at about a millisecond a call; ``dense`` solves the same program exactly by the compiled dual
-active-set method of :mod:`lbcs_drake.model.qp`, in tens of microseconds with the Python
-around it (Clarabel's solutions lie within its tolerances of the exact one: up to 4e-4 apart on
+corners, the joint angles, the speeds). ``cbf_qp.solver: dense`` (the default) solves the
+program exactly by the compiled dual active-set method of :mod:`lbcs_drake.model.qp`, in tens
+of microseconds with the Python around it; ``clarabel`` and ``osqp`` solve it through
+``pydrake.solvers``, the program built once (a quadratic cost, one linear constraint, one
+bounding box) and its coefficients rewritten at every evaluation, at about a millisecond a
+call (Clarabel's solutions lie within its tolerances of the exact one: up to 4e-4 apart on
 scenario 1's QPs, ``benchmarks/cbf_qp_speed.py``).
+
+With numba, an evaluation is two compiled calls and a little Python: the nominal law
+(:class:`nominal.NominalLaw`) and the whole barrier pipeline, closest points, h, ḣ, the drift
+L_f ḣ by its central difference and the rows (:class:`barriers.CompiledConstraints`), their
+arrays gathered once in the constructor; then the QP.
 
 **The fallback.** When the QP is infeasible (status 1) or the solver fails (status 2), the
 control is a brake, u = −k_brake ν clipped to the acceleration bounds: every speed decays
@@ -37,6 +42,7 @@ report them as they are.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 import time
 
@@ -58,7 +64,7 @@ from pydrake.systems.framework import (
     WitnessFunctionDirection,
 )
 
-from lbcs_drake.model import barriers, nominal, qp
+from lbcs_drake.model import barriers, kernel, nominal, qp
 from lbcs_drake.model.kinematics import RobotGeometry, StateIndex
 from lbcs_drake.model.potentials import LbcsParameters
 from lbcs_drake.systems.plant import MobileManipulatorPlant
@@ -194,7 +200,7 @@ class SafetyFilter:
         s = self._settings
         lower = np.maximum(c.lower, -s.input_bound)
         upper = np.minimum(c.upper, s.input_bound)
-        if np.any(lower > upper):
+        if (lower > upper).any():
             return None, INFEASIBLE, 0.0
         if s.solver == "dense":
             start = time.perf_counter()
@@ -260,6 +266,28 @@ class CbfQpController(LeafSystem):
         super().__init__()
         self._settings = settings
         self._filter = SafetyFilter(settings)
+        # the nominal law and the barriers' pipeline, their arrays gathered once (compiled
+        # when numba is there)
+        P = settings.scheme
+        if kernel.AVAILABLE:
+            self._nominal = nominal.NominalLaw(
+                P.robot, P.pseudo_target, P.theta_initial, P.target, settings.nominal
+            )
+            self._constraints = barriers.CompiledConstraints(
+                settings.barriers, settings.alpha1, settings.alpha2, settings.alpha_speed
+            )
+        else:
+            def law(x, phase):
+                return nominal.control(
+                    x, P.robot, P.pseudo_target, P.theta_initial, P.target, phase,
+                    settings.nominal,
+                )
+
+            self._nominal = law
+            self._constraints = functools.partial(
+                barriers.constraints_by_parts, B=settings.barriers, alpha1=settings.alpha1,
+                alpha2=settings.alpha2, alpha_speed=settings.alpha_speed, compiled=False,
+            )
         scheme = settings.scheme
         index = StateIndex(scheme.n)
         #: Instrumentation, not state: evaluations, fallbacks among them, total seconds of
@@ -327,12 +355,10 @@ class CbfQpController(LeafSystem):
     def evaluate(self, x, phase: int) -> CbfQpEvaluation:
         """The evaluation at state x in the given phase (no Context involved)."""
         start = time.perf_counter()
-        s, P = self._settings, self._settings.scheme
+        s = self._settings
         x = np.asarray(x, float)
-        u_nom = nominal.control(
-            x, P.robot, P.pseudo_target, P.theta_initial, P.target, phase, s.nominal
-        )
-        c = barriers.constraints(x, s.barriers, s.alpha1, s.alpha2, s.alpha_speed)
+        u_nom = self._nominal(x, phase)
+        c = self._constraints(x)
         u, status, solve_time = self._filter.solve(u_nom, c)
         if status != SOLVED:
             u = brake(x, s)
