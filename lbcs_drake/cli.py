@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import logging
 import os
 import shutil
 import signal
@@ -57,7 +58,9 @@ def _parser() -> argparse.ArgumentParser:
         "--overwrite", action="store_true", help="replace an existing output folder"
     )
     simulate.add_argument("--no_figures", action="store_true", help="skip the PNG figures")
-    simulate.add_argument("--quiet", action="store_true", help="no progress line on stderr")
+    simulate.add_argument(
+        "--quiet", action="store_true", help="no progress line or notes on stderr"
+    )
     simulate.add_argument(
         "--meshcat", action="store_true",
         help="show the run live in Meshcat (prints the URL; from a terminal, keeps serving "
@@ -166,6 +169,33 @@ def _add_diagram_and_gallery(commands) -> None:
 
 def _error(message: str) -> None:
     print(f"lbcs-drake: error: {' '.join(str(message).split())}", file=sys.stderr)
+
+
+class _NoteHandler(logging.Handler):
+    """The library's notes at INFO (e.g. the compiled kernel's build, before its wait) as
+    ``lbcs-drake: <note>`` lines on the stderr of the moment (a test's capture too)."""
+
+    def emit(self, record):
+        print(f"lbcs-drake: {record.getMessage()}", file=sys.stderr, flush=True)
+
+
+@contextlib.contextmanager
+def _showing_notes(enabled: bool):
+    """Shows the ``lbcs_drake`` loggers' INFO notes on stderr for the block, unless not
+    ``enabled`` (``--quiet``)."""
+    if not enabled:
+        yield
+        return
+    logger = logging.getLogger("lbcs_drake")
+    handler, level = _NoteHandler(logging.INFO), logger.level
+    logger.addHandler(handler)
+    if not logger.isEnabledFor(logging.INFO):
+        logger.setLevel(logging.INFO)
+    try:
+        yield
+    finally:
+        logger.removeHandler(handler)
+        logger.setLevel(level)
 
 
 class _CtrlC:
@@ -417,7 +447,7 @@ def main(argv=None) -> int:
     args = parser.parse_args(argv)
     if args.command is None:
         args = parser.parse_args(["simulate", *(argv or [])])
-    with warnings.catch_warnings():
+    with warnings.catch_warnings(), _showing_notes(not getattr(args, "quiet", False)):
         warnings.showwarning = _one_line_warnings(warnings.showwarning)
         try:
             if args.command == "simulate":

@@ -1,4 +1,5 @@
-"""Shared fixtures: random generic scenarios and states inside the domain D."""
+"""Shared fixtures: the compiled kernel built before the first test, random generic
+scenarios and states inside the domain D."""
 
 from __future__ import annotations
 
@@ -9,7 +10,15 @@ import numpy as np
 import pytest
 
 from lbcs_drake import config
-from lbcs_drake.model import potentials
+from lbcs_drake.model import kernel, potentials
+
+
+@pytest.fixture(scope="session", autouse=True)
+def compiled_kernel():
+    """The compiled kernel built, once, before the first test (about 20 s on a fresh clone):
+    every run of the session, in this process or a child, then starts at once, and its stderr
+    begins with its progress line (tests/test_cli.py reads it), not with the build's note."""
+    return kernel.ensure_compiled()
 
 
 def random_scenario(rng, n: int, spheres: int = 1, rods: int = 1, two_step: str = "exact"):

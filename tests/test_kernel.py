@@ -2,7 +2,13 @@
 
 from __future__ import annotations
 
+import fcntl
+import json
+import logging
 import os
+import subprocess
+import sys
+import time
 
 import numpy as np
 import pytest
@@ -95,8 +101,7 @@ def test_the_first_call_in_a_fresh_process_needs_no_numba():
     import subprocess
     import sys
 
-    kernel._entry or kernel._resolve()  # builds the module here if it is missing
-    if kernel.BACKEND != "aot":
+    if kernel.ensure_compiled() != "aot":  # builds the module here if it is missing
         pytest.skip("the kernel could not be compiled ahead of time here")
     code = (
         "import sys\n"
@@ -129,3 +134,112 @@ def test_compiled_dynamics_match_the_reference(n):
         np.testing.assert_allclose(got, dynamics(x, u, robot), rtol=1e-12, atol=1e-12)
         _, jit = kernel._jit()  # numba's JIT of the same source, bit for bit
         np.testing.assert_array_equal(jit(x, u, 0.5 * robot.axle_distance), got)
+
+
+# ---- how the compiled code is found: the module, numba's JIT, a build in the background ----
+
+#: A run of scenario 1 in a child process, printed as JSON (the backend, the outcome, whether
+#: a background build started) with its trajectory saved; ``argv``: the results' folder, then
+#: ``aot`` (the kernel as it is) or a folder for the module where numba.pycc is missing, or is
+#: there (``build:FOLDER``). The kernel's notes go to stderr.
+_RUN = """
+import json, logging, sys
+from pathlib import Path
+out, how = Path(sys.argv[1]), sys.argv[2]
+if how.startswith("nopycc:"):
+    sys.modules["numba.pycc"] = None  # as a numba without pycc: `import numba.pycc` fails
+logging.basicConfig(level=logging.INFO, format="%(name)s: %(message)s")
+import numpy as np
+from lbcs_drake import config
+from lbcs_drake.model import kernel
+from lbcs_drake.run.simulate import simulate
+if how != "aot":  # no module built for this source in that folder
+    folder = Path(how.split(":", 1)[1])
+    kernel._aot_location = lambda: (folder, "_lbcs_kernel_test")
+scenario = config.load_scenario(name="scenario1", text="{simulation: {duration: 3.0}}")
+result = simulate(scenario, "scenario1", crosscheck="off")
+np.savez(out / "run.npz", time=result.time, state=result.state, control=result.control)
+print(json.dumps({"backend": kernel.BACKEND, "outcome": result.outcome,
+                  "message": result.summary["message"],
+                  "builder": None if kernel._builder is None else kernel._builder.pid}))
+"""
+
+
+def _run(tmp_path, how: str, env=None):
+    """(what the child printed, its stderr, its arrays) of :data:`_RUN`."""
+    out = tmp_path / f"run{len(list(tmp_path.glob('run*')))}"
+    out.mkdir()
+    done = subprocess.run([sys.executable, "-c", _RUN, str(out), how], capture_output=True,
+                          text=True, timeout=900, env={**os.environ, **(env or {})}, check=False)
+    assert done.returncode == 0, done.stderr[-3000:]
+    return json.loads(done.stdout.strip().splitlines()[-1]), done.stderr, np.load(out / "run.npz")
+
+
+def _kernel_notes(stderr: str) -> list[str]:
+    return [line for line in stderr.splitlines() if line.startswith("lbcs_drake.model.kernel:")]
+
+
+def test_without_pycc_the_cached_jit_serves_the_same_run(tmp_path):
+    """numba.pycc is retiring: where `import numba.pycc` fails, numba's JIT (from its cache)
+    runs the kernel, without a traceback or a warning, and the run is the one the module
+    built ahead of time gives, bit for bit."""
+    if kernel.ensure_compiled() != "aot":
+        pytest.skip("the kernel could not be compiled ahead of time here")
+    aot, aot_err, aot_run = _run(tmp_path, "aot")
+    assert aot["backend"] == "aot" and aot["builder"] is None
+    assert not _kernel_notes(aot_err), aot_err  # the module loads: nothing is built, no note
+    folder = tmp_path / "modules"
+    jit, jit_err, jit_run = _run(tmp_path, f"nopycc:{folder}")
+    assert jit["backend"] == "jit" and jit["builder"] is None  # no build without pycc
+    assert "Traceback" not in jit_err and "Warning" not in jit_err, jit_err
+    for note in _kernel_notes(jit_err):  # only where numba's cache had to compile it
+        assert kernel.BUILD_NOTE in note and "numba.pycc is not available" in note, note
+    assert not folder.exists() or not list(folder.glob("_lbcs_kernel_test*"))
+    assert (jit["outcome"], jit["message"]) == (aot["outcome"], aot["message"])
+    for name in ("time", "state", "control"):
+        np.testing.assert_array_equal(jit_run[name], aot_run[name], err_msg=name)
+
+
+def test_the_build_note_comes_only_before_a_compilation(caplog, monkeypatch):
+    """numba's cache holds the kernel: no note; it does not: the note, with the reason the
+    module built ahead of time is not used."""
+    caplog.set_level(logging.INFO, logger=kernel.log.name)
+    monkeypatch.setattr(kernel, "_in_numba_cache", lambda dispatcher: True)
+    kernel._compile_jit()
+    kernel._compile_jit("numba.pycc is not available")
+    assert not [r for r in caplog.records if r.levelno >= logging.INFO]
+    monkeypatch.setattr(kernel, "_in_numba_cache", lambda dispatcher: False)
+    kernel._compile_jit("numba.pycc is not available")
+    (record,) = caplog.records
+    assert record.levelno == logging.INFO and record.name == "lbcs_drake.model.kernel"
+    assert record.getMessage().startswith(kernel.BUILD_NOTE)
+    assert "numba.pycc is not available" in record.getMessage()
+
+
+def test_the_note_is_silent_for_a_library_user(capsys):
+    """At INFO, without a handler (the command line adds one), Python prints nothing."""
+    kernel.log.info(kernel.BUILD_NOTE)
+    assert capsys.readouterr() == ("", "")
+
+
+@pytest.mark.slow
+def test_a_first_run_uses_the_jit_and_builds_the_module_for_the_next(tmp_path):
+    """Without the module, a run goes on numba's JIT while a background process builds the
+    module (from numba's cache); the next run loads it and runs the same, bit for bit."""
+    if kernel.ensure_compiled() != "aot":
+        pytest.skip("the kernel could not be compiled ahead of time here")
+    folder = tmp_path / "modules"
+    first, first_err, first_run = _run(tmp_path, f"build:{folder}")
+    assert first["backend"] == "jit" and first["builder"] is not None, first_err
+    deadline = time.monotonic() + 900
+    while not list(folder.glob("_lbcs_kernel_test.*")) and time.monotonic() < deadline:
+        assert not (folder / "_lbcs_kernel_test.failed").exists(), \
+            (folder / "_lbcs_kernel_test.failed").read_text()
+        time.sleep(1.0)
+    with open(folder / "_lbcs_kernel.lock") as lock:  # the builder has let go of it
+        fcntl.flock(lock, fcntl.LOCK_EX)
+    second, second_err, second_run = _run(tmp_path, f"again:{folder}")
+    assert second["backend"] == "aot" and second["builder"] is None, second_err
+    assert not _kernel_notes(second_err), second_err
+    for name in ("time", "state", "control"):
+        np.testing.assert_array_equal(second_run[name], first_run[name], err_msg=name)

@@ -6,16 +6,20 @@ the simulation loop, where NumPy's per-call overhead dominates (hundreds of smal
 operations per evaluation). The tests hold the two to each other at random states.
 
 The compiled code is loaded without numba in the process: :func:`_kernel_packed` is compiled
-ahead of time (numba.pycc) into a small extension module in ``__pycache__``, built once per
-source and numba version on first use (about 20–60 s, like numba's own first compilation).
-Where that cannot be built (no C compiler), numba's JIT with ``cache=True`` runs the same
-code. ``LBCS_KERNEL=jit`` or ``reference`` chooses explicitly (:data:`KERNEL_ENV`). Without
-numba installed and no module built, :data:`AVAILABLE` is False and the controller uses the
-reference.
+ahead of time (numba.pycc) into a small extension module in ``__pycache__``, once per source and
+numba version. A run that finds no such module runs on numba's JIT (``cache=True``, the same
+code and the same numbers), compiled then or loaded from numba's cache, and builds the module
+for the next runs in a background process; where it cannot be built (no C compiler, or no
+numba.pycc, which numba is retiring) numba's JIT serves every run, from its cache. Compiling
+takes about 20–60 s once: the note :data:`BUILD_NOTE` is logged at INFO (:data:`log`) just
+before, which the command line prints; :func:`ensure_compiled` builds it now and waits.
+``LBCS_KERNEL=jit`` or ``reference`` chooses explicitly (:data:`KERNEL_ENV`). Without numba
+installed and no module built, :data:`AVAILABLE` is False and the controller uses the reference.
 """
 
 from __future__ import annotations
 
+import logging
 import math
 import os
 
@@ -828,10 +832,22 @@ def dynamics_function():
 # extension module in a cache folder, once per source and numba version; importing that is a
 # few milliseconds and needs no numba. The same LLVM compiles the same typed code, and the
 # tests hold the two to each other bit for bit.
+#
+# Building that module is numba's compilation of the kernel, then pycc's of the module and a C
+# compiler's link, in a child process: about a quarter more CPU time than the JIT's alone (the
+# CHANGELOG has the numbers). A first run therefore does not wait for it: it compiles the JIT,
+# which fills numba's cache, and leaves the module to a background process that starts there.
 
 #: Which implementation :func:`evaluate_fast` uses: ``LBCS_KERNEL=aot`` (default: the
 #: ahead-of-time module, built on first use, else numba's JIT), ``jit`` or ``reference``.
 KERNEL_ENV = "LBCS_KERNEL"
+
+#: The kernel's notes at INFO: the build about to start, a JIT fallback. Silent for a library
+#: user without a handler (Python shows WARNING and above); the command line prints them.
+log = logging.getLogger(__name__)
+
+#: The note logged just before the kernel is compiled; never when a compiled one loads.
+BUILD_NOTE = "building the compiled kernel once (about 20 s); later runs start at once"
 
 _SIGNATURE = "f8[::1](f8[::1], i8, f8[::1])"
 _DYNAMICS_SIGNATURE = "f8[::1](f8[::1], f8[::1], f8)"
@@ -839,6 +855,7 @@ _DYNAMICS_SIGNATURE = "f8[::1](f8[::1], f8[::1], f8)"
 _entry = None  # the resolved compiled function
 _dynamics_entry = None  # the compiled system (3), from the same module
 BACKEND = None  # "aot" or "jit" once resolved
+_builder = None  # the background process building the ahead-of-time module, once started
 
 
 def _numba_spec():
@@ -848,6 +865,19 @@ def _numba_spec():
         return importlib.util.find_spec("numba")
     except (ImportError, ValueError):  # pragma: no cover
         return None
+
+
+def _pycc_missing() -> str:
+    """Why numba.pycc cannot build here ("" if it can): numba is retiring it. Imports numba
+    (0.4 s), so only asked before a build."""
+    import importlib.util
+
+    try:
+        if importlib.util.find_spec("numba.pycc") is not None:
+            return ""
+    except (ImportError, ValueError):
+        pass
+    return "numba.pycc is not available"
 
 
 def _choice() -> str:
@@ -899,28 +929,47 @@ def _import_aot(path, name):
     return module.kernel, module.dynamics
 
 
-def _build_aot_locked(folder, name):
-    """Builds the module in a child process (one builder at a time: sweep workers start
-    together); returns its path, or None with the reason warned."""
-    import fcntl
-    import subprocess
+def _failed(folder, name):
+    """The file where a background build left the reason it failed (the module is then not
+    tried again for this source; :func:`ensure_compiled` does)."""
+    return folder / f"{name}.failed"
+
+
+def _lock(folder):
+    """The builders' lock file, opened (one builder at a time: sweep workers start together)."""
+    folder.mkdir(parents=True, exist_ok=True)
+    return open(folder / "_lbcs_kernel.lock", "w")
+
+
+def _builder_command(function: str, folder, name):
+    """(argv, env) of a child process running ``function(folder, name)`` of this module."""
     import sys
-    import warnings
     from pathlib import Path
 
-    folder.mkdir(parents=True, exist_ok=True)
-    with open(folder / "_lbcs_kernel.lock", "w") as lock:
+    env = dict(os.environ, **{KERNEL_ENV: "jit"})
+    package_root = str(Path(__file__).resolve().parents[2])
+    env["PYTHONPATH"] = os.pathsep.join(filter(None, [package_root, env.get("PYTHONPATH")]))
+    code = f"from lbcs_drake.model.kernel import {function}; {function}({str(folder)!r}, {name!r})"
+    return [sys.executable, "-c", code], env
+
+
+def _build_aot_locked(folder, name):
+    """Builds the module in a child process and waits; returns its path, or None with the
+    reason warned."""
+    import fcntl
+    import subprocess
+    import warnings
+
+    with _lock(folder) as lock:
         fcntl.flock(lock, fcntl.LOCK_EX)
         path = _find_aot(folder, name)
         if path is not None:  # another process built it meanwhile
             return path
-        env = dict(os.environ, **{KERNEL_ENV: "jit"})
-        package_root = str(Path(__file__).resolve().parents[2])
-        env["PYTHONPATH"] = os.pathsep.join(filter(None, [package_root, env.get("PYTHONPATH")]))
-        code = f"from lbcs_drake.model.kernel import build_aot; build_aot({str(folder)!r}, {name!r})"
+        log.info(BUILD_NOTE)
+        argv, env = _builder_command("build_aot", folder, name)
         try:
-            done = subprocess.run([sys.executable, "-c", code], check=False, env=env,
-                                  capture_output=True, text=True, timeout=900)
+            done = subprocess.run(argv, check=False, env=env, capture_output=True, text=True,
+                                  timeout=900)
         except (OSError, subprocess.TimeoutExpired) as error:
             warnings.warn(f"the kernel was not compiled ahead of time ({error}); using numba's "
                           "JIT", RuntimeWarning, stacklevel=4)
@@ -930,7 +979,48 @@ def _build_aot_locked(folder, name):
             warnings.warn(f"the kernel was not compiled ahead of time ({reason}); using "
                           "numba's JIT", RuntimeWarning, stacklevel=4)
             return None
+        _failed(folder, name).unlink(missing_ok=True)
         return _find_aot(folder, name)
+
+
+def _start_background_build(folder, name) -> str:
+    """Starts building the module for the next runs in a detached child at low priority;
+    returns why not ("" when started, or under way in another process)."""
+    import fcntl
+    import subprocess
+
+    global _builder
+    with _lock(folder) as lock:
+        try:
+            fcntl.flock(lock, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError:
+            return ""  # a builder holds it: the module is under way
+    argv, env = _builder_command("_build_detached", folder, name)
+    try:
+        _builder = subprocess.Popen(argv, env=env, stdin=subprocess.DEVNULL,
+                                    stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+                                    start_new_session=True)  # outlives a short run, and Ctrl-C
+    except OSError as error:
+        return str(error)
+    return ""
+
+
+def _build_detached(folder, name) -> None:
+    """The background builder: under the lock, at low priority, builds the module unless it
+    is there, or leaves the reason it could not in :func:`_failed`'s file."""
+    import fcntl
+    from pathlib import Path
+
+    folder = Path(folder)
+    os.nice(10)  # the run that started it goes on beside it
+    with _lock(folder) as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)
+        if _find_aot(folder, name) is not None:
+            return
+        try:
+            build_aot(folder, name)
+        except Exception as error:  # noqa: BLE001 -- whatever it was, the runs use the JIT
+            _failed(folder, name).write_text(f"{type(error).__name__}: {error}\n")
 
 
 def build_aot(folder, name) -> None:
@@ -973,23 +1063,77 @@ def _jit():
     return namespace["_kernel_packed"], namespace["_dynamics"]
 
 
+def _in_numba_cache(dispatcher) -> bool:
+    """Whether numba's cache holds code of this very source for a dispatcher (its index file;
+    False where that cannot be read, e.g. a numba that keeps it elsewhere)."""
+    try:
+        return bool(dispatcher._cache._cache_file._load_index())
+    except Exception:  # noqa: BLE001 -- numba's private cache API: assume a compilation
+        return False
+
+
+def _compile_jit(why: str = ""):
+    """numba's JIT of the two entries, compiled now or loaded from numba's cache, with
+    :data:`BUILD_NOTE` (and ``why`` the module is not used) first where it compiles."""
+    kernel_entry, dynamics_entry = _jit()
+    if not (_in_numba_cache(kernel_entry) and _in_numba_cache(dynamics_entry)):
+        log.info(BUILD_NOTE + (f" ({why}; numba's JIT compiles it into its cache)" if why else ""))
+    elif why:
+        log.debug("numba's JIT serves the kernel from its cache (%s)", why)
+    kernel_entry.compile(_SIGNATURE)  # the types every call passes (evaluate_packed)
+    dynamics_entry.compile(_DYNAMICS_SIGNATURE)
+    return kernel_entry, dynamics_entry
+
+
 def _resolve():
-    """The compiled entry point, chosen once per process (:data:`KERNEL_ENV`)."""
+    """The compiled entry point, chosen once per process (:data:`KERNEL_ENV`): the module
+    built ahead of time, else numba's JIT, starting the module's build for the next runs."""
     global _entry, _dynamics_entry, BACKEND
     choice = _choice()
     if choice == "reference" or _numba_spec() is None and choice == "jit":
         raise RuntimeError(f"the compiled kernel is off ({KERNEL_ENV}={choice}) or numba is "
                            "not installed")
+    why = ""
     if choice == "aot":
         folder, name = _aot_location()
         path = _find_aot(folder, name)
-        if path is None and _numba_spec() is not None:
-            path = _build_aot_locked(folder, name)
         if path is not None:
             (_entry, _dynamics_entry), BACKEND = _import_aot(path, name), "aot"
             return _entry
-    (_entry, _dynamics_entry), BACKEND = _jit(), "jit"
+        if _numba_spec() is not None:
+            why = _pycc_missing() or _failed_reason(folder, name)
+    (_entry, _dynamics_entry), BACKEND = _compile_jit(why), "jit"
+    if choice == "aot" and not why:  # numba's cache is full now: the module starts from it
+        why = _start_background_build(folder, name)
+        if why:
+            log.debug("the kernel is not compiled ahead of time: %s", why)
     return _entry
+
+
+def _failed_reason(folder, name) -> str:
+    """Why an earlier build of the module failed ("" if none did)."""
+    failed = _failed(folder, name)
+    if not failed.exists():
+        return ""
+    return "not compiled ahead of time: " + (failed.read_text().strip() or "the build failed")
+
+
+def ensure_compiled() -> str:
+    """Compiles the kernel now if no run has (the ahead-of-time module, waiting for it; numba's
+    cache of its JIT where the module cannot be built), e.g. in an install step or before a
+    test session. Returns the implementation later runs load: ``"aot"``, ``"jit"`` or
+    ``"reference"`` (:data:`KERNEL_ENV`, or no numba)."""
+    choice = _choice()
+    if choice == "aot":
+        folder, name = _aot_location()
+        if _find_aot(folder, name) is None and _numba_spec() is not None and not _pycc_missing():
+            _build_aot_locked(folder, name)
+        if _find_aot(folder, name) is not None:
+            return "aot"
+    if choice == "reference" or _numba_spec() is None:
+        return "reference"
+    _compile_jit(_pycc_missing() if choice == "aot" else "")
+    return "jit"
 
 
 def _available() -> bool:
