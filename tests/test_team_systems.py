@@ -21,6 +21,7 @@ from lbcs_drake.systems.builders import make_simulator
 from lbcs_drake.systems.controller import LbcsController
 from lbcs_drake.systems.team import (
     TeamController,
+    TeamEvaluations,
     TeamRobot,
     build_team_diagram,
     pair_indices,
@@ -118,11 +119,25 @@ def _monitored_run(diagram, handles, scenario, duration):
     return Run(diagram, handles, simulator.get_context(), np.array(steps))
 
 
+#: The two wirings of build_team_diagram: one controller per robot, one for the team.
+WIRINGS = {"per_robot": True, "one_controller": False}
+
+
 @pytest.fixture(scope="module")
-def head_on_run(params, scenario, pair):
-    robots = _head_on(params, scenario)
-    diagram, handles = build_team_diagram(robots, pair, log_period=0.05)
-    return _monitored_run(diagram, handles, scenario, duration=3.0)
+def head_on_runs(params, scenario, pair):
+    """The head-on start for 3 s, in both wirings."""
+    runs = {}
+    for name, per_robot in WIRINGS.items():
+        robots = _head_on(params, scenario)
+        diagram, handles = build_team_diagram(robots, pair, log_period=0.05,
+                                              per_robot=per_robot)
+        runs[name] = _monitored_run(diagram, handles, scenario, duration=3.0)
+    return runs
+
+
+@pytest.fixture(params=list(WIRINGS))
+def head_on_run(request, head_on_runs):
+    return head_on_runs[request.param]
 
 
 # ---- the controller alone ----
@@ -146,6 +161,30 @@ def test_controller_ports_and_their_sizes(params, pair):
     assert [controller.HasDirectFeedthrough(k, phase) for k in range(3)] == [False, False, True]
     with pytest.raises(ValueError, match="at least one robot"):
         TeamController([], pair)
+
+
+def test_a_robot_controller_owns_its_robot_and_reads_the_others_phases(params, pair):
+    three = [params, params, dataclasses.replace(params, two_step="exact")]
+    controller = TeamController(three, pair, robots=[1])
+    assert controller.owned == (1,)
+    inputs = [controller.get_input_port(i).get_name()
+              for i in range(controller.num_input_ports())]
+    outputs = [controller.get_output_port(i).get_name()
+               for i in range(controller.num_output_ports())]
+    assert inputs == ["state_0", "state_1", "state_2", "phase_0", "phase_2"]
+    assert outputs == ["control_1", "lyapunov", "pair_clearance", "phase"]
+    assert controller.GetOutputPort("phase").size() == 1
+    assert controller.CreateDefaultContext().num_discrete_state_groups() == 1
+    # its phase is its discrete state alone: no feedthrough from any input
+    phase = controller.GetOutputPort("phase").get_index()
+    assert not any(controller.HasDirectFeedthrough(i, phase)
+                   for i in range(controller.num_input_ports()))
+    assert controller.witness(1) is not None and controller.witness(0) is None
+    with pytest.raises(ValueError, match="owns some of robots 0..2"):
+        TeamController(three, pair, robots=[3])
+    with pytest.raises(ValueError, match="another team"):
+        TeamController(three, pair, robots=[0],
+                       evaluations=TeamEvaluations(three[:2], pair))
 
 
 def test_controller_outputs_equal_the_model_called_directly(params, scenario, pair, rng):
@@ -178,6 +217,18 @@ def test_controller_outputs_equal_the_model_called_directly(params, scenario, pa
         np.testing.assert_allclose(controller.GetOutputPort("pair_clearance").Eval(context),
                                    [smallest], rtol=1e-14)
         np.testing.assert_array_equal(controller.GetOutputPort("phase").Eval(context), [1, 1])
+        # robot 1's own controller, robot 0 in phase 2 by its phase input
+        own = TeamController(Ps, pair, robots=[1])
+        own_context = own.CreateDefaultContext()
+        for k, x in enumerate(xs):
+            own.GetInputPort(f"state_{k}").FixValue(own_context, x)
+        own.GetInputPort("phase_0").FixValue(own_context, [2.0])
+        expected = team.team_evaluate(xs, Ps, pair, [2, 1])
+        np.testing.assert_array_equal(own.GetOutputPort("control_1").Eval(own_context),
+                                      expected.controls[1])
+        np.testing.assert_array_equal(
+            own.GetOutputPort("lyapunov").Eval(own_context),
+            [expected.lyapunov, expected.lyapunov_rate, expected.dissipation])
 
 
 def test_the_evaluation_is_computed_once_per_context(params, scenario, pair, monkeypatch):
@@ -204,6 +255,12 @@ def test_the_evaluation_is_computed_once_per_context(params, scenario, pair, mon
     controller.GetInputPort("state_1").FixValue(context, x)
     controller.GetOutputPort("control_0").Eval(context)
     assert len(calls) == 2
+    # one controller per robot: the team is evaluated once for both robots' controls
+    diagram, _ = build_team_diagram(robots, pair, per_robot=True)
+    context = diagram.CreateDefaultContext()
+    for name in ("control_0", "control_1", "lyapunov", "pair_clearance"):
+        diagram.GetOutputPort(name).Eval(context)
+    assert len(calls) == 3
 
 
 @pytest.mark.parametrize("compiled", [False, None])
@@ -245,19 +302,19 @@ def test_a_team_of_one_in_the_diagram_is_the_single_controller(rng, compiled, mo
                                        atol=1e-12 * np.abs(expected_lyapunov).max())
 
 
+@pytest.mark.parametrize("per_robot", list(WIRINGS.values()), ids=list(WIRINGS))
 def test_a_robot_starting_inside_its_disc_is_latched_by_the_initialization_event(
-        params, scenario, pair):
+        params, scenario, pair, per_robot):
     robots = _head_on(params, scenario)
     inside = dataclasses.replace(robots[1].params,
                                  pseudo_target=robots[1].initial_state[:2] + [0.3, 0.2])
     robots[1] = TeamRobot(inside, robots[1].initial_state)
-    diagram, handles = build_team_diagram(robots, pair)
+    diagram, handles = build_team_diagram(robots, pair, per_robot=per_robot)
     context = diagram.CreateDefaultContext()
     np.testing.assert_array_equal(diagram.GetOutputPort("phase").Eval(context), [1, 1])
     diagram.ExecuteInitializationEvents(context)
     np.testing.assert_array_equal(diagram.GetOutputPort("phase").Eval(context), [1, 2])
-    controller = handles.controller
-    records = controller.switch_records(controller.GetMyContextFromRoot(context))
+    records = handles.switch_records(context)
     assert all(math.isnan(v) for v in records[0])
     xs = [r.initial_state for r in robots]
     Ps = [r.params for r in robots]
@@ -268,8 +325,9 @@ def test_a_robot_starting_inside_its_disc_is_latched_by_the_initialization_event
     np.testing.assert_allclose(diagram.GetOutputPort("lyapunov").Eval(context)[0],
                                team.team_lyapunov(xs, Ps, pair, [1, 2]), rtol=1e-14)
     # and only robot 0's witness is active
-    witnesses = controller.GetWitnessFunctions(controller.GetMyContextFromRoot(context))
-    assert len(witnesses) == 1 and witnesses[0] is controller.witness(0)
+    witnesses = [w for c in handles.controllers
+                 for w in c.GetWitnessFunctions(c.GetMyContextFromRoot(context))]
+    assert len(witnesses) == 1 and witnesses[0] is handles.controller_of(0).witness(0)
 
 
 # ---- the closed loop: two robots head-on ----
@@ -326,6 +384,19 @@ def test_head_on_lyapunov_falls(head_on_run):
     assert L[-1] < L[0]
 
 
+def test_both_wirings_run_the_same_to_the_bit(head_on_runs):
+    """One controller per robot over a shared evaluation, or one for the team: the same
+    steps, states and L_team."""
+    per_robot, one = head_on_runs["per_robot"], head_on_runs["one_controller"]
+    assert per_robot.diagram.HasSubsystemNamed("controller_1")
+    assert one.diagram.HasSubsystemNamed("team_controller")
+    np.testing.assert_array_equal(per_robot.steps, one.steps)
+    for name in ("state_0", "state_1", "lyapunov", "pair_clearance", "phase"):
+        np.testing.assert_array_equal(
+            per_robot.handles.loggers[name].FindLog(per_robot.context).data(),
+            one.handles.loggers[name].FindLog(one.context).data())
+
+
 def test_head_on_outputs_in_the_diagram_equal_the_model(head_on_run):
     """At the run's final context the exported outputs are team_evaluate at the plants'
     states."""
@@ -345,8 +416,8 @@ def test_head_on_outputs_in_the_diagram_equal_the_model(head_on_run):
 # ---- the latched switch ----
 
 
-@pytest.fixture(scope="module")
-def switch_run(params, scenario, pair):
+@pytest.fixture(scope="module", params=list(WIRINGS))
+def switch_run(request, params, scenario, pair):
     """Robot 0 moving at 2 ft/s towards its pseudo-target, 1.1 ft away (c = 1 ft); robot 1
     far away above it, moving towards its own goal."""
     robots = [
@@ -354,14 +425,14 @@ def switch_run(params, scenario, pair):
                speed=2.0),
         _robot(params, scenario, [8.0, 10.0], math.pi, [-12.0, 10.0], [-16.0, 10.0, 5.0]),
     ]
-    diagram, handles = build_team_diagram(robots, pair, log_period=0.05)
+    diagram, handles = build_team_diagram(robots, pair, log_period=0.05,
+                                          per_robot=WIRINGS[request.param])
     return _monitored_run(diagram, handles, scenario, duration=2.0)
 
 
 def test_the_witness_latches_robot_0_once_at_its_disc(switch_run):
     handles, context, steps = switch_run.handles, switch_run.context, switch_run.steps
-    controller = handles.controller
-    records = controller.switch_records(controller.GetMyContextFromRoot(context))
+    records = handles.switch_records(context)
     t_switch, before, after = records[0]
     assert 0.0 < t_switch < 2.0
     assert all(math.isnan(v) for v in records[1])

@@ -1,25 +1,26 @@
-"""A team of mobile manipulators in one diagram: the team's law (13) as one Drake LeafSystem.
+"""A team of mobile manipulators in one diagram: the team's law (13) as Drake LeafSystems.
 
 :class:`TeamController` is the counterpart of
 :class:`~lbcs_drake.systems.controller.LbcsController` for several robots in one workspace, a
 thin adapter over :func:`lbcs_drake.model.team.team_evaluate`: it reads every robot's state,
-evaluates L_team, its gradient and the team's law once per context in a cache entry, and
-gives each robot its control. Each robot in the latched two-step mode (ERRATA E11) holds its
-phase as discrete state, switched once, for good, by a witness function on its own d − c, or
-by the initialization event when it starts inside its disc.
-
-One controller for the team, not one per robot: law (13) for robot a reads ∂L_team/∂x_a,
-whose pair terms are weighted by G_a + G_b, so every robot's control depends on every
-robot's state and phase. K controllers would each evaluate the whole team (K times the cost
-of an evaluation, some 15 ms for two robots in NumPy) or share one evaluation through an
-abstract port; and a robot's phase switch changes L_team through every pair it is in, so its
-record (L_team just before and after) needs the whole team's states and phases. The split
-into one controller per robot over a shared evaluation is left for when the robots' views of
-one another differ (sensing ranges, delays).
+evaluates L_team, its gradients and the team's law once per context in a cache entry, and
+gives the controls of the robots it owns. Each owned robot in the latched two-step mode
+(ERRATA E11) holds its phase as discrete state, switched once, for good, by a witness
+function on its own d − c, or by the initialization event when it starts inside its disc.
 
 :func:`build_team_diagram` wires one :class:`~lbcs_drake.systems.plant.MobileManipulatorPlant`
-per robot and the controller, with optional loggers. The robots' geometry is not registered
-in a SceneGraph yet: the plant registers its geometry under one fixed source name.
+per robot and, by default, one controller per robot: robot k's controller owns robot k (its
+control, its phase, its witness), reads every state and the other robots' phases from their
+controllers, since law (13) for robot a reads ∂L_team/∂x_a, whose pair terms are weighted by
+G_a + G_b. The K controllers share one :class:`TeamEvaluations`, a memo of the team's
+evaluation, so the team is evaluated once per state, not K times (some 4–6 ms for two robots
+in NumPy). ``per_robot=False`` wires one controller owning every robot instead; both give
+the same controls to the bit. A robot switching its phase changes L_team through every pair
+it is in, so its record (L_team just before and after) is the team's, from every state and
+phase its controller reads.
+
+The robots' geometry is not registered in a SceneGraph yet: the plant registers its geometry
+under one fixed source name, which a second robot would repeat.
 """
 
 from __future__ import annotations
@@ -41,7 +42,7 @@ from pydrake.systems.framework import (
     ValueProducer,
     WitnessFunctionDirection,
 )
-from pydrake.systems.primitives import LogVectorOutput, VectorLogSink
+from pydrake.systems.primitives import LogVectorOutput, Multiplexer, VectorLogSink
 
 from lbcs_drake.model import potentials
 from lbcs_drake.model.kinematics import StateIndex
@@ -83,24 +84,72 @@ def pair_indices(count: int) -> list[tuple[int, int]]:
     return [(a, b) for a in range(count) for b in range(a + 1, count)]
 
 
+class TeamEvaluations:
+    """A memo of :func:`team_evaluate` at the latest team states, shared by the controllers
+    of one team: a pure function's results, not state. With one controller per robot, every
+    controller evaluates the whole team at the same states and phases; the first computes,
+    the others read. The integrator asks again for states it has evaluated, too (a rejected
+    step restarts at its first state).
+
+    Args:
+        params_list: one :class:`LbcsParameters` per robot.
+        pair_params: the terms between every two robots.
+        size: how many evaluations it remembers.
+    """
+
+    def __init__(self, params_list: Sequence[LbcsParameters], pair_params: PairParameters,
+                 size: int = 8):
+        self.params = tuple(params_list)
+        self.pair_params = pair_params
+        self._size = int(size)
+        self._memo = {}
+
+    def __call__(self, xs: Sequence[np.ndarray], phases: Sequence[int]) -> TeamEvaluation:
+        """The team's evaluation at states xs in phases."""
+        key = (tuple(np.asarray(x, dtype=float).tobytes() for x in xs), tuple(phases))
+        memo = self._memo
+        ev = memo.get(key)
+        if ev is None:
+            ev = team_evaluate(xs, self.params, self.pair_params, list(phases))
+            if len(memo) >= self._size:
+                del memo[next(iter(memo))]  # the oldest
+            memo[key] = ev
+        return ev
+
+
 class TeamController(LeafSystem):
-    """The team's law (13): every robot's control from L_team (:mod:`lbcs_drake.model.team`).
+    """The team's law (13) for some or all robots of a team (:mod:`lbcs_drake.model.team`).
 
-    Inputs ``state_<k>`` (2n_k+7), k = 0..K−1: robot k's state in the paper's order.
+    The controller *owns* robots: it gives their controls and holds their phases. It reads
+    every robot's state, and the phase of each robot it does not own from that robot's
+    controller, for law (13) of any robot reads the whole team (the pair terms are weighted
+    by G_a + G_b). Owning every robot (the default) it is the team's one controller; owning
+    robot k alone, it is robot k's controller, one of K that share one :class:`TeamEvaluations`
+    so the team is evaluated once per state (:func:`build_team_diagram`, ``per_robot``).
 
-    Outputs (each reads one cache entry, :func:`team_evaluate` once per context):
+    Inputs:
 
-    - ``control_<k>`` (n_k+3): robot k's (ρ1, ρ2, σ0..σn), the team's law (13).
+    - ``state_<j>`` (2n_j+7), every robot j = 0..K−1: its state in the paper's order.
+    - ``phase_<j>`` (1), every robot j not owned: its phase (1 or 2), from the ``phase``
+      output of the controller that owns it.
+
+    Outputs (each reads one cache entry, the team's evaluation once per context):
+
+    - ``control_<k>`` (n_k+3), every owned robot k: its (ρ1, ρ2, σ0..σn), the team's law (13).
     - ``lyapunov`` (3): (L_team, dL_team/dt = Σ_a ∇_a L_team · f(x_a, u_a), the team's
       dissipation −Σ_a (δ v_a² + δ ϖ_a² + Σ δ ω_ai²)), as the single controller's port.
     - ``pair_clearance`` (K(K−1)/2): per pair a < b (:func:`pair_indices`), the smallest
       d − r over the two robots' bodies [ft].
-    - ``phase`` (K): each robot's two-step phase, 1 before its switch, 2 after: the latch's
-      discrete state in the latched mode, else whether its platform is in its disc d ≤ c.
+    - ``phase`` (one per owned robot, in order): its two-step phase, 1 before its switch, 2
+      after: the latch's discrete state in the latched mode (no direct feedthrough), else
+      whether its platform is in its disc d ≤ c.
 
-    Each latched robot k declares one discrete group (phase, switch time, L_team just before,
-    L_team just after the switch), switched by the witness function "robot k reaches its
-    switch disc (d - c)" or, if it starts inside the disc, by the initialization event.
+    Each owned latched robot k declares one discrete group (phase, switch time, L_team just
+    before, L_team just after the switch), switched by the witness function "robot k reaches
+    its switch disc (d - c)" or, if it starts inside the disc, by the initialization event.
+    The record's L_team after the switch holds the switches of the same instant made by this
+    controller, not those another controller makes at that instant (Drake computes every
+    system's update from the context before the event).
 
     .. pydrake_system::
 
@@ -108,19 +157,25 @@ class TeamController(LeafSystem):
         input_ports:
         - state_0
         - state_1
+        - phase_1 (robot 1 not owned)
         output_ports:
         - control_0
-        - control_1
+        - control_1 (robot 1 owned)
         - lyapunov
         - pair_clearance
         - phase
     """
 
-    def __init__(self, params_list: Sequence[LbcsParameters], pair_params: PairParameters):
+    def __init__(self, params_list: Sequence[LbcsParameters], pair_params: PairParameters,
+                 robots: Sequence[int] | None = None,
+                 evaluations: TeamEvaluations | None = None):
         """
         Args:
             params_list: one :class:`LbcsParameters` per robot (at least one).
             pair_params: the terms between every two robots.
+            robots: the indices of the robots it owns, at least one; None: every robot.
+            evaluations: the team's :class:`TeamEvaluations`, shared with the team's other
+                controllers (with the same parameters); None: its own.
         """
         super().__init__()
         if not params_list:
@@ -128,15 +183,32 @@ class TeamController(LeafSystem):
         self._params = tuple(params_list)
         self._pair_params = pair_params
         count = len(self._params)
+        owned = tuple(range(count)) if robots is None else tuple(sorted(set(robots)))
+        if not owned or not all(0 <= k < count for k in owned):
+            raise ValueError(f"a controller owns some of robots 0..{count - 1}, got {robots}")
+        self._owned = owned
+        if evaluations is None:
+            evaluations = TeamEvaluations(self._params, pair_params)
+        elif (len(evaluations.params) != count
+              or any(a is not b for a, b in zip(evaluations.params, self._params, strict=True))
+              or evaluations.pair_params is not pair_params):
+            raise ValueError("the shared evaluations are of another team (the same parameter "
+                             "objects are expected)")
+        self._evaluations = evaluations
         self._state_ports = tuple(
             self.DeclareVectorInputPort(f"state_{k}", StateIndex(P.n).size)
             for k, P in enumerate(self._params)
         )
-        # the latched robots' phases: one discrete group each (None: the geometric phase)
+        # the phases of the robots others own, from their controllers
+        self._phase_ports = tuple(
+            None if k in owned else self.DeclareVectorInputPort(f"phase_{k}", 1)
+            for k in range(count)
+        )
+        # the owned latched robots' phases: one discrete group each (None: not held here)
         self._latches = tuple(
             self.DeclareDiscreteState(np.array([1.0, np.nan, np.nan, np.nan]))
-            if P.two_step == "latched" else None
-            for P in self._params
+            if k in owned and P.two_step == "latched" else None
+            for k, P in enumerate(self._params)
         )
         self._witnesses = tuple(
             None if index is None else self.MakeWitnessFunction(
@@ -149,33 +221,31 @@ class TeamController(LeafSystem):
         )
         if any(index is not None for index in self._latches):
             self.DeclareInitializationUnrestrictedUpdateEvent(self._initialize)
-        state_tickets = {self.input_port_ticket(port.get_index()) for port in self._state_ports}
+        input_tickets = {self.input_port_ticket(port.get_index())
+                         for port in self._state_ports + self._phase_ports if port is not None}
         latch_tickets = {self.discrete_state_ticket(index) for index in self._latches
                          if index is not None}
         self._evaluation = self.DeclareCacheEntry(
             "the team's evaluation: L_team, its gradients and law (13)",
             ValueProducer(allocate=AbstractValue.Make(object()).Clone,
                           calc=self._calc_evaluation),
-            prerequisites_of_calc=state_tickets | latch_tickets,
+            prerequisites_of_calc=input_tickets | latch_tickets,
         )
         ticket = {self._evaluation.ticket()}
-        self._control_ports = tuple(
+        for k in owned:
             self.DeclareVectorOutputPort(
-                f"control_{k}", StateIndex(P.n).control_size,
+                f"control_{k}", StateIndex(self._params[k].n).control_size,
                 functools.partial(self._calc_control, k), prerequisites_of_calc=ticket)
-            for k, P in enumerate(self._params)
-        )
         self.DeclareVectorOutputPort("lyapunov", 3, self._calc_lyapunov,
                                      prerequisites_of_calc=ticket)
         self.DeclareVectorOutputPort("pair_clearance", len(pair_indices(count)),
                                      self._calc_pair_clearance, prerequisites_of_calc=ticket)
         # a held phase is the discrete state alone; a geometric one reads its robot's state
         phase_tickets = latch_tickets | {
-            self.input_port_ticket(port.get_index())
-            for port, index in zip(self._state_ports, self._latches, strict=True)
-            if index is None
+            self.input_port_ticket(self._state_ports[k].get_index())
+            for k in owned if self._latches[k] is None
         }
-        self.DeclareVectorOutputPort("phase", count, self._calc_phase,
+        self.DeclareVectorOutputPort("phase", len(owned), self._calc_phase,
                                      prerequisites_of_calc=phase_tickets or
                                      {self.nothing_ticket()})
 
@@ -192,32 +262,44 @@ class TeamController(LeafSystem):
     def robot_count(self) -> int:
         return len(self._params)
 
+    @property
+    def owned(self) -> tuple[int, ...]:
+        """The robots whose controls and phases this controller gives, in order."""
+        return self._owned
+
+    @property
+    def evaluations(self) -> TeamEvaluations:
+        return self._evaluations
+
     def witness(self, k: int):
-        """Robot k's witness function of its switch disc (None unless latched)."""
+        """Robot k's witness function of its switch disc (None unless latched and owned)."""
         return self._witnesses[k]
 
     # ---- the phases ----
 
     def phases(self, context) -> list[int]:
-        """Each robot's two-step phase in force in this context (1 or 2)."""
+        """Every robot's two-step phase in force in this context (1 or 2)."""
         return [self._phase(context, k) for k in range(self.robot_count)]
 
     def _phase(self, context, k: int) -> int:
-        index = self._latches[k]
+        index, port = self._latches[k], self._phase_ports[k]
+        if port is not None:
+            return int(port.Eval(context)[0])
         if index is None:
             return potentials.phase_of(self._state_ports[k].Eval(context), self._params[k])
         return int(context.get_discrete_state(index).GetAtIndex(PHASE))
 
-    def switch_records(self, context) -> list[tuple[float, float, float]]:
-        """Per robot, (switch time, L_team before, L_team after) of its latched switch; NaN
-        before it happens or for a robot not latched."""
-        records = []
-        for index in self._latches:
+    def switch_records(self, context) -> dict[int, tuple[float, float, float]]:
+        """Per owned robot, (switch time, L_team before, L_team after) of its latched switch;
+        NaN before it happens or for a robot not latched."""
+        records = {}
+        for k in self._owned:
+            index = self._latches[k]
             if index is None:
-                records.append((math.nan, math.nan, math.nan))
+                records[k] = (math.nan, math.nan, math.nan)
                 continue
             v = context.get_discrete_state(index).CopyToVector()
-            records.append((v[SWITCH_TIME], v[LYAPUNOV_BEFORE], v[LYAPUNOV_AFTER]))
+            records[k] = (v[SWITCH_TIME], v[LYAPUNOV_BEFORE], v[LYAPUNOV_AFTER])
         return records
 
     def DoGetWitnessFunctions(self, context):
@@ -230,8 +312,9 @@ class TeamController(LeafSystem):
         return math.hypot(x[0] - e0[0], x[1] - e0[1]) - c
 
     def _latch(self, k: int, context, state) -> None:
-        """Robot k's phase 2 from now on; the phases of ``state`` are the ones in force, so
-        robots switching at one instant see each other's switches in order."""
+        """Robot k's phase 2 from now on; the phases this controller holds are read from
+        ``state``, so its robots switching at one instant see each other's switches in
+        order."""
         xs = self._states(context)
         phases = [
             self._phase(context, j) if index is None
@@ -266,8 +349,7 @@ class TeamController(LeafSystem):
         return self._evaluation.Eval(context)
 
     def _calc_evaluation(self, context, abstract_value):
-        abstract_value.set_value(team_evaluate(self._states(context), self._params,
-                                               self._pair_params, self.phases(context)))
+        abstract_value.set_value(self._evaluations(self._states(context), self.phases(context)))
 
     # ---- outputs ----
 
@@ -282,52 +364,103 @@ class TeamController(LeafSystem):
         output.SetFromVector([p.clearance for p in self.cached_evaluation(context).pairs])
 
     def _calc_phase(self, context, output):
-        output.SetFromVector(np.array(self.phases(context), dtype=float))
+        output.SetFromVector(np.array([self._phase(context, k) for k in self._owned],
+                                      dtype=float))
 
 
 class TeamHandles(typing.NamedTuple):
     """The blocks of :func:`build_team_diagram`."""
 
     plants: tuple[MobileManipulatorPlant, ...]  # robot k's plant, named plant_<k>
-    controller: TeamController
-    #: "state_<k>" per robot, "lyapunov", "pair_clearance" (two robots or more), "phase";
-    #: empty without a log period
+    #: the team's one controller, or robot k's controller (``controller_<k>``) at k
+    controllers: tuple[TeamController, ...]
+    #: "state_<k>" per robot, "lyapunov", "phase" and, of two robots or more,
+    #: "pair_clearance"; empty without a log period
     loggers: dict[str, VectorLogSink]
     robots: tuple[TeamRobot, ...]
     pair_params: PairParameters
 
+    def controller_of(self, k: int) -> TeamController:
+        """The controller that owns robot k."""
+        return next(c for c in self.controllers if k in c.owned)
+
+    def switch_records(self, root_context) -> list[tuple[float, float, float]]:
+        """Per robot, (switch time, L_team before, L_team after) of its latched switch, from
+        the diagram's context; NaN before it happens or for a robot not latched."""
+        records = {}
+        for controller in self.controllers:
+            records.update(controller.switch_records(
+                controller.GetMyContextFromRoot(root_context)))
+        return [records[k] for k in range(len(self.robots))]
+
 
 def build_team_diagram(
     robots: Sequence[TeamRobot], pair_params: PairParameters, log_period: float | None = None,
+    per_robot: bool = True,
 ) -> tuple[Diagram, TeamHandles]:
-    """Wires one plant (system (3)) per robot and the :class:`TeamController`.
+    """Wires one plant (system (3)) per robot and the team's law (13).
 
     Args:
-        robots: the team, in order: robot k's plant is ``plant_<k>`` and starts at rest at
-            its ``initial_state``.
+        robots: the team, in order: robot k's plant is ``plant_<k>`` and starts at its
+            ``initial_state``.
         pair_params: the terms between every two robots.
         log_period: the loggers' publish period [s]; None: no loggers.
+        per_robot: one :class:`TeamController` per robot (``controller_<k>``, owning robot
+            k, reading every state and the other robots' phases, sharing one
+            :class:`TeamEvaluations`); False: one for the team (``team_controller``).
 
     Returns:
         (diagram, handles). The diagram exports ``state_<k>`` and ``control_<k>`` per robot,
-        and the team's ``lyapunov``, ``pair_clearance`` and ``phase``.
+        and the team's ``lyapunov``, ``pair_clearance`` and ``phase`` (K, every robot's).
     """
     robots = tuple(robots)
+    params_list = [robot.params for robot in robots]
+    count = len(robots)
     builder = DiagramBuilder()
-    # the robots, system (3) each, at rest at their starts
+    # the robots, system (3) each, at their starts
     plants = tuple(
         builder.AddNamedSystem(
             f"plant_{k}", MobileManipulatorPlant(robot.params.robot, robot.initial_state))
         for k, robot in enumerate(robots)
     )
-    # the team's law (13), reading every robot's state
-    controller = builder.AddNamedSystem(
-        "team_controller", TeamController([robot.params for robot in robots], pair_params))
-    # close each robot's loop through the team: state_k -> controller -> control_k -> plant k
-    for k, plant in enumerate(plants):
-        builder.Connect(plant.GetOutputPort("state"), controller.GetInputPort(f"state_{k}"))
-        builder.Connect(controller.GetOutputPort(f"control_{k}"),
-                        plant.GetInputPort("control"))
+    # the team's law (13): one controller per robot over one shared evaluation, or one
+    if per_robot:
+        evaluations = TeamEvaluations(params_list, pair_params)
+        controllers = tuple(
+            builder.AddNamedSystem(f"controller_{k}", TeamController(
+                params_list, pair_params, robots=[k], evaluations=evaluations))
+            for k in range(count)
+        )
+    else:
+        controllers = (builder.AddNamedSystem("team_controller",
+                                              TeamController(params_list, pair_params)),)
+    # every controller reads every state; robot k's control drives plant k
+    for controller in controllers:
+        for k, plant in enumerate(plants):
+            builder.Connect(plant.GetOutputPort("state"),
+                            controller.GetInputPort(f"state_{k}"))
+        for k in controller.owned:
+            builder.Connect(controller.GetOutputPort(f"control_{k}"),
+                            plants[k].GetInputPort("control"))
+    # each robot's phase, from its owner to the controllers that read it
+    for owner in controllers:
+        for reader in controllers:
+            if reader is not owner:
+                (k,) = owner.owned
+                builder.Connect(owner.GetOutputPort("phase"),
+                                reader.GetInputPort(f"phase_{k}"))
+    if per_robot and count > 1:
+        # the team's phases as one vector, in the robots' order
+        phases = builder.AddNamedSystem("phases", Multiplexer([1] * count))
+        for k, controller in enumerate(controllers):
+            builder.Connect(controller.GetOutputPort("phase"), phases.get_input_port(k))
+        phase_port = phases.get_output_port(0)
+    else:
+        phase_port = controllers[0].GetOutputPort("phase")
+    # the team's L and pair clearances: every controller gives the same; the first's
+    team_ports = {"lyapunov": controllers[0].GetOutputPort("lyapunov"),
+                  "pair_clearance": controllers[0].GetOutputPort("pair_clearance"),
+                  "phase": phase_port}
 
     # loggers, at the log period only
     loggers = {}
@@ -335,19 +468,24 @@ def build_team_diagram(
         for k, plant in enumerate(plants):
             loggers[f"state_{k}"] = LogVectorOutput(plant.GetOutputPort("state"), builder,
                                                     log_period)
-        names = ["lyapunov", "phase"] + (["pair_clearance"] if len(robots) > 1 else [])
-        for name in names:
-            loggers[name] = LogVectorOutput(controller.GetOutputPort(name), builder, log_period)
+        for name, port in team_ports.items():
+            if port.size() > 0:
+                loggers[name] = LogVectorOutput(port, builder, log_period)
         for name, logger in loggers.items():
             logger.set_name(f"{name}_logger")
 
     # the exported ports, for a team inside a larger diagram
     for k, plant in enumerate(plants):
         builder.ExportOutput(plant.GetOutputPort("state"), f"state_{k}")
-        builder.ExportOutput(controller.GetOutputPort(f"control_{k}"), f"control_{k}")
-    for name in ("lyapunov", "pair_clearance", "phase"):
-        builder.ExportOutput(controller.GetOutputPort(name), name)
+        builder.ExportOutput(_control_port(controllers, k), f"control_{k}")
+    for name, port in team_ports.items():
+        builder.ExportOutput(port, name)
 
     diagram = builder.Build()
     diagram.set_name("lbcs_team")
-    return diagram, TeamHandles(plants, controller, loggers, robots, pair_params)
+    return diagram, TeamHandles(plants, controllers, loggers, robots, pair_params)
+
+
+def _control_port(controllers, k: int):
+    """Robot k's ``control_<k>`` output, of the controller that owns it."""
+    return next(c for c in controllers if k in c.owned).GetOutputPort(f"control_{k}")
