@@ -163,6 +163,14 @@ def test_controller_ports_and_their_sizes(params, pair):
         TeamController([], pair)
 
 
+def test_a_team_robot_starts_from_a_state_of_its_size(params, scenario):
+    robot = TeamRobot.from_scenario(scenario)
+    np.testing.assert_array_equal(robot.initial_state, params.initial_state(scenario))
+    assert not robot.initial_state.flags.writeable
+    with pytest.raises(ValueError, match="a robot of 2 links starts from 11 numbers"):
+        TeamRobot(params, np.zeros(10))
+
+
 def test_a_robot_controller_owns_its_robot_and_reads_the_others_phases(params, pair):
     three = [params, params, dataclasses.replace(params, two_step="exact")]
     controller = TeamController(three, pair, robots=[1])

@@ -155,12 +155,10 @@ class TeamController(LeafSystem):
 
         name: TeamController
         input_ports:
-        - state_0
-        - state_1
-        - phase_1 (robot 1 not owned)
+        - state_<j>
+        - phase_<j>
         output_ports:
-        - control_0
-        - control_1 (robot 1 owned)
+        - control_<k>
         - lyapunov
         - pair_clearance
         - phase
