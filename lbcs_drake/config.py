@@ -6,6 +6,7 @@ reported as a one-line :class:`ScenarioError` naming the file, the scenario and 
 Angles are degrees in files and radians inside the controller; lengths are feet.
 """
 
+import copy
 import copyreg
 import dataclasses
 import math
@@ -279,6 +280,25 @@ PRESETS = {
 
 
 @dataclasses.dataclass
+class TeamMember:
+    """One robot of a team (``robots:``, ERRATA E24): its own robot, limits, start, goal and
+    gains; the workspace, the obstacles and every other section are the scenario's. A file's
+    entry gives only the keys that differ: it is merged over the scenario's own sections as a
+    text override is (a mapping updates its keys, a list replaces); the loaded entry holds
+    every value, so a saved scenario reloads to the same robots."""
+
+    robot: Robot = field(default_factory=Robot)
+    limits: Limits = field(default_factory=Limits)
+    start: Start = field(default_factory=Start)
+    goal: Goal = field(default_factory=Goal)
+    gains: Gains = field(default_factory=Gains)
+
+
+#: The sections a ``robots:`` entry may give (:class:`TeamMember`'s fields).
+MEMBER_SECTIONS = ("robot", "limits", "start", "goal", "gains")
+
+
+@dataclasses.dataclass
 class Scenario:
     preset: str = "none"  # one of PRESETS: keys it sets under the scenario's own [-]
     robot: Robot = field(default_factory=Robot)
@@ -297,6 +317,10 @@ class Scenario:
     damping: Damping = field(default_factory=Damping)  # ERRATA E20
     barriers: Barriers = field(default_factory=Barriers)  # ERRATA E22
     route: Route = field(default_factory=Route)  # ERRATA E23
+    #: a team (ERRATA E24): one entry per robot, merged over the scenario's own robot, limits,
+    #: start, goal and gains; left out (null) or empty: the scenario's one robot, written as
+    #: before (no key)
+    robots: typing.Optional[list[TeamMember]] = None  # noqa: UP045 (Drake's YAML reads Optional)
 
 
 def scenario_n(scenario: Scenario) -> int:
@@ -501,7 +525,11 @@ def _typed(where: str, raw: dict, **kwargs) -> Scenario:
     raw = raw if expanded is None else expanded
     auto = _auto_goal(raw)
     raw = raw if auto is None else auto
-    if expanded is not None or auto is not None:
+    entries = None
+    if "robots" in raw:  # merged below, over the scenario's own sections
+        entries = raw["robots"]
+        raw = {key: value for key, value in raw.items() if key != "robots"}
+    if expanded is not None or auto is not None or entries is not None:
         kwargs.pop("filename", None)
         kwargs.pop("child_name", None)
         kwargs["data"] = yaml.dump(raw, Dumper=getattr(yaml, "CSafeDumper", yaml.SafeDumper),
@@ -511,7 +539,82 @@ def _typed(where: str, raw: dict, **kwargs) -> Scenario:
     scenario = _load_typed(where, **kwargs)
     if _gives_pseudo_target(raw):  # a point given over an `auto` of the defaults is a point
         scenario.goal.pseudo_target_auto = None
+    if entries is not None:
+        scenario.robots = _members(where, entries, scenario)
     return scenario
+
+
+def _members(where: str, entries, scenario: Scenario) -> list[TeamMember]:
+    """The ``robots:`` entries, each merged over the scenario's own sections."""
+    if not isinstance(entries, list):
+        raise ScenarioError(f"{where}: robots: expected a list of mappings, got {_short(entries)}")
+    members = []
+    for i, entry in enumerate(entries):
+        at = f"robots[{i}]"
+        if not isinstance(entry, dict):
+            raise ScenarioError(f"{where}: {at}: expected a mapping, got {_short(entry)}")
+        goal = entry.get("goal")
+        if isinstance(goal, dict) and goal.get("pseudo_target") == AUTO:
+            raise ScenarioError(f"{where}: {at}.goal.pseudo_target: 'auto' chooses one "
+                                f"robot's e0; a team's robot gives its point")
+        for path, problem in _yaml_problems(entry, TeamMember, at):
+            raise ScenarioError(f"{where}: {path}: {problem}")
+        base = TeamMember(**{name: copy.deepcopy(getattr(scenario, name))
+                             for name in MEMBER_SECTIONS})
+        text = yaml.dump(entry, Dumper=getattr(yaml, "CSafeDumper", yaml.SafeDumper),
+                         default_flow_style=True, width=1 << 30)
+        try:
+            member = yaml_load_typed(schema=TeamMember, data=text, defaults=base,
+                                     allow_yaml_with_no_schema=False,
+                                     allow_schema_with_no_yaml=True, retain_map_defaults=True)
+        except (RuntimeError, ValueError, TypeError, KeyError, AssertionError,
+                OverflowError) as e:
+            raise ScenarioError(f"{where}: {at}: {' '.join(str(e).split())}") from None
+        if _gives_pseudo_target(entry):
+            member.goal.pseudo_target_auto = None
+        members.append(member)
+    return members
+
+
+def robot_scenario(scenario: Scenario, k: int) -> Scenario:
+    """Robot k of a team alone: the scenario with entry k's robot, limits, start, goal and
+    gains and no ``robots``; of a scenario without ``robots``, k = 0 is the scenario itself.
+
+    Raises:
+        IndexError: for a k that is not one of the team's robots.
+    """
+    if not scenario.robots:
+        if k != 0:
+            raise IndexError(f"a scenario without robots has robot 0 only, got {k}")
+        return scenario if scenario.robots is None else dataclasses.replace(scenario, robots=None)
+    member = scenario.robots[k]
+    return dataclasses.replace(scenario, robots=None, **{
+        name: getattr(member, name) for name in MEMBER_SECTIONS})
+
+
+def robot_scenarios(scenario: Scenario) -> list[Scenario]:
+    """Every robot of the scenario alone (:func:`robot_scenario`), in order: one for a
+    scenario without ``robots``."""
+    return [robot_scenario(scenario, k) for k in range(max(1, len(scenario.robots or ())))]
+
+
+class TeamProblem(typing.NamedTuple):
+    """One robot of a team, as the team's law reads it."""
+
+    params: object  # model.potentials.LbcsParameters
+    initial_state: object  # x(0), (2n+7,): the start pose at rest
+
+
+def team_problems(scenario: Scenario) -> list[TeamProblem]:
+    """Each robot's parameters and initial state, in the team's order (one for a scenario
+    without ``robots``: that of the scenario's own robot)."""
+    from lbcs_drake.model.potentials import LbcsParameters  # lazily: it needs NumPy
+
+    problems = []
+    for single in robot_scenarios(scenario):
+        params = LbcsParameters.from_scenario(single)
+        problems.append(TeamProblem(params, params.initial_state(single)))
+    return problems
 
 
 def _load_typed(where: str, **kwargs) -> Scenario:
@@ -856,3 +959,53 @@ def _check_cbf_qp(s: Scenario) -> Iterator[tuple[str, str]]:
 
 
 CHECKS.append(_check_cbf_qp)
+
+
+def _each_robot(check: _Check) -> _Check:
+    """``check`` run on every robot of a team alone (:func:`robot_scenario`), its fields
+    named ``robots[k].…``; nothing for a scenario without ``robots``."""
+
+    def each(s: Scenario) -> Iterator[tuple[str, str]]:
+        for k in range(len(s.robots or ())):
+            for path, problem in check(robot_scenario(s, k)):
+                yield f"robots[{k}].{path}", problem
+
+    each.__name__ = f"{check.__name__}_of_each_robot"
+    if hasattr(check, "category"):
+        each.category = check.category
+    return each
+
+
+def _check_team_apart(s: Scenario) -> Iterator[tuple[str, str]]:
+    """Every two robots of a team start with their bodies apart (model.team)."""
+    if len(s.robots or ()) < 2:
+        return
+    from lbcs_drake.model import team  # lazily: it needs the potentials
+
+    problems = team_problems(s)
+    for a in range(len(problems)):
+        for b in range(a + 1, len(problems)):
+            (Pa, xa), (Pb, xb) = problems[a], problems[b]
+            distances = team.pair_distances(xa, Pa, xb, Pb)
+            clearance = min(float(cp.distance.min()) for cp in distances.kinds()
+                            if cp.distance.size)
+            if not clearance > 0.0:
+                yield (f"robots[{b}].start", (f"robot {b} starts touching robot {a} "
+                                              f"(distance {clearance:.3g} ft between their "
+                                              "bodies)"))
+
+
+def _check_team_goal(s: Scenario) -> Iterator[tuple[str, str]]:
+    """A team's robot gives its e0 as a point (``auto`` chooses one robot's)."""
+    for k, member in enumerate(s.robots or ()):
+        if member.goal.pseudo_target_auto:
+            yield (f"robots[{k}].goal.pseudo_target",
+                   "a team's robot gives its e0 as a point ('auto' is for one robot)")
+
+
+# the team's robots, each checked as a scenario of its own, after the scenario's checks
+CHECKS.insert(0, _check_team_goal)  # before the finite check meets its NaN
+CHECKS.extend(_each_robot(check) for check in
+              (_check_sizes, _check_numbers, _check_choices, _check_start, _check_goal))
+CHECKS.append(_check_team_apart)
+WARNINGS.extend(_each_robot(check) for check in (_warn_reach, _warn_energy))

@@ -200,7 +200,7 @@ _FIRST_SOLVER = "clarabel"
 #: The scenario keys added after the first studies, at their defaults: a run that leaves them
 #: so hashes as it did before they existed (``--resume`` of an older results.csv).
 _LATER_DEFAULTS = {"preset": "none", "barriers": {"range": 0.0},
-                   "route": dataclasses.asdict(config.Route())}
+                   "route": dataclasses.asdict(config.Route()), "robots": []}
 
 
 def plan_sweep(
