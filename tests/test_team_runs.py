@@ -10,7 +10,10 @@ import pytest
 
 from lbcs_drake import config
 from lbcs_drake.config import ScenarioError
+from lbcs_drake.model import team as team_model
 from lbcs_drake.model.potentials import LbcsParameters
+from lbcs_drake.run.simulate import simulate
+from lbcs_drake.run.team import DEFAULT_PAIR_RADII, simulate_team, team_robots
 from lbcs_drake.studies import sweep
 
 #: A second robot for scenario 1: it starts 20 ft ahead of the first, facing it, and goes to
@@ -100,3 +103,82 @@ def test_a_bad_robot_is_named_by_its_index_and_key(entries, message):
 def test_robots_must_be_a_list():
     with pytest.raises(ScenarioError, match=re.escape("robots: expected a list of mappings")):
         config.load_scenario(None, "scenario1", text="{robots: {start: {}}}")
+
+
+# ---- simulate_team (run.team) ----
+
+#: The runs' integrator: scenario 1's RK3, at a looser accuracy than its 1e-6 (a NumPy team
+#: evaluation is some 5 ms), as tests/test_team_systems.py runs it.
+LOOSE = "simulation: {duration: %g, simulator_config: {accuracy: 1e-4}}"
+#: Two robots facing each other on the line y = 10, 16 ft apart, each with its goal 4 ft
+#: behind the other's start (scenario 1's rod is 7 ft below the line).
+HEAD_ON = (
+    ("{start: {position: [-8.0, 10.0]}, "
+     "goal: {pseudo_target: [12.0, 10.0], end_effector_target: [16.0, 10.0, 5.0]}}"),
+    ("{start: {position: [8.0, 10.0], heading_deg: 180.0}, "
+     "goal: {pseudo_target: [-12.0, 10.0], end_effector_target: [-16.0, 10.0, 5.0]}}"),
+)
+
+
+@pytest.fixture(scope="module")
+def head_on():
+    return simulate_team(_team(*HEAD_ON, text=", " + LOOSE % 3.0), "head_on")
+
+
+def test_the_head_on_robots_keep_apart_and_the_identity_holds(head_on):
+    summary = head_on.summary
+    assert summary["robots"] == 2 and summary["outcome"] == "time_limit"
+    assert 0.0 < summary["min_robot_clearance"] < 16.0
+    # the pair's smallest clearance over the run, not above any logged one
+    assert summary["min_robot_clearance"] <= head_on.pair_clearance.min()
+    assert summary["lyapunov_identity_error"] <= 1e-9
+    assert summary["lyapunov_max_rise"] == 0.0
+    assert [r["robot"] for r in summary["robots_summary"]] == [0, 1]
+    for robot in summary["robots_summary"]:
+        assert robot["outcome"] == "time_limit"
+        assert robot["min_robot_clearance"] == summary["min_robot_clearance"]
+        assert robot["min_clearance"] > 0.0
+
+
+def test_the_head_on_robots_closed_in_on_each_other(head_on):
+    x0, x1 = head_on.states[0], head_on.states[1]
+    gap = x1[:, 0] - x0[:, 0]
+    assert gap[-1] < gap[0]  # both drove towards their goals, each through the other
+    # the logged clearance is the pair's, from model.team at the last state
+    params = [robot.params for robot in team_robots(head_on.scenario)]
+    pair = team_model.PairParameters.from_parameters(params[0], **DEFAULT_PAIR_RADII)
+    ev = team_model.team_evaluate([x0[-1], x1[-1]], params, pair, head_on.phase[-1].astype(int))
+    assert ev.pair_clearance == pytest.approx(head_on.pair_clearance[-1, 0], abs=1e-12)
+
+
+def test_a_team_run_saves_its_summary_and_arrays(head_on, tmp_path):
+    import json
+
+    out = head_on.save(tmp_path / "run")
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["min_robot_clearance"] == head_on.summary["min_robot_clearance"]
+    assert len(summary["robots_summary"]) == 2
+    with np.load(out / "trajectory.npz") as arrays:
+        for name in ("time", "lyapunov", "pair_clearance", "phase", "state_0", "state_1",
+                     "control_1", "end_effector_0", "clearance_1"):
+            assert name in arrays
+        np.testing.assert_array_equal(arrays["state_1"], head_on.states[1])
+    assert config.load_scenario(out / "scenario.yaml", "head_on").robots == head_on.scenario.robots
+
+
+def test_one_robot_in_robots_runs_as_simulate_does():
+    """A team of one is the plain scheme (model.team), and the TeamController's NumPy law
+    agrees with the compiled kernel to rounding: the same steps, the same logs to ~1e-12."""
+    plain = config.load_scenario(None, "scenario1", text="{" + LOOSE % 1.0 + "}")
+    single = simulate(plain, crosscheck=False)
+    one = simulate_team(_team("{}", text=", " + LOOSE % 1.0))
+    np.testing.assert_array_equal(one.time, single.time)
+    assert one.summary["steps"] == single.summary["steps"]
+    np.testing.assert_allclose(one.states[0], single.state, rtol=0, atol=1e-10)
+    np.testing.assert_allclose(one.controls[0], single.control, rtol=0, atol=1e-10)
+    np.testing.assert_allclose(one.lyapunov, single.lyapunov, rtol=1e-12)
+    np.testing.assert_allclose(one.clearances[0], single.clearance, rtol=0, atol=1e-10)
+    robot = one.summary["robots_summary"][0]
+    for key in ("platform_error", "end_effector_error", "min_clearance", "max_speed_ratio"):
+        assert robot[key] == pytest.approx(single.summary[key], abs=1e-9)
+    assert one.summary["min_robot_clearance"] is None

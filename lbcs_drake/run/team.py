@@ -1,0 +1,434 @@
+"""simulate_team: run a team of robots (a scenario's ``robots:``, ERRATA E24) through Drake's
+Simulator and summarise the run, robot by robot and for the team.
+
+The diagram is :func:`lbcs_drake.systems.team.build_team_diagram`: one plant per robot and the
+team's law (13). A monitor, called by the Simulator after every step, ends the run with one
+outcome:
+
+- ``converged``: every robot passes the single robot's test at the same step
+  (:class:`~lbcs_drake.run.monitor.Convergence`: platform and end-effector errors and every
+  speed below ``convergence_tolerance``);
+- ``constraint_violated``: two robots' bodies touch (a pair avoidance function Q ≤ 0), a
+  robot leaves its own domain D (the avoidance function is named), or a state is not finite;
+- ``stalled``: for ``stall_time`` seconds within one set of phases L_team has fallen by
+  less than 0.1 % and the motion dissipated less than 0.1 % of it
+  (:class:`~lbcs_drake.run.monitor.LyapunovStall`), every robot at rest; the message names
+  each robot not converged and the body nearest it (an obstacle or another robot);
+- ``time_limit``: ``duration`` reached; ``integrator_failure`` and ``wall_time_limit`` as
+  for one robot (:mod:`lbcs_drake.run.simulate`).
+
+The simulator is the scenario's (:func:`lbcs_drake.systems.builders.make_simulator`): its
+integrator, accuracy and step limits come from ``simulation.simulator_config``; the run's
+limits and tolerances (duration, convergence tolerance, stall time, log period) are the
+scenario's ``simulation`` section, shared by the team.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+import time
+from pathlib import Path
+
+import numpy as np
+
+from lbcs_drake import config
+from lbcs_drake.model import potentials
+from lbcs_drake.model.kinematics import StateIndex, end_effector_trajectory
+from lbcs_drake.model.team import PairParameters
+from lbcs_drake.run.monitor import (
+    Convergence,
+    Extrema,
+    LyapunovStall,
+    StateEvaluator,
+    WallClock,
+    largest_speed,
+    left_domain_message,
+)
+from lbcs_drake.run.simulate import (
+    _identity_error,
+    _max_rise_within_phase,
+    is_integrator_failure,
+    path_length,
+)
+from lbcs_drake.systems.builders import make_simulator
+from lbcs_drake.systems.team import TeamRobot, build_team_diagram, pair_indices
+
+#: The pair terms' radii by default [ft]: each platform's safety rectangle (ℓ0 + 2ε by w)
+#: kept a further 0.5 ft clear, each link a rod of radius 0.25 ft.
+DEFAULT_PAIR_RADII = {"platform_radius": 0.5, "link_radius": 0.25}
+
+#: The team's outcomes (a robot's ``outcome`` is ``converged`` or the team's).
+TEAM_OUTCOMES = ("converged", "stalled", "constraint_violated", "time_limit",
+                 "integrator_failure", "interrupted", "wall_time_limit")
+
+
+def default_pair_parameters(params_list) -> PairParameters:
+    """The terms between every two robots: the first robot's rod gain ξ and barrier range,
+    with :data:`DEFAULT_PAIR_RADII`."""
+    return PairParameters.from_parameters(params_list[0], **DEFAULT_PAIR_RADII)
+
+
+def pair_name(a: int, b: int) -> str:
+    """A pair's key in the summary, ``"a-b"``."""
+    return f"{a}-{b}"
+
+
+@dataclasses.dataclass
+class TeamResult:
+    """The logs of one team run (sampled every ``log_period``, plus the final instant) and its
+    summary. Per-robot arrays are lists in the team's order, time along the first axis:
+    ``states[k]`` (T, 2n_k+7), ``controls[k]`` (T, n_k+3), ``end_effectors[k]`` (T, 3),
+    ``clearances[k]`` (T, q+m) the robot's distances to the obstacles; ``pair_clearance``
+    (T, K(K−1)/2) the smallest d − r of each pair a < b (:func:`pair_indices`), ``phase``
+    (T, K)."""
+
+    scenario: object  # config.Scenario
+    scenario_name: str
+    time: np.ndarray
+    states: list
+    controls: list
+    end_effectors: list
+    clearances: list
+    lyapunov: np.ndarray  # L_team
+    lyapunov_rate: np.ndarray  # dL_team/dt
+    dissipation: np.ndarray  # the team's dissipation
+    pair_clearance: np.ndarray
+    phase: np.ndarray
+    summary: dict
+
+    @property
+    def outcome(self) -> str:
+        return self.summary["outcome"]
+
+    @property
+    def robot_count(self) -> int:
+        return len(self.states)
+
+    def arrays(self) -> dict[str, np.ndarray]:
+        """The arrays saved in ``trajectory.npz``: the team's, and ``state_<k>``,
+        ``control_<k>``, ``end_effector_<k>``, ``clearance_<k>`` per robot."""
+        arrays = {"time": self.time, "lyapunov": self.lyapunov,
+                  "lyapunov_rate": self.lyapunov_rate, "dissipation": self.dissipation,
+                  "pair_clearance": self.pair_clearance, "phase": self.phase}
+        for k in range(self.robot_count):
+            arrays[f"state_{k}"] = self.states[k]
+            arrays[f"control_{k}"] = self.controls[k]
+            arrays[f"end_effector_{k}"] = self.end_effectors[k]
+            arrays[f"clearance_{k}"] = self.clearances[k]
+        return arrays
+
+    def save(self, output_dir) -> Path:
+        """Writes ``summary.json``, ``trajectory.npz`` and ``scenario.yaml`` into output_dir."""
+        out = Path(output_dir)
+        out.mkdir(parents=True, exist_ok=True)
+        (out / "summary.json").write_text(json.dumps(self.summary, indent=2) + "\n")
+        np.savez_compressed(out / "trajectory.npz", **self.arrays())
+        config.save_scenario(self.scenario, out / "scenario.yaml", self.scenario_name)
+        return out
+
+
+class TeamMonitor:
+    """Watches every step of a team run: each robot's extrema and convergence, the team's
+    domain (the robots' own and every pair's), L_team's stall, the wall clock.
+
+    Args:
+        diagram: the team's diagram (:func:`build_team_diagram`).
+        handles: its ``TeamHandles``.
+        run: the scenario's ``simulation`` section.
+        max_wall_time: the wall-time limit [s]; None or 0: none.
+    """
+
+    def __init__(self, diagram, handles, run, max_wall_time=None):
+        self._diagram = diagram
+        self._handles = handles
+        self._params = [robot.params for robot in handles.robots]
+        self._controller = handles.controllers[0]  # every controller has the team's evaluation
+        self._state_ports = [plant.GetOutputPort("state") for plant in handles.plants]
+        self._root = None
+        self._contexts = None
+        self._tolerance = run.convergence_tolerance
+        self._omegas = [StateIndex(P.n).omega for P in self._params]
+        self._evaluators = [StateEvaluator(P) for P in self._params]
+        self.extrema = [Extrema(P) for P in self._params]
+        self.convergence = [Convergence(P, run.convergence_tolerance) for P in self._params]
+        #: since when each robot has passed the convergence test, without a break (None: not)
+        self.converged_since = [None] * len(self._params)
+        self.min_pair_clearance = np.full(len(pair_indices(len(self._params))), np.inf)
+        self.stall = LyapunovStall(run.stall_time)
+        self.clock = WallClock(max_wall_time)
+        self.outcome, self.message = None, ""
+
+    def __call__(self, root_context):
+        from pydrake.systems.framework import EventStatus
+
+        t = root_context.get_time()
+        if root_context is not self._root:
+            self._contexts = (
+                [p.GetMyContextFromRoot(root_context) for p in self._handles.plants],
+                self._controller.GetMyContextFromRoot(root_context),
+            )
+            self._root = root_context
+        plant_contexts, controller_context = self._contexts
+        xs = [port.Eval(c) for port, c in zip(self._state_ports, plant_contexts, strict=True)]
+        if not all(np.all(np.isfinite(x)) for x in xs):
+            return self._finish("constraint_violated", f"non-finite state at t = {t:.3f} s")
+        team_ev = self._controller.cached_evaluation(controller_context)
+        clearances = [p.clearance for p in team_ev.pairs]
+        if clearances:
+            np.minimum(self.min_pair_clearance, clearances, out=self.min_pair_clearance)
+        evs = [evaluate(x) for evaluate, x in zip(self._evaluators, xs, strict=True)]
+        for extrema, x, ev in zip(self.extrema, xs, evs, strict=True):
+            extrema.track(x, ev)
+        if not team_ev.in_domain or not math.isfinite(team_ev.lyapunov):
+            return self._finish("constraint_violated", self._left_domain(t, xs, team_ev, evs))
+        arrived = []
+        for k, (convergence, x, ev) in enumerate(zip(self.convergence, xs, evs, strict=True)):
+            if convergence.reached(x, ev):
+                if self.converged_since[k] is None:
+                    self.converged_since[k] = t
+                    convergence.time = t
+                arrived.append(True)
+            else:
+                self.converged_since[k] = None
+                arrived.append(False)
+        if all(arrived):
+            return self._finish("converged", f"every robot converged at t = {t:.1f} s")
+        phases = tuple(self._controller.phases(controller_context))
+        stall = self.stall.check(t, float(team_ev.lyapunov), float(team_ev.dissipation),
+                                 evs[arrived.index(False)], phases)
+        at_rest = all(largest_speed(x, omega) < self._tolerance
+                      for x, omega in zip(xs, self._omegas, strict=True))
+        if stall and at_rest:
+            return self._finish("stalled", self._stall_message(t, team_ev, xs, evs, arrived))
+        if self.clock.expired():
+            return self._finish("wall_time_limit", self.clock.message(t))
+        return EventStatus.DidNothing()
+
+    def _left_domain(self, t, xs, team_ev, evs) -> str:
+        """Which robots touch, or which robot left its own D and by what."""
+        for p in team_ev.pairs:
+            if not all(np.all(np.asarray(Q, float) > 0.0) for Q in p.avoidance):
+                return (f"robots {p.a} and {p.b} touch at t = {t:.3f} s: clearance "
+                        f"{p.clearance:.3g} ft between their bodies")
+        for k, (x, ev) in enumerate(zip(xs, evs, strict=True)):
+            if not ev.in_domain:
+                full = potentials.evaluate(x, self._params[k], 1)
+                return f"robot {k}: " + left_domain_message(t, full, self._params[k])
+        return f"L_team is not finite at t = {t:.3f} s"
+
+    def _stall_message(self, t, team_ev, xs, evs, arrived) -> str:
+        """Each robot not converged: its errors and the body nearest it."""
+        count = len(xs)
+        pairs = dict(zip(pair_indices(count), team_ev.pairs, strict=True))
+        parts = []
+        for k in range(count):
+            if arrived[k]:
+                continue
+            P, ev = self._params[k], evs[k]
+            names = ([f"sphere {i + 1}" for i in range(P.num_spheres)]
+                     + [f"rod {i + 1}" for i in range(P.num_rods)])
+            near = [(float(c), name) for c, name in zip(ev.clearance, names, strict=True)]
+            near += [(float(pairs[tuple(sorted((k, j)))].clearance), f"robot {j}")
+                     for j in range(count) if j != k]
+            nearest = f"; nearest {min(near)[1]} at {min(near)[0]:.3g} ft" if near else ""
+            parts.append(f"robot {k} not converged (platform {ev.pseudo_target_distance:.3g} ft "
+                         f"from its pseudo-target, end-effector {ev.end_effector_error:.3g} ft "
+                         f"from its target{nearest})")
+        return (f"stalled at t = {t:.1f} s: L_team = {float(team_ev.lyapunov):.4g} fell by "
+                f"less than 0.1 % over the last {self.stall._window.stall_time:g} s, every "
+                f"robot at rest; " + "; ".join(parts))
+
+    def _finish(self, outcome: str, message: str):
+        from pydrake.systems.framework import EventStatus
+
+        self.outcome, self.message = outcome, message
+        return EventStatus.ReachedTermination(self._diagram, message)
+
+
+def team_robots(scenario) -> list[TeamRobot]:
+    """The scenario's robots (its ``robots:``, or its one robot), at their starts."""
+    return [TeamRobot(params, x0) for params, x0 in config.team_problems(scenario)]
+
+
+def simulate_team(scenario, scenario_name: str = "scenario",
+                  pair_params: PairParameters | None = None, per_robot: bool = True,
+                  max_wall_time: float | None = None) -> TeamResult:
+    """Runs a scenario's team to its outcome.
+
+    Args:
+        scenario: a ``config.Scenario``; its ``robots:`` are the team (none: its one robot).
+        scenario_name: the name recorded in the summary.
+        pair_params: the terms between every two robots; None:
+            :func:`default_pair_parameters`.
+        per_robot: one controller per robot (True) or one for the team
+            (:func:`build_team_diagram`).
+        max_wall_time: end the run ``wall_time_limit`` after this many seconds of wall time.
+
+    Returns:
+        The :class:`TeamResult`, with the summary of the run.
+    """
+    robots = team_robots(scenario)
+    if pair_params is None:
+        pair_params = default_pair_parameters([r.params for r in robots])
+    run = scenario.simulation
+    diagram, handles = build_team_diagram(robots, pair_params, log_period=run.log_period,
+                                          per_robot=per_robot)
+    simulator = make_simulator(diagram, scenario)
+    monitor = TeamMonitor(diagram, handles, run, max_wall_time)
+    simulator.set_monitor(monitor)
+    wall = _run(simulator, monitor, run.duration)
+    result = _collect(handles, simulator, scenario, scenario_name)
+    result.summary = _summarise(result, handles, simulator, monitor, wall)
+    return result
+
+
+def _run(simulator, monitor: TeamMonitor, duration: float) -> float:
+    """Advances to ``duration`` or the monitor's outcome; returns the wall time [s]."""
+    root = simulator.get_mutable_context()
+    start = time.perf_counter()
+    monitor.clock.start()
+    try:
+        simulator.Initialize()
+        if monitor.outcome is None:
+            simulator.AdvanceTo(duration)
+    except KeyboardInterrupt:
+        monitor.outcome = "interrupted"
+        monitor.message = f"interrupted by the user at t = {root.get_time():.1f} s"
+    except RuntimeError as error:
+        if not is_integrator_failure(error):
+            raise
+        monitor.outcome = "integrator_failure"
+        monitor.message = f"integrator failure at t = {root.get_time():.3f} s: " + " ".join(
+            str(error).split())
+    wall = time.perf_counter() - start
+    if monitor.outcome is None:
+        monitor.outcome, monitor.message = "time_limit", f"time limit {duration:g} s reached"
+    return wall
+
+
+def _collect(handles, simulator, scenario, scenario_name) -> TeamResult:
+    """The logs, with the final instant appended when the last log is older."""
+    root = simulator.get_context()
+    count = len(handles.robots)
+    logs = {name: logger.FindLog(root) for name, logger in handles.loggers.items()}
+    times = logs["state_0"].sample_times()
+    data = {name: log.data().T for name, log in logs.items()}
+    controller = handles.controllers[0]
+    controller_context = controller.GetMyContextFromRoot(root)
+    t_final = root.get_time()
+    if len(times) == 0 or times[-1] < t_final:
+        final = {}
+        for k, plant in enumerate(handles.plants):
+            final[f"state_{k}"] = plant.GetOutputPort("state").Eval(
+                plant.GetMyContextFromRoot(root))
+        final["lyapunov"] = controller.GetOutputPort("lyapunov").Eval(controller_context)
+        final["phase"] = np.array(controller.phases(controller_context), dtype=float)
+        if "pair_clearance" in data:
+            final["pair_clearance"] = controller.GetOutputPort("pair_clearance").Eval(
+                controller_context)
+        times = np.append(times, t_final)
+        data = {name: np.vstack([data[name], np.atleast_2d(final[name])]) for name in data}
+    states = [data[f"state_{k}"] for k in range(count)]
+    # the controls and obstacle clearances at the logged states, of the team's law
+    evaluations = handles.controllers[0].evaluations
+    phases = data["phase"]
+    controls = [[] for _ in range(count)]
+    for i in range(len(times)):
+        ev = evaluations([s[i] for s in states], [int(p) for p in phases[i]])
+        for k in range(count):
+            controls[k].append(np.asarray(ev.controls[k], float))
+    evaluators = [StateEvaluator(robot.params) for robot in handles.robots]
+    clearances = [
+        np.array([evaluate(x).clearance for x in s]).reshape(len(s), robot.params.num_obstacles)
+        for evaluate, s, robot in zip(evaluators, states, handles.robots, strict=True)
+    ]
+    pair_clearance = data.get("pair_clearance", np.zeros((len(times), 0)))
+    return TeamResult(
+        scenario=scenario, scenario_name=scenario_name, time=np.asarray(times), states=states,
+        controls=[np.array(c) for c in controls],
+        end_effectors=[end_effector_trajectory(s, robot.params.robot)
+                       for s, robot in zip(states, handles.robots, strict=True)],
+        clearances=clearances, lyapunov=data["lyapunov"][:, 0],
+        lyapunov_rate=data["lyapunov"][:, 1], dissipation=data["lyapunov"][:, 2],
+        pair_clearance=pair_clearance, phase=phases, summary={},
+    )
+
+
+def _finite_or_none(value):
+    value = float(value)
+    return value if math.isfinite(value) else None
+
+
+def _robot_summary(k, result: TeamResult, handles, monitor: TeamMonitor, switch,
+                   by_pair: dict) -> dict:
+    """Robot k's fields: its outcome, errors, clearances and switch."""
+    P = handles.robots[k].params
+    x, ee = result.states[k][-1], result.end_effectors[k][-1]
+    extrema = monitor.extrema[k]
+    logged = (result.clearances[k].min(axis=0) if result.clearances[k].size
+              else np.zeros(0))
+    by_obstacle = np.minimum(extrema.min_clearance, logged)
+    converged = monitor.outcome == "converged" or monitor.converged_since[k] is not None
+    switch_time, before, after = switch
+    pairs = [pair_name(a, b) for a, b in pair_indices(result.robot_count) if k in (a, b)]
+    return {
+        "robot": k,
+        "outcome": "converged" if converged else monitor.outcome,
+        "time_to_converge": (float(monitor.converged_since[k])
+                             if converged and monitor.converged_since[k] is not None else None),
+        "platform_error": float(np.linalg.norm(x[:2] - P.pseudo_target)),
+        "end_effector_error": float(np.linalg.norm(ee - P.target)),
+        "min_clearance": _finite_or_none(by_obstacle.min()) if by_obstacle.size else None,
+        "min_clearance_by_obstacle": [float(c) for c in by_obstacle],
+        "min_robot_clearance": min((by_pair[p] for p in pairs if p in by_pair), default=None),
+        "min_workspace_margin": _finite_or_none(extrema.min_workspace_margin),
+        "min_joint_margin": _finite_or_none(extrema.min_joint_margin),
+        "max_speed_ratio": float(extrema.max_speed_ratio),
+        "switch_time": _finite_or_none(switch_time),
+        "lyapunov_jump": _finite_or_none(after - before),
+        "platform_path_length": path_length(result.states[k][:, :2]),
+        "end_effector_path_length": path_length(result.end_effectors[k]),
+    }
+
+
+def _summarise(result: TeamResult, handles, simulator, monitor: TeamMonitor, wall) -> dict:
+    """The team's summary: the outcome, the robots' clearance, L_team's fields, the run's
+    statistics and ``robots_summary``, one entry per robot."""
+    count = result.robot_count
+    logged = (result.pair_clearance.min(axis=0) if result.pair_clearance.size
+              else np.zeros(0))
+    by_pair = np.minimum(monitor.min_pair_clearance, logged) if logged.size else logged
+    named = {pair_name(a, b): float(c)
+             for (a, b), c in zip(pair_indices(count), by_pair, strict=True)}
+    switches = handles.switch_records(simulator.get_context())
+    robots = [_robot_summary(k, result, handles, monitor, switches[k], named)
+              for k in range(count)]
+    integrator = simulator.get_integrator()
+    evaluations = int(integrator.get_num_derivative_evaluations())
+    phase_key = result.phase @ (3.0 ** np.arange(count)) if count else result.phase
+    converged = monitor.outcome == "converged"
+    return {
+        "scenario": result.scenario_name,
+        "robots": count,
+        "outcome": monitor.outcome,
+        "message": monitor.message,
+        "final_time": float(result.time[-1]),
+        "time_to_converge": float(result.time[-1]) if converged else None,
+        "converged_robots": sum(r["outcome"] == "converged" for r in robots),
+        "min_robot_clearance": (_finite_or_none(by_pair.min()) if by_pair.size else None),
+        "min_robot_clearance_by_pair": named,
+        "pair_platform_radius": float(handles.pair_params.platform_radius),
+        "pair_link_radius": float(handles.pair_params.link_radius),
+        "lyapunov_initial": float(result.lyapunov[0]),
+        "lyapunov_final": float(result.lyapunov[-1]),
+        "lyapunov_max_rise": _max_rise_within_phase(result.lyapunov, phase_key),
+        "lyapunov_identity_error": _identity_error(result.lyapunov_rate, result.dissipation),
+        "steps": int(simulator.get_num_steps_taken()),
+        "derivative_evaluations": evaluations,
+        "wall_time_s": float(wall),
+        "realtime_factor": float(result.time[-1] / wall) if wall > 0 else None,
+        "robots_summary": robots,
+    }
+
