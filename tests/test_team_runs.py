@@ -13,8 +13,14 @@ from lbcs_drake.config import ScenarioError
 from lbcs_drake.model import team as team_model
 from lbcs_drake.model.potentials import LbcsParameters
 from lbcs_drake.run.simulate import simulate
-from lbcs_drake.run.team import DEFAULT_PAIR_RADII, simulate_team, team_robots
+from lbcs_drake.run.team import (
+    DEFAULT_PAIR_RADII,
+    TeamDistanceCrosscheck,
+    simulate_team,
+    team_robots,
+)
 from lbcs_drake.studies import sweep
+from lbcs_drake.systems.team import TeamRobot
 
 #: A second robot for scenario 1: it starts 20 ft ahead of the first, facing it, and goes to
 #: the mirror image of scenario 1's goal.
@@ -182,3 +188,65 @@ def test_one_robot_in_robots_runs_as_simulate_does():
     for key in ("platform_error", "end_effector_error", "min_clearance", "max_speed_ratio"):
         assert robot[key] == pytest.approx(single.summary[key], abs=1e-9)
     assert one.summary["min_robot_clearance"] is None
+
+
+# ---- several robots in one SceneGraph: Drake's distances between them ----
+
+
+def _apart(*poses):
+    """Scenario 1's robot at each (x, y, heading [deg]) pose, its arm as at scenario 1's start."""
+    entries = [f"{{start: {{position: [{x}, {y}], heading_deg: {h}}}}}" for x, y, h in poses]
+    return [TeamRobot(P, x0) for P, x0 in config.team_problems(_team(*entries))]
+
+
+def test_each_robot_registers_its_geometry_under_its_own_source():
+    from pydrake.geometry import SceneGraph
+
+    from lbcs_drake.systems.plant import MobileManipulatorPlant
+
+    robot = LbcsParameters.from_scenario(config.load_scenario(None, "scenario1")).robot
+    scene_graph = SceneGraph()
+    plants = [MobileManipulatorPlant(robot, scene_graph=scene_graph, source_name=f"robot_{k}")
+              for k in range(3)]
+    assert len({plant.geometry.source for plant in plants}) == 3
+    inspector = scene_graph.model_inspector()
+    assert [inspector.GetName(plant.geometry.source) for plant in plants] == [
+        "robot_0", "robot_1", "robot_2"]
+    MobileManipulatorPlant(robot, scene_graph=SceneGraph())  # the default name, as before
+    with pytest.raises(RuntimeError, match="robot_1"):
+        MobileManipulatorPlant(robot, scene_graph=scene_graph, source_name="robot_1")
+
+
+@pytest.mark.parametrize("poses, platforms", [
+    # side by side, one heading: the long faces 10 − w apart (w = 4.3 ft)
+    (((-10.0, 0.0, 0.0), (-10.0, 10.0, 0.0)), 10.0 - 4.3),
+    # head-on, 20 ft apart: the fronts 20 − 2 (ℓ0/2 + ε) apart, where Drake's pairwise
+    # box–box query stops at two corners, 13.69 ft
+    (((-15.0, 10.0, 0.0), (5.0, 10.0, 180.0)), 20.0 - 2 * 3.5),
+])
+def test_drakes_distance_between_two_platforms_is_the_closed_form(poses, platforms):
+    robots = _apart(*poses)
+    check = TeamDistanceCrosscheck([r.params for r in robots])
+    xs = [r.initial_state for r in robots]
+    drake, _ = check.drake(xs)
+    assert drake[(0, 0, 1, 0)] == pytest.approx(platforms, abs=1e-12)
+    assert check.ours(xs)[(0, 0, 1, 0)] == pytest.approx(platforms, abs=1e-12)
+
+
+def test_drakes_distances_between_three_robots_agree_with_ours():
+    robots = _apart((-12.0, 10.0, 30.0), (0.0, 12.0, -100.0), (6.0, 0.0, 200.0))
+    check = TeamDistanceCrosscheck([r.params for r in robots])
+    fields = check.compare([[r.initial_state for r in robots]])
+    assert fields["distance_crosscheck_ok"], fields["distance_crosscheck_worst"]
+    assert fields["distance_crosscheck_max_error"] <= 1e-6
+    assert fields["distance_crosscheck_pairs"] == 3 * 3 * 3  # 3 pairs × (platform + 2 links)²
+
+
+def test_the_head_on_run_is_cross_checked_against_drake(head_on):
+    summary = head_on.summary
+    assert summary["distance_crosscheck_ok"], summary["distance_crosscheck_worst"]
+    assert summary["distance_crosscheck_max_error"] <= 1e-4
+    assert summary["distance_crosscheck_samples"] >= 16
+    for robot in summary["robots_summary"]:
+        assert robot["distance_crosscheck_ok"]
+        assert robot["distance_crosscheck_max_error"] <= 1e-4

@@ -35,8 +35,20 @@ import numpy as np
 
 from lbcs_drake import config
 from lbcs_drake.model import potentials
-from lbcs_drake.model.kinematics import StateIndex, end_effector_trajectory
+from lbcs_drake.model.kinematics import (
+    StateIndex,
+    end_effector_trajectory,
+    joint_positions,
+    platform_axes,
+)
 from lbcs_drake.model.team import PairParameters
+from lbcs_drake.run.crosscheck import (
+    CAPSULE_TOLERANCE,
+    REFINE_ITERATIONS,
+    SIDE_FACE_SLACK,
+    crosscheck_states,
+    select_samples,
+)
 from lbcs_drake.run.monitor import (
     Convergence,
     Extrema,
@@ -53,11 +65,16 @@ from lbcs_drake.run.simulate import (
     path_length,
 )
 from lbcs_drake.systems.builders import make_simulator
+from lbcs_drake.systems.plant import MobileManipulatorPlant
 from lbcs_drake.systems.team import TeamRobot, build_team_diagram, pair_indices
 
 #: The pair terms' radii by default [ft]: each platform's safety rectangle (ℓ0 + 2ε by w)
 #: kept a further 0.5 ft clear, each link a rod of radius 0.25 ft.
 DEFAULT_PAIR_RADII = {"platform_radius": 0.5, "link_radius": 0.25}
+
+#: A robot–robot pair with a link whose pairwise distance differs from ours by more than
+#: this is refined by the point query (:meth:`TeamDistanceCrosscheck.refine`) [ft].
+REFINE_THRESHOLD = 1e-6
 
 #: The team's outcomes (a robot's ``outcome`` is ``converged`` or the team's).
 TEAM_OUTCOMES = ("converged", "stalled", "constraint_violated", "time_limit",
@@ -254,7 +271,7 @@ def team_robots(scenario) -> list[TeamRobot]:
 
 def simulate_team(scenario, scenario_name: str = "scenario",
                   pair_params: PairParameters | None = None, per_robot: bool = True,
-                  max_wall_time: float | None = None) -> TeamResult:
+                  max_wall_time: float | None = None, crosscheck: bool = True) -> TeamResult:
     """Runs a scenario's team to its outcome.
 
     Args:
@@ -265,6 +282,11 @@ def simulate_team(scenario, scenario_name: str = "scenario",
         per_robot: one controller per robot (True) or one for the team
             (:func:`build_team_diagram`).
         max_wall_time: end the run ``wall_time_limit`` after this many seconds of wall time.
+        crosscheck: after the run, compare the distances between the robots' bodies with
+            Drake's signed distances (:class:`TeamDistanceCrosscheck`), and each robot's
+            distances to the obstacles as a single run's are
+            (:func:`lbcs_drake.run.crosscheck.crosscheck_states`), at the logged states of
+            the closest approaches and a sparse grid (``select_samples``).
 
     Returns:
         The :class:`TeamResult`, with the summary of the run.
@@ -281,6 +303,8 @@ def simulate_team(scenario, scenario_name: str = "scenario",
     wall = _run(simulator, monitor, run.duration)
     result = _collect(handles, simulator, scenario, scenario_name)
     result.summary = _summarise(result, handles, simulator, monitor, wall)
+    if crosscheck:
+        _add_crosscheck(result, [r.params for r in robots], pair_params)
     return result
 
 
@@ -432,3 +456,218 @@ def _summarise(result: TeamResult, handles, simulator, monitor: TeamMonitor, wal
         "robots_summary": robots,
     }
 
+
+
+class TeamDistanceCrosscheck:
+    """The robots of a team posed in one SceneGraph, each under its own geometry source
+    (``robot_<k>``), queried state by state: Drake's signed distance of every two bodies of
+    different robots against the minimum-distance technique's (:func:`model.team.pair_distances`).
+
+    Drake's link capsules have a radius (``scene.LINK_RADIUS``) and our links are segments,
+    so ours = Drake's + r for a platform–link pair and + 2r for a link–link pair. The two
+    platform boxes stand on the ground with overlapping heights, so their distance is the
+    planar one of the footprints. As for an obstacle (:mod:`lbcs_drake.run.crosscheck`), our
+    platform–link distance is to the box's side faces: a pair whose witness on the box lies
+    inside its top face is counted (``top_face``) and checked only for ours ≥ Drake's; an
+    overlapping pair (either distance negative) is counted (``penetrating``), not compared.
+
+    Args:
+        params_list: one ``LbcsParameters`` per robot (only the robots' dimensions are read).
+    """
+
+    def __init__(self, params_list):
+        from pydrake.geometry import SceneGraph
+        from pydrake.systems.framework import DiagramBuilder
+
+        self._params = list(params_list)
+        builder = DiagramBuilder()
+        scene_graph = builder.AddNamedSystem("scene_graph", SceneGraph())
+        self._plants = []
+        for k, P in enumerate(self._params):
+            plant = builder.AddNamedSystem(f"plant_{k}", MobileManipulatorPlant(
+                P.robot, scene_graph=scene_graph, source_name=f"robot_{k}"))
+            builder.Connect(plant.GetOutputPort("geometry_pose"),
+                            scene_graph.get_source_pose_port(plant.geometry.source))
+            self._plants.append(plant)
+        self._diagram = builder.Build()
+        self._scene_graph = scene_graph
+        self._context = self._diagram.CreateDefaultContext()
+        self._plant_contexts = [p.GetMyContextFromRoot(self._context) for p in self._plants]
+        self._scene_context = scene_graph.GetMyContextFromRoot(self._context)
+        # geometry id -> (robot, body): body 0 the platform box, i link i
+        self._bodies = {gid: (k, i) for k, plant in enumerate(self._plants)
+                        for i, gid in enumerate(plant.geometry.bodies)}
+        self._link_radius = [plant.geometry.link_radius for plant in self._plants]
+
+    def ours(self, xs) -> dict:
+        """{(a, i, b, j): our distance} between body i of robot a and body j of robot b, a < b."""
+        from lbcs_drake.model import team
+
+        distances = {}
+        for a, b in pair_indices(len(xs)):
+            pd = team.pair_distances(xs[a], self._params[a], xs[b], self._params[b])
+            distances[(a, 0, b, 0)] = float(pd.platforms.distance[0, 0])
+            for j, d in enumerate(pd.sides_links.distance.min(axis=0), start=1):
+                distances[(a, 0, b, j)] = float(d)
+            for i, d in enumerate(pd.links_sides.distance.min(axis=1), start=1):
+                distances[(a, i, b, 0)] = float(d)
+            for (i, j), d in np.ndenumerate(pd.links_links.distance):
+                distances[(a, i + 1, b, j + 1)] = float(d)
+        return distances
+
+    def drake(self, xs) -> tuple[dict, dict]:
+        """Drake's distance per pair, the capsules' radii added back, and per pair whether
+        each box witness lies on a side face (True where there is no box)."""
+        for plant, context, x in zip(self._plants, self._plant_contexts, xs, strict=True):
+            plant.set_state(context, x)
+        query = self._scene_graph.get_query_output_port().Eval(self._scene_context)
+        distances, on_side = {}, {}
+        for pair in query.ComputeSignedDistancePairwiseClosestPoints():
+            (a, i), (b, j) = self._bodies[pair.id_A], self._bodies[pair.id_B]
+            p_A, p_B = pair.p_ACa, pair.p_BCb
+            if a > b:
+                (a, i, p_A), (b, j, p_B) = (b, j, p_B), (a, i, p_A)
+            radii = (self._link_radius[a] if i else 0.0) + (self._link_radius[b] if j else 0.0)
+            key = (a, i, b, j)
+            distances[key] = pair.distance + radii
+            side = True
+            for robot, body, p in ((a, i, p_A), (b, j, p_B)):
+                if body == 0 and (i != 0 or j != 0):  # a box against a link
+                    R = self._params[robot].robot
+                    half = np.array([R.half_length, R.half_width])
+                    side = side and bool(np.any(np.abs(p[:2]) >= half - SIDE_FACE_SLACK))
+            on_side[key] = side
+        for a, b in pair_indices(len(xs)):
+            distances[(a, 0, b, 0)] = min(distances[(a, 0, b, 0)],
+                                          self._boxes(query, xs, a, b))
+        return distances, on_side
+
+    def _boxes(self, query, xs, a, b) -> float:
+        """Drake's distance between robots a's and b's platform boxes by its exact point
+        query: the boxes stand on the ground with overlapping heights, so their distance is
+        that of the nearest vertical edge of one to the other, and the query of the edges'
+        points at a common height gives it. (Drake's pairwise box–box query, GJK, can stop
+        at two corners where two faces are parallel: 13.69 ft for 13 ft, head-on.)"""
+        height = 0.5 * min(self._params[a].robot.base_height, self._params[b].robot.base_height)
+        best = math.inf
+        for one, other in ((a, b), (b, a)):
+            x, R = xs[one], self._params[one].robot
+            h, r = platform_axes(x[2])
+            box = self._plants[other].geometry.platform
+            for sh, sr in ((1, 1), (1, -1), (-1, 1), (-1, -1)):
+                corner = np.array([x[0], x[1], 0.0]) + sh * R.half_length * np.asarray(h) \
+                    + sr * R.half_width * np.asarray(r)
+                corner[2] = height
+                for d in query.ComputeSignedDistanceToPoint(corner):
+                    if d.id_G == box:
+                        best = min(best, d.distance)
+        return best
+
+    def refine(self, query, xs, key) -> float:
+        """Drake's distance of a pair with a link by its exact point query, at the state last
+        passed to :meth:`drake`: the distance from a point of the link's axis to the other
+        body is convex along the axis, and its minimum (golden-section search), the other's
+        capsule radius added back, is the pair's distance between the link's segment and the
+        other body. (The pairwise query is GJK's upper bound, up to ~1e-4 ft too far.)"""
+        a, i, b, j = key
+        (robot, link), (other, body) = ((b, j), (a, i)) if j else ((a, i), (b, j))
+        joints = joint_positions(xs[robot], self._params[robot].robot)
+        start, end = joints[link - 1], joints[link]
+        gid = self._plants[other].geometry.bodies[body]
+
+        def f(s):
+            for d in query.ComputeSignedDistanceToPoint(start + s * (end - start)):
+                if d.id_G == gid:
+                    return d.distance
+            raise RuntimeError("the point query did not report the robot body")
+
+        lo, hi, g = 0.0, 1.0, 0.5 * (math.sqrt(5.0) - 1.0)
+        s1, s2 = hi - g * (hi - lo), lo + g * (hi - lo)
+        f1, f2 = f(s1), f(s2)
+        for _ in range(REFINE_ITERATIONS):
+            if f1 <= f2:
+                hi, s2, f2 = s2, s1, f1
+                s1 = hi - g * (hi - lo)
+                f1 = f(s1)
+            else:
+                lo, s1, f1 = s1, s2, f2
+                s2 = lo + g * (hi - lo)
+                f2 = f(s2)
+        best = min(f1, f2, f(0.0), f(1.0))
+        return best + (self._link_radius[other] if body else 0.0)
+
+    def compare(self, states) -> dict:
+        """The cross-check at every team state (one (2n_k+7,) array per robot each): the
+        summary's ``distance_crosscheck_*`` fields."""
+        max_error, worst, samples = 0.0, "", 0
+        top_face = violations = penetrating = refined = 0
+        pairwise_max_error = 0.0
+        for t, xs in enumerate(states):
+            samples += 1
+            ours = self.ours(xs)
+            drake, on_side = self.drake(xs)
+            if set(drake) != set(ours):
+                raise RuntimeError("SceneGraph did not report every pair of two robots' bodies")
+            query = self._scene_graph.get_query_output_port().Eval(self._scene_context)
+            for key, d_ours in ours.items():
+                d_drake = drake[key]
+                if (key[1] or key[3]) and on_side[key] and d_ours >= 0.0 and d_drake >= 0.0:
+                    pairwise_max_error = max(pairwise_max_error, abs(d_ours - d_drake))
+                    if abs(d_ours - d_drake) > REFINE_THRESHOLD:
+                        d_drake = min(d_drake, self.refine(query, xs, key))
+                        refined += 1
+                if d_ours < 0.0 or d_drake < 0.0:
+                    penetrating += 1
+                    continue
+                if not on_side[key]:
+                    top_face += 1
+                    violations += int(d_ours < d_drake - CAPSULE_TOLERANCE)
+                    continue
+                error = abs(d_ours - d_drake)
+                if error > max_error or not worst:
+                    a, i, b, j = key
+                    body = ["platform", *(f"link {n}" for n in range(1, 16))]
+                    max_error = max(max_error, error)
+                    worst = (f"robot {a}'s {body[i]} / robot {b}'s {body[j]} at sample {t}: "
+                             f"ours {d_ours:.9g} ft, Drake's {d_drake:.9g} ft")
+        ok = max_error <= CAPSULE_TOLERANCE and violations == 0
+        return {
+            "distance_crosscheck_ok": ok,
+            "distance_crosscheck_max_error": max_error,
+            "distance_crosscheck_samples": samples,
+            "distance_crosscheck_pairs": len(self._bodies) and sum(
+                (1 + self._params[a].n) * (1 + self._params[b].n)
+                for a, b in pair_indices(len(self._params))),
+            "distance_crosscheck_top_face": top_face,
+            "distance_crosscheck_top_face_violations": violations,
+            "distance_crosscheck_penetrating": penetrating,
+            "distance_crosscheck_worst": worst,
+            "distance_crosscheck_pairwise_max_error": pairwise_max_error,
+            "distance_crosscheck_refined": refined,
+        }
+
+
+def _add_crosscheck(result: TeamResult, params_list, pair_params: PairParameters) -> None:
+    """Drake's distances against ours along the logs, into the summary: the robots' pairs
+    in the team's fields, each robot's obstacles in its ``robots_summary`` entry."""
+    summary = result.summary
+    notes = []
+    if result.robot_count > 1:
+        index = select_samples(result.pair_clearance)
+        states = [[s[i] for s in result.states] for i in index]
+        fields = TeamDistanceCrosscheck(params_list).compare(states)
+        summary.update(fields)
+        if not fields["distance_crosscheck_ok"]:
+            notes.append(f"robot-robot distance cross-check MISMATCH: max error "
+                         f"{fields['distance_crosscheck_max_error']:.2g} ft "
+                         f"({fields['distance_crosscheck_worst']})")
+    for k, single in enumerate(config.robot_scenarios(result.scenario)):
+        index = select_samples(result.clearances[k])
+        report = crosscheck_states(single, result.states[k][index])
+        entry = summary["robots_summary"][k]
+        entry["distance_crosscheck_ok"] = bool(report.ok)
+        entry["distance_crosscheck_max_error"] = float(report.max_error)
+        if not report.ok:
+            notes.append(f"robot {k}: " + report.message())
+    if notes:
+        summary["message"] += "; " + "; ".join(notes)

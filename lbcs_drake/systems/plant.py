@@ -59,7 +59,7 @@ def MobileManipulatorPlant_(T):
 
         def _construct(self, robot: RobotGeometry, initial_state=None, scene_graph=None,
                        link_radius: float = scene.LINK_RADIUS, converter=None,
-                       compiled: bool | None = None):
+                       compiled: bool | None = None, source_name: str = "robot"):
             """
             Args:
                 robot: the robot's dimensions.
@@ -71,12 +71,14 @@ def MobileManipulatorPlant_(T):
                 compiled: evaluate f(x, u) with the compiled dynamics (:mod:`kernel`) rather
                     than the NumPy reference :func:`kinematics.dynamics`; default: when the
                     compiled kernel is available. Double only.
+                source_name: the geometry source's name (with ``scene_graph``), unique within
+                    the SceneGraph: one per robot of a team.
             """
             if scene_graph is not None and T is not float:
                 raise _geometry_error()
             geometry = None
             if scene_graph is not None:
-                geometry = scene.register_robot(scene_graph, robot, link_radius)
+                geometry = scene.register_robot(scene_graph, robot, link_radius, source_name)
             Impl._declare(self, robot, initial_state, geometry, link_radius, converter,
                           compiled)
 
