@@ -32,6 +32,7 @@ import time
 from pathlib import Path
 
 import numpy as np
+from pydrake.systems.framework import EventStatus
 
 from lbcs_drake import config
 from lbcs_drake.model import potentials
@@ -67,6 +68,8 @@ from lbcs_drake.run.simulate import (
 from lbcs_drake.systems.builders import make_simulator
 from lbcs_drake.systems.plant import MobileManipulatorPlant
 from lbcs_drake.systems.team import TeamRobot, build_team_diagram, pair_indices
+
+_DID_NOTHING = EventStatus.DidNothing()
 
 #: The pair terms' radii by default [ft]: each platform's safety rectangle (ℓ0 + 2ε by w)
 #: kept a further 0.5 ft clear, each link a rod of radius 0.25 ft.
@@ -173,13 +176,12 @@ class TeamMonitor:
         #: since when each robot has passed the convergence test, without a break (None: not)
         self.converged_since = [None] * len(self._params)
         self.min_pair_clearance = np.full(len(pair_indices(len(self._params))), np.inf)
+        self._stall_time = run.stall_time
         self.stall = LyapunovStall(run.stall_time)
         self.clock = WallClock(max_wall_time)
         self.outcome, self.message = None, ""
 
     def __call__(self, root_context):
-        from pydrake.systems.framework import EventStatus
-
         t = root_context.get_time()
         if root_context is not self._root:
             self._contexts = (
@@ -221,7 +223,7 @@ class TeamMonitor:
             return self._finish("stalled", self._stall_message(t, team_ev, xs, evs, arrived))
         if self.clock.expired():
             return self._finish("wall_time_limit", self.clock.message(t))
-        return EventStatus.DidNothing()
+        return _DID_NOTHING
 
     def _left_domain(self, t, xs, team_ev, evs) -> str:
         """Which robots touch, or which robot left its own D and by what."""
@@ -254,12 +256,10 @@ class TeamMonitor:
                          f"from its pseudo-target, end-effector {ev.end_effector_error:.3g} ft "
                          f"from its target{nearest})")
         return (f"stalled at t = {t:.1f} s: L_team = {float(team_ev.lyapunov):.4g} fell by "
-                f"less than 0.1 % over the last {self.stall._window.stall_time:g} s, every "
+                f"less than 0.1 % over the last {self._stall_time:g} s, every "
                 f"robot at rest; " + "; ".join(parts))
 
     def _finish(self, outcome: str, message: str):
-        from pydrake.systems.framework import EventStatus
-
         self.outcome, self.message = outcome, message
         return EventStatus.ReachedTermination(self._diagram, message)
 
