@@ -42,7 +42,7 @@ from lbcs_drake import config
 from lbcs_drake.studies import sweep
 
 #: The first stage: the HOCBF's class-K gains [1/s] (defaults 0.5 and 1.0).
-STAGE_1 = {"alpha1": (0.25, 0.5, 1.0), "alpha2": (0.5, 1.0, 2.0)}
+STAGE_1 = {"alpha1": (0.25, 0.5, 1.0, 2.0), "alpha2": (0.5, 1.0, 2.0, 4.0)}
 #: The second stage, at the first stage's winner: the nominal law (defaults 1.0 and 0.8).
 STAGE_2 = {"platform_gain": (0.5, 1.0, 2.0), "cruise_fraction": (0.5, 0.8)}
 BASE = "scenario1"
@@ -122,11 +122,15 @@ def main(argv=None) -> int:
     args = parser.parse_args(argv)
     start = time.perf_counter()
 
-    first = score(run_stage(1, STAGE_1, {}, args), STAGE_1)
+    rows_1 = run_stage(1, STAGE_1, {}, args)
+    first = score(rows_1, STAGE_1)
     winner_1 = first[0]["values"]
-    second = score(run_stage(2, STAGE_2, winner_1, args), STAGE_2)
+    rows_2 = run_stage(2, STAGE_2, winner_1, args)
+    second = score(rows_2, STAGE_2)
     winner = {**winner_1, **second[0]["values"]}
     wall = time.perf_counter() - start
+    run_seconds = math.fsum(t for r in rows_1 + rows_2
+                            if math.isfinite(t := sweep._number(r.get("wall_time_s"))))
 
     args.out_dir.mkdir(parents=True, exist_ok=True)
     (args.out_dir / "winner.yaml").write_text(
@@ -154,7 +158,8 @@ def main(argv=None) -> int:
         "(`alpha1: 0.5`, `alpha2: 1`, `platform_gain: 1`, `cruise_fraction: 0.8`) converged "
         + str(next((p["converged"] for p in first
                     if p["values"] == {"alpha1": 0.5, "alpha2": 1.0}), "?"))
-        + f". Wall time of the tuning: {wall / 60:.0f} min.",
+        + f". The runs took {run_seconds / 3600:.1f} h of wall time in all (each run's own, "
+        f"summed; this invocation {wall / 60:.0f} min).",
         "",
     ]
     (args.out_dir / "tuning.md").write_text("\n".join(lines), encoding="utf-8")
