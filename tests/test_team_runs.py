@@ -250,3 +250,21 @@ def test_the_head_on_run_is_cross_checked_against_drake(head_on):
     for robot in summary["robots_summary"]:
         assert robot["distance_crosscheck_ok"]
         assert robot["distance_crosscheck_max_error"] <= 1e-4
+
+
+# ---- scenarios/teams.yaml ----
+
+TEAMS = config.DEFAULT_SCENARIO_FILE.parent / "teams.yaml"
+
+
+@pytest.mark.parametrize("name, count", [("swap", 2), ("shelf", 3), ("crossing", 4)])
+def test_every_team_scenario_runs_briefly(name, count):
+    scenario = config.load_scenario(TEAMS, name, "{simulation: {duration: 0.1}}")
+    result = simulate_team(scenario, name)
+    summary = result.summary
+    assert summary["robots"] == count and summary["outcome"] == "time_limit", summary["message"]
+    assert summary["min_robot_clearance"] > 0.0
+    assert summary["lyapunov_identity_error"] <= 1e-9
+    assert summary["distance_crosscheck_ok"], summary["distance_crosscheck_worst"]
+    assert all(r["min_clearance"] is None or r["min_clearance"] > 0.0
+               for r in summary["robots_summary"])
