@@ -58,6 +58,7 @@ import math
 import numpy as np
 
 from lbcs_drake.model import geometry, kernel
+from lbcs_drake.model.compiled import NumbaFunctions
 from lbcs_drake.model.kinematics import (
     CORNER_NAMES,
     RobotGeometry,
@@ -203,28 +204,15 @@ def point_jacobians(x, robot: RobotGeometry, points, link, lam):
 # ---- the closest points, compiled --------------------------------------------------------
 
 #: This module's functions for numba, compiled on first use by :func:`_jit`.
-_COMPILED: list[str] = []
-
-
-def _compiled(f):
-    """Marks a function for numba (``njit(cache=True)``) without importing numba."""
-    _COMPILED.append(f.__name__)
-    return f
+_numba = NumbaFunctions(globals(), before=kernel._jit)
+_compiled = _numba.mark
 
 
 def _jit() -> None:
     """Replaces the marked functions by numba dispatchers, once; the kernel's closest-point
     routines they call become dispatchers first (``kernel._jit``: the kernel itself runs
     from its ahead-of-time module, whose routines are not callable from numba)."""
-    namespace = globals()
-    if all(hasattr(namespace[name], "py_func") for name in _COMPILED):
-        return
-    from numba import njit
-
-    kernel._jit()
-    for name in _COMPILED:
-        if not hasattr(namespace[name], "py_func"):
-            namespace[name] = njit(cache=True)(namespace[name])
+    _numba.compile()
 
 
 

@@ -35,6 +35,7 @@ import math
 
 import numpy as np
 
+from lbcs_drake.model.compiled import NumbaFunctions
 from lbcs_drake.model.kinematics import joint_positions, link_direction_derivatives
 
 
@@ -119,25 +120,13 @@ def control(x, robot, pseudo_target, theta_initial, target, phase: int, g: Nomin
 # ---- the same law, compiled ----------------------------------------------------------------
 
 #: This module's functions for numba, compiled on first use by :func:`_jit`.
-_COMPILED: list[str] = []
-
-
-def _compiled(f):
-    """Marks a function for numba (``njit(cache=True)``) without importing numba."""
-    _COMPILED.append(f.__name__)
-    return f
+_numba = NumbaFunctions(globals())
+_compiled = _numba.mark
 
 
 def _jit() -> None:
     """Replaces the marked functions by numba dispatchers, once."""
-    namespace = globals()
-    if all(hasattr(namespace[name], "py_func") for name in _COMPILED):
-        return
-    from numba import njit
-
-    for name in _COMPILED:
-        if not hasattr(namespace[name], "py_func"):
-            namespace[name] = njit(cache=True)(namespace[name])
+    _numba.compile()
 
 
 @_compiled

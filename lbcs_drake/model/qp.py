@@ -32,6 +32,8 @@ import math
 
 import numpy as np
 
+from lbcs_drake.model.compiled import NumbaFunctions
+
 #: Status codes, the same values as ``systems.cbf_qp``'s ``qp_status``.
 SOLVED, INFEASIBLE, FAILED = 0, 1, 2
 
@@ -46,25 +48,13 @@ DEPENDENCE_TOLERANCE = 1e-12
 FEASIBILITY_TOLERANCE = 1e-12
 
 #: This module's functions for numba, compiled on first use by :func:`_jit`.
-_COMPILED: list[str] = []
-
-
-def _compiled(f):
-    """Marks a function for numba (``njit(cache=True)``) without importing numba."""
-    _COMPILED.append(f.__name__)
-    return f
+_numba = NumbaFunctions(globals())
+_compiled = _numba.mark
 
 
 def _jit() -> None:
     """Replaces the marked functions by numba dispatchers, once."""
-    namespace = globals()
-    if all(hasattr(namespace[name], "py_func") for name in _COMPILED):
-        return
-    from numba import njit
-
-    for name in _COMPILED:
-        if not hasattr(namespace[name], "py_func"):
-            namespace[name] = njit(cache=True)(namespace[name])
+    _numba.compile()
 
 
 @_compiled
