@@ -9,14 +9,11 @@ from __future__ import annotations
 import base64
 import dataclasses
 import re
-import shutil
-import subprocess
-import tempfile
-from pathlib import Path
 
 import matplotlib.pyplot as plt
 import numpy as np
 import pytest
+from browser import needs_chromium, screenshot
 from pydrake.geometry import Rgba, Sphere
 from pydrake.math import RigidTransform
 
@@ -28,8 +25,6 @@ from lbcs_drake.studies import fields
 from lbcs_drake.systems import scene, visualization
 from lbcs_drake.views import plotting
 from lbcs_drake.views import replay as replays
-
-CHROMIUM = shutil.which("chromium") or "/usr/bin/chromium"
 
 #: The replay of a two-minute run among 200 obstacles stays under this [bytes].
 REPLAY_BUDGET = 10e6
@@ -262,30 +257,9 @@ CORNER_RGBAS = ((0.0, 1.0, 1.0), (0.5, 0.0, 1.0), (0.0, 1.0, 0.5), (0.0, 0.0, 1.
 ROBOT_RGBA = (1.0, 0.0, 0.5)
 CORNER_RADIUS = 1.5  # [ft]
 
-#: Headless Chromium's time limit per attempt [s], and the attempts.
-BROWSER_TIMEOUT, BROWSER_ATTEMPTS = 240, 2
 
 
-def _screenshot(page: Path, shot: Path) -> None:
-    for attempt in range(BROWSER_ATTEMPTS):
-        try:  # a hung browser is retried once (start-up varies on a loaded machine)
-            subprocess.run(
-                [CHROMIUM, "--headless", "--no-sandbox", "--disable-gpu", "--disable-quic",
-                 "--no-first-run", "--disable-background-networking",
-                 "--disable-component-update", "--disable-sync",
-                 f"--user-data-dir={tempfile.mkdtemp()}", "--use-gl=swiftshader",
-                 "--enable-unsafe-swiftshader", f"--screenshot={shot}", "--window-size=1024,768",
-                 "--virtual-time-budget=5000", page.resolve().as_uri()],
-                check=True, capture_output=True, timeout=BROWSER_TIMEOUT,
-            )
-            return
-        except subprocess.TimeoutExpired:
-            if attempt == BROWSER_ATTEMPTS - 1:
-                raise
-
-
-@pytest.mark.skipif(not Path(CHROMIUM).exists(),
-                    reason="headless Chromium not installed (.ci/run installs Debian's chromium)")
+@needs_chromium
 def test_a_long_narrow_workspace_opens_framed_whole(tmp_path, monkeypatch):
     """The replay of a corridor's workspace (142 × 56 ft) in headless Chromium: each of its
     four corners (marked by a ball of its own colour) and the robot (its platform recoloured)
@@ -308,7 +282,7 @@ def test_a_long_narrow_workspace_opens_framed_whole(tmp_path, monkeypatch):
     page = tmp_path / "replay.html"
     page.write_text(meshcat.StaticHtml())
     shot = tmp_path / "replay.png"
-    _screenshot(page, shot)
+    screenshot(page, shot)
     rgb = imread(shot)[..., :3]
     assert rgb.std() > 0.05, "blank screenshot"
 

@@ -10,7 +10,6 @@ are skipped, saying why.
 from __future__ import annotations
 
 import re
-import shutil
 import subprocess
 import sys
 import tempfile
@@ -18,10 +17,10 @@ from html import unescape
 from pathlib import Path
 
 import pytest
+from browser import chromium, needs_chromium
 
 ROOT = Path(__file__).resolve().parent.parent
 BUILT = ROOT / "build" / "docs"
-CHROMIUM = shutil.which("chromium") or "/usr/bin/chromium"
 
 #: Every public builder, and the module whose API page documents it.
 PUBLIC_BUILDERS = {
@@ -35,7 +34,6 @@ PUBLIC_BUILDERS = {
 }
 
 #: Headless Chromium's time limit per attempt [s], and the attempts (as tests/test_replay.py).
-BROWSER_TIMEOUT, BROWSER_ATTEMPTS = 180, 2
 
 
 @pytest.fixture(scope="module")
@@ -85,38 +83,14 @@ def test_guide_pages_and_existing_pages_are_on_the_site(site):
     assert (site / "notebooks" / "scenario1.html").exists()
 
 
-def _chromium(*args: str) -> subprocess.CompletedProcess:
-    for attempt in range(BROWSER_ATTEMPTS):
-        # Chromium's start-up on a loaded machine without a session bus varies from seconds to
-        # minutes; a hung browser is retried once, and a page that fails to load is not
-        try:
-            return subprocess.run(
-                [CHROMIUM, "--headless", "--no-sandbox", "--disable-gpu", "--disable-quic",
-                 "--no-first-run", "--disable-background-networking",
-                 "--disable-component-update", "--disable-sync",
-                 f"--user-data-dir={tempfile.mkdtemp()}", "--window-size=1024,768",
-                 "--virtual-time-budget=5000", *args],
-                check=True, capture_output=True, text=True, timeout=BROWSER_TIMEOUT,
-            )
-        except subprocess.TimeoutExpired:
-            if attempt == BROWSER_ATTEMPTS - 1:
-                raise
-    raise AssertionError("unreachable")
-
-
-needs_chromium = pytest.mark.skipif(
-    not Path(CHROMIUM).exists(),
-    reason="headless Chromium not installed (.ci/run installs Debian's chromium)")
-
-
 @needs_chromium
 def test_site_opens_in_a_browser(site):
     """The index and the API reference, as the browser builds them (the theme's scripts run):
     the site's title, the guide's navigation, and the builders on the API page."""
-    index = _chromium("--dump-dom", (site / "index.html").resolve().as_uri()).stdout
+    index = chromium("--dump-dom", (site / "index.html").resolve().as_uri()).stdout
     assert "<title>lbcs-drake" in index
     assert "Getting started" in index and "The scenario format" in index
-    api = _chromium("--dump-dom", (site / "api" / "index.html").resolve().as_uri()).stdout
+    api = chromium("--dump-dom", (site / "api" / "index.html").resolve().as_uri()).stdout
     assert "API reference" in api
     for name in ("simulate", "add_lbcs_controller", "add_mobile_manipulator", "load_scenario"):
         assert name in api, name
@@ -128,7 +102,7 @@ def test_index_renders_with_its_figure(site):
     from matplotlib.image import imread
 
     shot = Path(tempfile.mkdtemp()) / "index.png"
-    _chromium(f"--screenshot={shot}", (site / "index.html").resolve().as_uri())
+    chromium(f"--screenshot={shot}", (site / "index.html").resolve().as_uri())
     rgb = imread(shot)[..., :3]
     assert rgb.std() > 0.05, "blank screenshot"
     dark = (rgb.max(axis=-1) < 0.3).mean()  # text

@@ -5,13 +5,12 @@ from __future__ import annotations
 import base64
 import itertools
 import re
-import shutil
-import subprocess
 import tempfile
 from pathlib import Path
 
 import numpy as np
 import pytest
+from browser import needs_chromium, screenshot
 from conftest import random_scenario, random_state
 
 from lbcs_drake import config
@@ -20,8 +19,6 @@ from lbcs_drake.model.potentials import LbcsParameters
 from lbcs_drake.run.simulate import simulate
 from lbcs_drake.systems import scene, visualization
 from lbcs_drake.views import replay as replays
-
-CHROMIUM = shutil.which("chromium") or "/usr/bin/chromium"
 
 
 @pytest.fixture(scope="module")
@@ -85,35 +82,16 @@ def test_replay_frames_hold_the_phase():
     assert visualization.clearance_rgba(100.0)[:2] == [0.0, 0.8]
 
 
-#: Headless Chromium's time limit per attempt [s], and the attempts.
-BROWSER_TIMEOUT, BROWSER_ATTEMPTS = 180, 2
 
 
-@pytest.mark.skipif(not Path(CHROMIUM).exists(),
-                    reason="headless Chromium not installed (.ci/run installs Debian's chromium)")
+@needs_chromium
 def test_replay_renders_in_a_browser(replay):
     """The replay is a web page: render it in headless Chromium (software WebGL) and look for
     the platform's orange and the links' blue in the screenshot."""
     from matplotlib.image import imread
 
     shot = Path(tempfile.mkdtemp()) / "replay.png"
-    for attempt in range(BROWSER_ATTEMPTS):
-        # Chromium's start-up on a loaded machine without a session bus varies from seconds to
-        # minutes; a hung browser is retried once, and a page that fails to load is not
-        try:
-            subprocess.run(
-                [CHROMIUM, "--headless", "--no-sandbox", "--disable-gpu", "--disable-quic",
-                 "--no-first-run", "--disable-background-networking",
-                 "--disable-component-update", "--disable-sync",
-                 f"--user-data-dir={tempfile.mkdtemp()}", "--use-gl=swiftshader",
-                 "--enable-unsafe-swiftshader", f"--screenshot={shot}", "--window-size=1024,768",
-                 "--virtual-time-budget=5000", replay.resolve().as_uri()],
-                check=True, capture_output=True, timeout=BROWSER_TIMEOUT,
-            )
-            break
-        except subprocess.TimeoutExpired:
-            if attempt == BROWSER_ATTEMPTS - 1:
-                raise
+    screenshot(replay, shot)
     rgb = imread(shot)[..., :3]
     assert rgb.std() > 0.05, "blank screenshot"
 
