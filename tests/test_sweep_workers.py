@@ -128,35 +128,29 @@ def test_dask_retries_a_killed_run_and_writes_a_task_it_gives_up_worker_lost(
     plan = sweep.plan_sweep(None, "scenario1", SHORT, [GAINS])  # a run for each worker
     planned = [r.run_id for r in plan.runs]
 
+    def sweep_killing_a_worker(out):
+        """The sweep's rows, a worker SIGKILLed while it runs a task; the sweep exits 0."""
+        process = subprocess.Popen(
+            _sweep_command(out, GAINS, "--scenario_text", SHORT,
+                           "--dask_scheduler", cluster.scheduler_address),
+            stderr=subprocess.PIPE, text=True,
+        )
+        _kill_a_dask_worker(client)
+        _, stderr = process.communicate(timeout=180)
+        assert process.returncode == 0, stderr
+        rows = _rows(out / "results.csv")
+        assert [r["run_id"] for r in rows] == planned
+        return rows
+
     # Dask's nanny starts a new worker and the scheduler the task again elsewhere.
-    out = tmp_path / "retried"
-    process = subprocess.Popen(
-        _sweep_command(out, GAINS, "--scenario_text", SHORT,
-                       "--dask_scheduler", cluster.scheduler_address),
-        stderr=subprocess.PIPE, text=True,
-    )
-    _kill_a_dask_worker(client)
-    _, stderr = process.communicate(timeout=180)
-    assert process.returncode == 0, stderr
-    rows = _rows(out / "results.csv")
-    assert [r["run_id"] for r in rows] == planned
+    rows = sweep_killing_a_worker(tmp_path / "retried")
     assert all(r["outcome"] != WORKER_LOST for r in rows)
     assert {r["retries"] for r in rows} == {"0", "1"}  # the killed worker's tasks, once each
 
     # A scheduler that allows no failure gives up at the first death: KilledWorker.
     client.wait_for_workers(2, timeout=60)
     cluster.scheduler.allowed_failures = 0
-    out = tmp_path / "lost"
-    process = subprocess.Popen(
-        _sweep_command(out, GAINS, "--scenario_text", SHORT,
-                       "--dask_scheduler", cluster.scheduler_address),
-        stderr=subprocess.PIPE, text=True,
-    )
-    _kill_a_dask_worker(client)
-    _, stderr = process.communicate(timeout=180)
-    assert process.returncode == 0, stderr
-    rows = _rows(out / "results.csv")
-    assert [r["run_id"] for r in rows] == planned
+    rows = sweep_killing_a_worker(tmp_path / "lost")
     lost = [r for r in rows if r["outcome"] == WORKER_LOST]
     assert 1 <= len(lost) < len(rows)
     for row in lost:
