@@ -6,8 +6,8 @@
 # Units: lengths in feet, angles in degrees, times in seconds.
 
 # Two robots exchange places through the 12 ft gap between two spheres.
-# Not yet run to its end: the platforms meet face to face, parallel, where the minimum distance
-# has a kink (ERRATA E7), and the error-controlled integrator crawls there (3.6 s of the run
+# Not yet run to its end: the platforms meet face to face, parallel, where (most likely) the
+# minimum distance has its kink (ERRATA E7); the error-controlled integrator crawls (3.6 s of the run
 # in 14 minutes, 25 000 steps, the robots 3.5 ft apart); simulate_team has no minimum step yet.
 swap:
   start:
