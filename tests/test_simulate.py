@@ -29,7 +29,12 @@ def _all_scenarios():
 
 @pytest.mark.parametrize("path,name", _all_scenarios(), ids=lambda v: getattr(v, "name", v))
 def test_every_scenario_runs_briefly(path, name):
-    result = simulate(config.load_scenario(path, name, "{simulation: {duration: 1.0}}"), name)
+    scenario = config.load_scenario(path, name, "{simulation: {duration: 1.0}}")
+    if scenario.robots:  # a team's (tests/test_team_runs.py runs them): simulate says so
+        with pytest.raises(config.ScenarioError, match="simulate_team"):
+            simulate(scenario, name)
+        return
+    result = simulate(scenario, name)
     assert result.outcome == "time_limit", result.summary["message"]
     assert result.time[0] == 0.0 and result.time[-1] == pytest.approx(1.0)
     assert np.all(np.isfinite(result.state))

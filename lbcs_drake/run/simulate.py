@@ -36,6 +36,7 @@ from pathlib import Path
 import numpy as np
 from pydrake.systems.analysis import InitializeParams
 
+from lbcs_drake import config
 from lbcs_drake.model.kinematics import end_effector_trajectory
 from lbcs_drake.model.problem import Problem, resolve
 from lbcs_drake.model.validation import ENERGETIC_START_TIME  # ERRATA E19
@@ -179,6 +180,10 @@ def simulate(
         The :class:`SimulationResult`, with the summary of the run.
     """
     mode = _crosscheck_mode(crosscheck)  # a bad mode fails before the run, not after
+    if robots := getattr(getattr(scenario, "scenario", scenario), "robots", None):
+        raise config.ScenarioError(
+            f"the scenario has {len(robots)} robots (robots:): run it with "
+            "lbcs_drake.run.team.simulate_team, which drives them all; simulate drives one")
     problem = resolve(scenario)  # the scenario's one conversion; every block below shares it
     diagram, handles, simulator, monitor = _build(
         problem, meshcat, controller, progress, max_wall_time
