@@ -203,25 +203,7 @@ class DistanceCrosscheck:
         body = next(gid for gid, r in self._rows.items() if r == row)
         query = self._scene_graph.get_query_output_port().Eval(self._scene_context)
 
-        def f(s):
-            for d in query.ComputeSignedDistanceToPoint(a + s * (b - a)):
-                if d.id_G == body:
-                    return d.distance
-            raise RuntimeError("the point query did not report the robot body")
-
-        lo, hi, g = 0.0, 1.0, 0.5 * (np.sqrt(5.0) - 1.0)
-        s1, s2 = hi - g * (hi - lo), lo + g * (hi - lo)
-        f1, f2 = f(s1), f(s2)
-        for _ in range(REFINE_ITERATIONS):
-            if f1 <= f2:
-                hi, s2, f2 = s2, s1, f1
-                s1 = hi - g * (hi - lo)
-                f1 = f(s1)
-            else:
-                lo, s1, f1 = s1, s2, f2
-                s2 = lo + g * (hi - lo)
-                f2 = f(s2)
-        best = min(f1, f2, f(0.0), f(1.0))
+        best = segment_distance_to_body(query, a, b, body)
         return best - P.rod_radii[k] + (self._link_radius if row > 0 else 0.0)
 
     def drake(self, x):
@@ -350,3 +332,30 @@ def crosscheck_result(result, mode: str = "full", *, problem=None) -> Crosscheck
         if k.isdigit():
             report.worst = f"{head} at sample {int(index[int(k)])}:{tail}"
     return report
+
+
+def segment_distance_to_body(query, a, b, body) -> float:
+    """The smallest signed distance from the segment a–b to the geometry ``body``, by Drake's
+    point query along the segment: a golden-section search (:data:`REFINE_ITERATIONS` steps)
+    and the two ends. Exact where the distance is unimodal along the segment, as it is from a
+    segment to a convex body."""
+
+    def f(s):
+        for d in query.ComputeSignedDistanceToPoint(a + s * (b - a)):
+            if d.id_G == body:
+                return d.distance
+        raise RuntimeError("the point query did not report the robot body")
+
+    lo, hi, g = 0.0, 1.0, 0.5 * (np.sqrt(5.0) - 1.0)
+    s1, s2 = hi - g * (hi - lo), lo + g * (hi - lo)
+    f1, f2 = f(s1), f(s2)
+    for _ in range(REFINE_ITERATIONS):
+        if f1 <= f2:
+            hi, s2, f2 = s2, s1, f1
+            s1 = hi - g * (hi - lo)
+            f1 = f(s1)
+        else:
+            lo, s1, f1 = s1, s2, f2
+            s2 = lo + g * (hi - lo)
+            f2 = f(s2)
+    return min(f1, f2, f(0.0), f(1.0))

@@ -45,9 +45,9 @@ from lbcs_drake.model.kinematics import (
 from lbcs_drake.model.team import PairParameters
 from lbcs_drake.run.crosscheck import (
     CAPSULE_TOLERANCE,
-    REFINE_ITERATIONS,
     SIDE_FACE_SLACK,
     crosscheck_states,
+    segment_distance_to_body,
     select_samples,
 )
 from lbcs_drake.run.monitor import (
@@ -575,25 +575,7 @@ class TeamDistanceCrosscheck:
         start, end = joints[link - 1], joints[link]
         gid = self._plants[other].geometry.bodies[body]
 
-        def f(s):
-            for d in query.ComputeSignedDistanceToPoint(start + s * (end - start)):
-                if d.id_G == gid:
-                    return d.distance
-            raise RuntimeError("the point query did not report the robot body")
-
-        lo, hi, g = 0.0, 1.0, 0.5 * (math.sqrt(5.0) - 1.0)
-        s1, s2 = hi - g * (hi - lo), lo + g * (hi - lo)
-        f1, f2 = f(s1), f(s2)
-        for _ in range(REFINE_ITERATIONS):
-            if f1 <= f2:
-                hi, s2, f2 = s2, s1, f1
-                s1 = hi - g * (hi - lo)
-                f1 = f(s1)
-            else:
-                lo, s1, f1 = s1, s2, f2
-                s2 = lo + g * (hi - lo)
-                f2 = f(s2)
-        best = min(f1, f2, f(0.0), f(1.0))
+        best = segment_distance_to_body(query, start, end, gid)
         return best + (self._link_radius[other] if body else 0.0)
 
     def compare(self, states) -> dict:

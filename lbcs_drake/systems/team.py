@@ -19,8 +19,9 @@ the same controls to the bit. A robot switching its phase changes L_team through
 it is in, so its record (L_team just before and after) is the team's, from every state and
 phase its controller reads.
 
-The robots' geometry is not registered in a SceneGraph yet: the plant registers its geometry
-under one fixed source name, which a second robot would repeat.
+Several robots share one SceneGraph when each plant registers its geometry under its own
+source name (``MobileManipulatorPlant(..., source_name=...)``; :mod:`lbcs_drake.run.team`
+does so and cross-checks the robot–robot distances against Drake's queries).
 """
 
 from __future__ import annotations
