@@ -98,6 +98,16 @@ def random_state(rng, params, scenario, inside_disc: bool | None = None):
     raise RuntimeError("no random state inside the domain")
 
 
+def central_difference(f, x, step=1e-4):
+    """Fourth-order central differences of a scalar function."""
+    grad = np.zeros_like(x)
+    for i in range(len(x)):
+        e = np.zeros_like(x)
+        e[i] = step
+        grad[i] = (-f(x + 2 * e) + 8 * f(x + e) - 8 * f(x - e) + f(x - 2 * e)) / (12 * step)
+    return grad
+
+
 @pytest.fixture
 def rng():
     return np.random.default_rng(20211)

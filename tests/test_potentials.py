@@ -7,7 +7,7 @@ import math
 
 import numpy as np
 import pytest
-from conftest import random_scenario, random_state
+from conftest import central_difference, random_scenario, random_state
 from pydrake.autodiffutils import ExtractGradient, InitializeAutoDiff
 
 from lbcs_drake import config
@@ -32,16 +32,6 @@ def _setup(rng, n, mode, inside, spheres=2, rods=2):
     return scenario, params, random_state(rng, params, scenario, inside_disc=inside)
 
 
-def _central_difference(f, x, step=1e-4):
-    """Fourth-order central differences of a scalar function."""
-    grad = np.zeros_like(x)
-    for i in range(len(x)):
-        e = np.zeros_like(x)
-        e[i] = step
-        grad[i] = (-f(x + 2 * e) + 8 * f(x + e) - 8 * f(x - e) + f(x - 2 * e)) / (12 * step)
-    return grad
-
-
 @pytest.mark.parametrize("n", [1, 2, 3, 4, 5])
 @pytest.mark.parametrize("mode,phase,inside", CASES)
 def test_gradient_matches_autodiff(rng, n, mode, phase, inside):
@@ -57,7 +47,7 @@ def test_gradient_matches_autodiff(rng, n, mode, phase, inside):
 @pytest.mark.parametrize("mode,phase,inside", CASES[:2] + CASES[4:5])
 def test_gradient_matches_central_differences(rng, n, mode, phase, inside):
     _, params, x = _setup(rng, n, mode, inside)
-    expected = _central_difference(lambda y: evaluate(y, params, phase).lyapunov, x)
+    expected = central_difference(lambda y: evaluate(y, params, phase).lyapunov, x)
     gradient = evaluate(x, params, phase).gradient
     scale = np.abs(expected).max()
     np.testing.assert_allclose(gradient, expected, rtol=1e-6, atol=1e-6 * scale)

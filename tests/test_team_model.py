@@ -9,7 +9,7 @@ import math
 
 import numpy as np
 import pytest
-from conftest import random_scenario, random_state
+from conftest import central_difference, random_scenario, random_state
 from pydrake.autodiffutils import ExtractGradient, InitializeAutoDiff
 
 from lbcs_drake import config
@@ -91,16 +91,6 @@ def _team_state(rng, params_list, pair, phases=None, near=2.0):
         if ev.in_domain and ev.pair_clearance < near and math.isfinite(ev.lyapunov):
             return xs
     raise RuntimeError("no random team state with the robots near each other")
-
-
-def _central_difference(f, x, step=1e-4):
-    """Fourth-order central differences of a scalar function."""
-    grad = np.zeros_like(x)
-    for i in range(len(x)):
-        e = np.zeros_like(x)
-        e[i] = step
-        grad[i] = (-f(x + 2 * e) + 8 * f(x + e) - 8 * f(x - e) + f(x - 2 * e)) / (12 * step)
-    return grad
 
 
 def _split(X, params_list):
@@ -325,7 +315,7 @@ def test_team_gradient_matches_central_differences(rng, team_params, barrier_ran
     pair = _pairs(params_list[0], barrier_range=barrier_range)
     xs = _team_state(rng, params_list, pair)
     X = np.concatenate(xs)
-    expected = _central_difference(
+    expected = central_difference(
         lambda y: team.team_lyapunov(_split(y, params_list), params_list, pair), X, step=1e-5
     )
     gradient = np.concatenate(team.team_evaluate(xs, params_list, pair).gradients)
