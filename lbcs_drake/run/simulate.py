@@ -141,14 +141,18 @@ class SimulationResult:
 
     def save(self, output_dir) -> Path:
         """Writes ``summary.json``, ``trajectory.npz`` and ``scenario.yaml`` into output_dir."""
-        from lbcs_drake.config import save_scenario
+        return save_run(output_dir, self.summary, self.arrays(), self.scenario, self.scenario_name)
 
-        out = Path(output_dir)
-        out.mkdir(parents=True, exist_ok=True)
-        (out / "summary.json").write_text(json.dumps(self.summary, indent=2) + "\n")
-        np.savez_compressed(out / "trajectory.npz", **self.arrays())
-        save_scenario(self.scenario, out / "scenario.yaml", self.scenario_name)
-        return out
+
+def save_run(output_dir, summary: dict, arrays: dict, scenario, scenario_name: str) -> Path:
+    """A run's files in output_dir (made if missing): ``summary.json``, ``trajectory.npz`` of
+    the arrays and the resolved ``scenario.yaml``; returns the folder."""
+    out = Path(output_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
+    np.savez_compressed(out / "trajectory.npz", **arrays)
+    config.save_scenario(scenario, out / "scenario.yaml", scenario_name)
+    return out
 
 
 def simulate(

@@ -26,7 +26,6 @@ scenario's ``simulation`` section, shared by the team.
 from __future__ import annotations
 
 import dataclasses
-import json
 import math
 import time
 from pathlib import Path
@@ -64,6 +63,7 @@ from lbcs_drake.run.simulate import (
     _max_rise_within_phase,
     is_integrator_failure,
     path_length,
+    save_run,
 )
 from lbcs_drake.systems.builders import make_simulator
 from lbcs_drake.systems.plant import MobileManipulatorPlant
@@ -141,12 +141,7 @@ class TeamResult:
 
     def save(self, output_dir) -> Path:
         """Writes ``summary.json``, ``trajectory.npz`` and ``scenario.yaml`` into output_dir."""
-        out = Path(output_dir)
-        out.mkdir(parents=True, exist_ok=True)
-        (out / "summary.json").write_text(json.dumps(self.summary, indent=2) + "\n")
-        np.savez_compressed(out / "trajectory.npz", **self.arrays())
-        config.save_scenario(self.scenario, out / "scenario.yaml", self.scenario_name)
-        return out
+        return save_run(output_dir, self.summary, self.arrays(), self.scenario, self.scenario_name)
 
 
 class TeamMonitor:

@@ -49,11 +49,11 @@ from lbcs_drake.model import potentials
 from lbcs_drake.model.kinematics import StateIndex
 from lbcs_drake.model.potentials import LbcsParameters
 from lbcs_drake.model.team import PairParameters, TeamEvaluation, team_evaluate, team_lyapunov
+from lbcs_drake.systems.modes.latch import LYAPUNOV_AFTER, LYAPUNOV_BEFORE, PHASE, SWITCH_TIME
 from lbcs_drake.systems.plant import MobileManipulatorPlant
 
-#: Elements of each latched robot's discrete state, as the single controller's latch
-#: (:mod:`lbcs_drake.systems.modes.latch`): the L recorded is the team's.
-PHASE, SWITCH_TIME, LYAPUNOV_BEFORE, LYAPUNOV_AFTER = range(4)
+# Each latched robot's discrete state has the elements of the single controller's latch
+# (PHASE, SWITCH_TIME, LYAPUNOV_BEFORE, LYAPUNOV_AFTER); the L recorded is the team's.
 
 
 @dataclasses.dataclass(frozen=True)
