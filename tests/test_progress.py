@@ -12,6 +12,7 @@ import pytest
 
 from lbcs_drake import cli, config
 from lbcs_drake.model import kernel
+from lbcs_drake.run import monitor
 from lbcs_drake.run import simulate as simulate_module
 
 
@@ -42,7 +43,7 @@ def test_the_progress_line_moves_on_a_terminal_while_a_step_takes_long():
     """Nothing arrives from the monitor for 0.6 s: the line is redrawn meanwhile, and the
     wall time in it grows."""
     stream = _Terminal()
-    line = simulate_module.TickingProgressLine(500.0, stream, tick=0.1)
+    line = monitor.TickingProgressLine(500.0, stream, tick=0.1)
     line.update(12.5)
     time.sleep(0.6)
     line.end()
@@ -55,7 +56,7 @@ def test_the_progress_line_moves_on_a_terminal_while_a_step_takes_long():
 
 def test_a_line_that_never_started_writes_nothing():
     stream = _Terminal()
-    simulate_module.TickingProgressLine(10.0, stream).end()
+    monitor.TickingProgressLine(10.0, stream).end()
     assert stream.getvalue() == ""
 
 

@@ -13,7 +13,7 @@ them finds (the outcomes are listed in :mod:`lbcs_drake.run.simulate`):
 :class:`LyapunovStall` L has not fallen for ``stall_time`` within one mode segment (E12)
 :class:`RestStall`     without L: at rest for ``stall_time`` and the errors not falling
 :class:`WallClock`     the run's wall-time limit
-:class:`ProgressLine`  the progress line on stderr
+:class:`ProgressLine`  the progress line on stderr (:class:`TickingProgressLine` on a terminal)
 =====================  ===================================================================
 
 The checks run once per step of the integrator, so they are written for it: Python floats
@@ -25,6 +25,7 @@ from __future__ import annotations
 import collections
 import math
 import sys
+import threading
 import time
 
 import numpy as np
@@ -436,6 +437,75 @@ class ProgressLine:
             sys.stderr.flush()
 
 
+#: Wall time between redraws of the progress line on a terminal [s].
+PROGRESS_TICK = 0.25
+
+
+class TickingProgressLine:
+    """The progress line on a terminal, redrawn in place every :data:`PROGRESS_TICK` of wall
+    time by a thread while the run advances, with the wall time beside the simulated one: it
+    moves even while one step or event takes long (an escape's landmark search, a crawl
+    against a barrier). :func:`progress_line` gives it when stderr is a terminal (the same
+    ``enabled``, ``update(t)`` and ``end()`` as :class:`ProgressLine`, which stays off one:
+    a line per tenth of the run).
+
+    Args:
+        duration: the run's duration [s].
+        stream: where to draw (default: ``sys.stderr`` when the first time arrives).
+        tick: seconds between redraws (default :data:`PROGRESS_TICK`).
+    """
+
+    def __init__(self, duration, stream=None, tick: float = PROGRESS_TICK):
+        self.enabled = True
+        self._duration = duration
+        self._stream = stream
+        self._tick = tick
+        self._t = 0.0
+        self._started = None  # the wall clock at the first time (the end of Initialize)
+        self._done = threading.Event()
+        self._thread = None
+
+    def update(self, t) -> None:
+        """The simulated time [s] of the step just taken (the monitor's call): kept for the
+        next redraw; the first call draws and starts the redraws."""
+        self._t = t
+        if self._thread is None:
+            self._stream = self._stream or sys.stderr
+            self._started = time.monotonic()
+            self._draw()
+            self._thread = threading.Thread(target=self._redraw, name="progress line",
+                                            daemon=True)
+            self._thread.start()
+
+    def end(self) -> None:
+        """The last redraw and the end of the line; the redraws stop."""
+        if self._thread is None:
+            return
+        self._done.set()
+        self._thread.join()
+        self._draw()
+        self._stream.write("\n")
+        self._stream.flush()
+
+    def _redraw(self) -> None:
+        while not self._done.wait(self._tick):
+            self._draw()
+
+    def _draw(self) -> None:
+        wall = time.monotonic() - self._started
+        self._stream.write(f"\r  t = {self._t:7.1f} / {self._duration:g} s   {wall:4.0f} s wall")
+        self._stream.flush()
+
+
+
+def progress_line(duration, enabled: bool):
+    """The run's progress line: :class:`TickingProgressLine` when enabled on a terminal,
+    else :class:`ProgressLine`."""
+    if enabled and sys.stderr.isatty():
+        return TickingProgressLine(duration)
+    return ProgressLine(duration, enabled)
+
+
 def _segment_reader(controller):
     """``context -> ((phase, segment), whether the escape gave up)`` for a controller with
     the LbCS interface: its own ``segment_state``, else built from what it has."""
@@ -491,7 +561,7 @@ class RunMonitor:
         self.stall = LyapunovStall(run.stall_time)
         self.rest = RestStall(run.stall_time, run.convergence_tolerance, omega)
         self.clock = WallClock(max_wall_time)
-        self.progress = ProgressLine(run.duration, progress)
+        self.progress = progress_line(run.duration, progress)
         self._evaluator = None if lbcs else StateEvaluator(params)
         self._segment_state = _segment_reader(controller) if lbcs else None
         self._step = self._lbcs_step if lbcs else self._other_step

@@ -28,8 +28,6 @@ import dataclasses
 import json
 import math
 import re
-import sys
-import threading
 import time
 from pathlib import Path
 
@@ -206,8 +204,6 @@ def _build(problem: Problem, meshcat, controller, progress, max_wall_time):
     diagram, handles = build_diagram(problem, meshcat=meshcat, controller=controller)
     simulator = make_simulator(diagram, problem)  # with the accuracy the witness needs
     monitor = RunMonitor(diagram, handles, problem, progress, max_wall_time)
-    if progress and sys.stderr.isatty():  # off a terminal, the monitor's line as it was
-        monitor.progress = TickingProgressLine(problem.run.duration)
     monitor.set_integrator(simulator.get_mutable_integrator())
     simulator.set_monitor(monitor)
     return diagram, handles, simulator, monitor
@@ -247,66 +243,6 @@ def _run(simulator, monitor: RunMonitor, duration: float, unreachable: str = "")
         monitor.outcome = "time_limit"
         monitor.message = f"time limit {duration:g} s reached"
     return wall
-
-
-#: Wall time between redraws of the progress line on a terminal [s].
-PROGRESS_TICK = 0.25
-
-
-class TickingProgressLine:
-    """The progress line on a terminal, redrawn in place every :data:`PROGRESS_TICK` of wall
-    time by a thread while the run advances, with the wall time beside the simulated one: it
-    moves even while one step or event takes long (an escape's landmark search, a crawl
-    against a barrier). It replaces the monitor's line (``RunMonitor.progress``, the same
-    ``enabled``, ``update(t)`` and ``end()``) when stderr is a terminal; off one the monitor's
-    line stays (a line per tenth of the run).
-
-    Args:
-        duration: the run's duration [s].
-        stream: where to draw (default: ``sys.stderr`` when the first time arrives).
-        tick: seconds between redraws (default :data:`PROGRESS_TICK`).
-    """
-
-    def __init__(self, duration, stream=None, tick: float = PROGRESS_TICK):
-        self.enabled = True
-        self._duration = duration
-        self._stream = stream
-        self._tick = tick
-        self._t = 0.0
-        self._started = None  # the wall clock at the first time (the end of Initialize)
-        self._done = threading.Event()
-        self._thread = None
-
-    def update(self, t) -> None:
-        """The simulated time [s] of the step just taken (the monitor's call): kept for the
-        next redraw; the first call draws and starts the redraws."""
-        self._t = t
-        if self._thread is None:
-            self._stream = self._stream or sys.stderr
-            self._started = time.monotonic()
-            self._draw()
-            self._thread = threading.Thread(target=self._redraw, name="progress line",
-                                            daemon=True)
-            self._thread.start()
-
-    def end(self) -> None:
-        """The last redraw and the end of the line; the redraws stop."""
-        if self._thread is None:
-            return
-        self._done.set()
-        self._thread.join()
-        self._draw()
-        self._stream.write("\n")
-        self._stream.flush()
-
-    def _redraw(self) -> None:
-        while not self._done.wait(self._tick):
-            self._draw()
-
-    def _draw(self) -> None:
-        wall = time.monotonic() - self._started
-        self._stream.write(f"\r  t = {self._t:7.1f} / {self._duration:g} s   {wall:4.0f} s wall")
-        self._stream.flush()
 
 
 def _restart(simulator, monitor: RunMonitor) -> None:
