@@ -5,33 +5,46 @@
 # robot 0's (they are the defaults of every entry, and validated as a robot of their own).
 # Units: lengths in feet, angles in degrees, times in seconds.
 
-# Two robots exchange places through the 12 ft gap between two spheres.
-# Not yet run to its end: the platforms meet face to face, parallel, where (most likely) the
-# minimum distance has its kink (ERRATA E7); the error-controlled integrator crawls (3.6 s of the run
-# in 14 minutes, 25 000 steps, the robots 3.5 ft apart); simulate_team has no minimum step yet.
+# Two robots exchange sides through the 16 ft gap between two spheres, each on its own lane
+# (y = +3.5 ft eastwards, y = -3.5 ft westwards): they pass each other in the gap.
+# Exchanging exact places instead puts both on one line, nose to nose: the pair terms then
+# push each robot straight back along its heading, and the car cannot move sideways, so the
+# law stalls (a nonholonomic stall, ERRATA E16; measured: both at rest 2.8 ft apart at
+# t = 25 s). Even on these lanes the paper's law (every pair term at every distance,
+# weighted by G_a + G_b, some 160 each when they meet) holds them nose to nose 3.2 ft apart:
+# `barriers: {range: 2.0}` lets the pair terms act only within 2 ft of clearance (ERRATA
+# E22), and they pass. `minimum_step_size` holds the steps where the platforms' parallel
+# faces make the minimum distance kink (ERRATA E7).
 swap:
   start:
-    position: [-13.0, 1.5]
+    position: [-13.0, 3.5]
     heading_deg: 0.0
   goal:
-    pseudo_target: [13.0, -1.5]
-    end_effector_target: [17.0, -1.5, 5.0]
+    pseudo_target: [13.0, 3.5]
+    end_effector_target: [17.0, 3.5, 5.0]
   spheres:
-    - {center: [0.0, 8.0, 2.0], radius: 2.0}
-    - {center: [0.0, -8.0, 2.0], radius: 2.0}
+    - {center: [0.0, 10.0, 2.0], radius: 2.0}
+    - {center: [0.0, -10.0, 2.0], radius: 2.0}
   rods: []
+  barriers: {range: 2.0}
   simulation:
     duration: 200.0
-    # a team's law is evaluated in NumPy (some 5 ms for two robots): scenario 1's RK3 at a
-    # looser accuracy
+    # scenario 1's RK3 at a looser accuracy
     simulator_config: {integration_scheme: runge_kutta3, accuracy: 1.0e-4}
+    minimum_step_size: 0.001
   robots:
     - {}
-    - start: {position: [13.0, -1.5], heading_deg: 180.0}
-      goal: {pseudo_target: [-13.0, 1.5], end_effector_target: [-17.0, 1.5, 5.0]}
+    - start: {position: [13.0, -3.5], heading_deg: 180.0}
+      goal: {pseudo_target: [-13.0, -3.5], end_effector_target: [-17.0, -3.5, 5.0]}
 
 # Three robots of scenario 3 place their end-effectors on its shelf (x from 20 to 25 ft at a
-# height of 12 ft), side by side, coming from three sides of the sphere.
+# height of 12 ft), side by side: two from the west, north and south of the sphere, one from
+# the north-east, across the first one's path. With scenario3_tuned's gains (ζ = 2, δ = 15,
+# ERRATA E12) and its accuracy. A robot coming from due west, straight at the sphere, stalls
+# in front of it (E12, as scenario 3 does with Table 2's gains). `barriers: {range: 4.0}`: a
+# robot far from its goal (G large) would otherwise push the others, 25 ft away, off their
+# targets (measured: end-effectors held 0.18–0.25 ft from their targets, above the 0.1 ft
+# tolerance), for each pair term is weighted by G_a + G_b.
 shelf:
   robot: {link_lengths: [5.0, 5.0, 5.0, 5.0]}
   start:
@@ -48,16 +61,19 @@ shelf:
     - {start: [20.0, 25.0, 12.0], end: [20.0, -25.0, 12.0], radius: 0.1}  # front
     - {start: [20.0, 25.0, 12.0], end: [25.0, 25.0, 12.0], radius: 0.1}   # end, y = 25
     - {start: [20.0, -25.0, 12.0], end: [25.0, -25.0, 12.0], radius: 0.1}  # end, y = -25
-  gains: {velocity_limits: 0.1, joint_limits: 0.1, rod_avoidance: 0.1}
+  gains: {convergence: 15.0, angle_restoring: 5.0, velocity_limits: 0.1, joint_limits: 0.1,
+          sphere_avoidance: 2.0, rod_avoidance: 0.1, arm_workspace: 0.1,
+          platform_workspace: 0.1, end_effector_attraction: 0.1}
+  barriers: {range: 4.0}
   simulation:
     duration: 300.0
-    simulator_config: {integration_scheme: runge_kutta3, accuracy: 1.0e-4}
+    simulator_config: {integration_scheme: runge_kutta3, accuracy: 1.0e-6}
   robots:
     - {}
     - start: {position: [-15.0, -15.0]}
       goal: {pseudo_target: [15.0, -10.0], end_effector_target: [22.0, -15.0, 12.0]}
-    - start: {position: [-20.0, 0.0]}
-      goal: {pseudo_target: [14.0, 0.0], end_effector_target: [22.0, 0.0, 12.0]}
+    - start: {position: [8.0, 20.0], heading_deg: -90.0}
+      goal: {pseudo_target: [15.0, 0.0], end_effector_target: [22.0, 0.0, 12.0]}
 
 # Four robots start at the corners of a 24 ft square, each facing the opposite corner, and
 # cross it to there.

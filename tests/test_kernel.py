@@ -89,7 +89,8 @@ def test_compiled_entries_agree_bit_for_bit(trial):
     for _ in range(5):
         x = random_state(rng, params, scenario, inside_disc=bool(trial % 2))
         for phase in (1, 2):
-            unpacked = np.concatenate(kernel._kernel(x, phase, *fast.args))
+            control, lyap, clearance, info, _, _ = kernel._kernel(x, phase, *fast.args, 0.0)
+            unpacked = np.concatenate([control, lyap, clearance, info])
             np.testing.assert_array_equal(entry(x, phase, fast.packed), unpacked)
             np.testing.assert_array_equal(jit(x, phase, fast.packed), unpacked)
             got = kernel.evaluate_fast(x, fast, phase)
@@ -132,7 +133,7 @@ def test_compiled_dynamics_match_the_reference(n):
         u = rng.uniform(-3.0, 3.0, n + 3)
         got = f(x, u, 0.5 * robot.axle_distance)
         np.testing.assert_allclose(got, dynamics(x, u, robot), rtol=1e-12, atol=1e-12)
-        _, jit = kernel._jit()  # numba's JIT of the same source, bit for bit
+        _, jit, _ = kernel._jit()  # numba's JIT of the same source, bit for bit
         np.testing.assert_array_equal(jit(x, u, 0.5 * robot.axle_distance), got)
 
 

@@ -13,7 +13,7 @@ from conftest import central_difference, random_scenario, random_state
 from pydrake.autodiffutils import ExtractGradient, InitializeAutoDiff
 
 from lbcs_drake import config
-from lbcs_drake.model import geometry, potentials, team
+from lbcs_drake.model import geometry, kernel, potentials, team
 from lbcs_drake.model.kinematics import (
     StateIndex,
     dynamics,
@@ -527,3 +527,111 @@ def test_rectangle_distances_broadcast_over_leading_axes(rng):
                                                                centres[1, j], u[1, j], e[1, j])
         np.testing.assert_array_equal(p_a[j], q_a)
         np.testing.assert_array_equal(p_b[j], q_b)
+
+
+# ---- the compiled team's law against the reference ----
+
+needs_kernel = pytest.mark.skipif(not kernel.AVAILABLE, reason="the compiled kernel is off "
+                                  "(LBCS_KERNEL=reference, or no numba)")
+
+
+def _position_part(gradient, P):
+    """∂/∂(x0, y0, ϑ, θ0..θn) of a state-sized gradient."""
+    return np.concatenate([gradient[0:3], gradient[StateIndex(P.n).theta]])
+
+
+@needs_kernel
+@pytest.mark.parametrize("robots", [2, 3])
+@pytest.mark.parametrize("phases,barrier_range", [((1, 1, 1), 0.0), ((2, 1, 2), 0.0),
+                                                  ((1, 2, 1), 4.0)])
+def test_the_compiled_team_law_is_the_reference(rng, team_params, robots, phases,
+                                                barrier_range):
+    params_list = team_params[:robots]
+    pair = _pairs(params_list[0], barrier_range=barrier_range)
+    phases = phases[:robots]
+    fast = team.TeamFastParameters(params_list, pair)
+    for _ in range(5):
+        xs = _team_state(rng, params_list, pair, phases)
+        ev = team.team_evaluate(xs, params_list, pair, phases)
+        got = team.team_evaluate_fast(xs, fast, phases)
+        assert got.lyapunov == pytest.approx(ev.lyapunov, rel=1e-12)
+        assert got.lyapunov_rate == pytest.approx(ev.lyapunov_rate, rel=1e-9,
+                                                  abs=1e-9 * abs(ev.dissipation))
+        assert got.dissipation == pytest.approx(ev.dissipation, rel=1e-12)
+        assert got.in_domain and ev.in_domain
+        for k, P in enumerate(params_list):
+            scale = np.abs(ev.gradients[k]).max()
+            np.testing.assert_allclose(got.position_gradients[k],
+                                       _position_part(ev.gradients[k], P),
+                                       rtol=1e-10, atol=1e-11 * scale)
+            np.testing.assert_allclose(got.controls[k], ev.controls[k], rtol=1e-10,
+                                       atol=1e-11 * np.abs(ev.controls[k]).max())
+            assert got.auxiliaries[k] == pytest.approx(ev.auxiliaries[k], rel=1e-12)
+        for mine, theirs in zip(got.pairs, ev.pairs, strict=True):
+            assert (mine.a, mine.b) == (theirs.a, theirs.b)
+            assert mine.A == pytest.approx(theirs.A, rel=1e-11)
+            assert mine.clearance == pytest.approx(theirs.clearance, abs=1e-11)
+            for Q_min, Q in zip(mine.avoidance, theirs.avoidance, strict=True):
+                assert Q_min[0] == pytest.approx(float(np.min(Q)), rel=1e-11)
+
+
+@needs_kernel
+def test_the_compiled_team_law_in_the_gain_scheduled_mode_is_the_reference(rng, params):
+    """Both robots in their discs with the paper's gain-scheduled switch: the law's gradient
+    leaves out ∇h_c, the true one keeps it, and the pair terms add to both."""
+    first = dataclasses.replace(params, two_step="gain_scheduled",
+                                pseudo_target=np.array([-10.0, 8.0]),
+                                target=np.array([-6.0, 8.0, 5.0]))
+    second = dataclasses.replace(first, pseudo_target=np.array([-10.0, 15.0]),
+                                 target=np.array([-6.0, 15.0, 5.0]))
+    params_list = [first, second]
+    pair = _pairs(first)
+    xs = _team_state(rng, params_list, pair)
+    ev = team.team_evaluate(xs, params_list, pair)
+    got = team.team_evaluate_fast(xs, team.TeamFastParameters(params_list, pair))
+    for k, P in enumerate(params_list):
+        for mine, theirs in [(got.position_gradients[k], ev.gradients[k]),
+                             (got.law_position_gradients[k], ev.law_gradients[k])]:
+            theirs = _position_part(theirs, P)
+            np.testing.assert_allclose(mine, theirs, rtol=1e-10,
+                                       atol=1e-11 * np.abs(theirs).max())
+        np.testing.assert_allclose(got.controls[k], ev.controls[k], rtol=1e-10,
+                                   atol=1e-11 * np.abs(ev.controls[k]).max())
+
+
+@needs_kernel
+@pytest.mark.parametrize("mode,phase,inside", [("exact", 1, True), ("latched", 2, True)])
+def test_a_compiled_team_of_one_is_the_kernel_bit_for_bit(rng, mode, phase, inside):
+    scenario = random_scenario(rng, 2, spheres=2, rods=2, two_step=mode)
+    P = LbcsParameters.from_scenario(scenario)
+    x = random_state(rng, P, scenario, inside_disc=inside)
+    plain = kernel.FastEvaluation(x, kernel.FastParameters(P), phase)
+    one = team.team_evaluate_fast([x], team.TeamFastParameters([P], _pairs(P)), [phase])
+    assert one.controls[0].tobytes() == plain.control.tobytes()
+    assert (one.lyapunov, one.lyapunov_rate, one.dissipation) == (
+        plain.lyapunov, plain.lyapunov_rate, plain.dissipation)
+    assert one.pairs == [] and one.in_domain == plain.in_domain
+
+
+@needs_kernel
+def test_the_compiled_team_law_sees_robots_touch(rng, team_params):
+    """Two platforms overlapping: the pair's Q negative, the team outside its domain, as the
+    reference says."""
+    params_list = team_params[:2]
+    pair = _pairs(params_list[0])
+    xs = [x.copy() for x in _team_state(rng, params_list, pair)]
+    xs[1][0:3] = xs[0][0:3] + [1.0, 0.5, 0.3]
+    got = team.team_evaluate_fast(xs, team.TeamFastParameters(params_list, pair))
+    ev = team.team_evaluate(xs, params_list, pair)
+    assert not got.in_domain and not ev.in_domain
+    assert got.pairs[0].avoidance[0][0] < 0.0
+    assert got.pairs[0].clearance == pytest.approx(ev.pairs[0].clearance, abs=1e-12)
+
+
+def test_the_compiled_team_law_refuses_mismatched_inputs(params):
+    fast = team.TeamFastParameters([params, params], _pairs(params))
+    x = params.initial_state(config.load_scenario(None, "scenario1"))
+    with pytest.raises(ValueError, match="one state and one phase per robot"):
+        team.team_evaluate_fast([x], fast)
+    with pytest.raises(ValueError, match="sizes"):
+        team.team_evaluate_fast([x, x[:-1]], fast)

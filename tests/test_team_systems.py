@@ -211,11 +211,17 @@ def test_controller_outputs_equal_the_model_called_directly(params, scenario, pa
             x[StateIndex(P.n).omega] = rng.uniform(-0.8, 0.8, size=P.n + 1) * P.u_max
         for k, x in enumerate(xs):
             controller.GetInputPort(f"state_{k}").FixValue(context, x)
-        expected = team.team_evaluate(xs, Ps, pair, [1, 1])
-        assert expected.in_domain
+        reference = team.team_evaluate(xs, Ps, pair, [1, 1])
+        assert reference.in_domain
+        # bit for bit the function the controller evaluates (the compiled kernel where it is
+        # available), and the NumPy reference to rounding
+        expected = (team.team_evaluate_fast(xs, team.TeamFastParameters(Ps, pair), [1, 1])
+                    if controller.evaluations.compiled else reference)
         for k in range(2):
-            np.testing.assert_array_equal(
-                controller.GetOutputPort(f"control_{k}").Eval(context), expected.controls[k])
+            control = controller.GetOutputPort(f"control_{k}").Eval(context)
+            np.testing.assert_array_equal(control, expected.controls[k])
+            np.testing.assert_allclose(control, reference.controls[k], rtol=1e-10,
+                                       atol=1e-11 * np.abs(reference.controls[k]).max())
         np.testing.assert_array_equal(
             controller.GetOutputPort("lyapunov").Eval(context),
             [expected.lyapunov, expected.lyapunov_rate, expected.dissipation])
@@ -231,7 +237,8 @@ def test_controller_outputs_equal_the_model_called_directly(params, scenario, pa
         for k, x in enumerate(xs):
             own.GetInputPort(f"state_{k}").FixValue(own_context, x)
         own.GetInputPort("phase_0").FixValue(own_context, [2.0])
-        expected = team.team_evaluate(xs, Ps, pair, [2, 1])
+        expected = (team.team_evaluate_fast(xs, team.TeamFastParameters(Ps, pair), [2, 1])
+                    if own.evaluations.compiled else team.team_evaluate(xs, Ps, pair, [2, 1]))
         np.testing.assert_array_equal(own.GetOutputPort("control_1").Eval(own_context),
                                       expected.controls[1])
         np.testing.assert_array_equal(
@@ -243,13 +250,16 @@ def test_the_evaluation_is_computed_once_per_context(params, scenario, pair, mon
     from lbcs_drake.systems import team as team_systems
 
     calls = []
-    original = team_systems.team_evaluate
 
-    def counting(*args, **kwargs):
-        calls.append(1)
-        return original(*args, **kwargs)
+    def counting(original):
+        def count(*args, **kwargs):
+            calls.append(1)
+            return original(*args, **kwargs)
+        return count
 
-    monkeypatch.setattr(team_systems, "team_evaluate", counting)
+    # the reference or the compiled kernel, whichever the controller evaluates
+    for name in ("team_evaluate", "team_evaluate_fast"):
+        monkeypatch.setattr(team_systems, name, counting(getattr(team_systems, name)))
     robots = _head_on(params, scenario)
     controller = TeamController([r.params for r in robots], pair)
     context = controller.CreateDefaultContext()
@@ -282,7 +292,8 @@ def test_a_team_of_one_in_the_diagram_is_the_single_controller(rng, compiled, mo
     scen = random_scenario(rng, 2, spheres=2, rods=2, two_step=mode)
     P = LbcsParameters.from_scenario(scen)
     pair = team.PairParameters.from_parameters(P, **RADII)
-    diagram, handles = build_team_diagram([TeamRobot.from_scenario(scen)], pair)
+    diagram, handles = build_team_diagram([TeamRobot.from_scenario(scen)], pair,
+                                          compiled=compiled)
     assert diagram.GetOutputPort("pair_clearance").size() == 0
     single = LbcsController(P, compiled=compiled)
     single_context = single.CreateDefaultContext()
@@ -411,11 +422,16 @@ def test_head_on_outputs_in_the_diagram_equal_the_model(head_on_run):
     diagram, handles, context = head_on_run.diagram, head_on_run.handles, head_on_run.context
     xs = [diagram.GetOutputPort(f"state_{k}").Eval(context) for k in range(2)]
     phases = diagram.GetOutputPort("phase").Eval(context).astype(int)
-    expected = team.team_evaluate(xs, [r.params for r in handles.robots], handles.pair_params,
-                                  phases)
+    Ps = [r.params for r in handles.robots]
+    reference = team.team_evaluate(xs, Ps, handles.pair_params, phases)
+    expected = (team.team_evaluate_fast(xs, team.TeamFastParameters(Ps, handles.pair_params),
+                                        phases)
+                if handles.controllers[0].evaluations.compiled else reference)
     for k in range(2):
-        np.testing.assert_array_equal(diagram.GetOutputPort(f"control_{k}").Eval(context),
-                                      expected.controls[k])
+        control = diagram.GetOutputPort(f"control_{k}").Eval(context)
+        np.testing.assert_array_equal(control, expected.controls[k])
+        np.testing.assert_allclose(control, reference.controls[k], rtol=1e-10,
+                                   atol=1e-11 * np.abs(reference.controls[k]).max())
     np.testing.assert_array_equal(diagram.GetOutputPort("lyapunov").Eval(context),
                                   [expected.lyapunov, expected.lyapunov_rate,
                                    expected.dissipation])

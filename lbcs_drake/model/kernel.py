@@ -304,25 +304,16 @@ def _cutoff(clearance, cut):
             -30.0 * s * s * (1.0 - s) * (1.0 - s) / half)
 
 
-@_compiled()
-def _kernel(x, phase, mode, geom, lengths, limits, theta0, e0, ea, eta, bound_all,
-            sph_c, sph_r, rod_a, rod_b, rod_r, gains, cut):
-    n = lengths.shape[0]
-    q = sph_r.shape[0]
-    m = rod_r.shape[0]
-    ell0, half_len, half_wid, a_h = geom[0], geom[1], geom[2], geom[3]
-    v_max, varpi_max, u_max = limits[0], limits[1], limits[2]
-    delta, kappa, alpha, beta = gains[0], gains[1], gains[2], gains[3]
-    zeta, xi, vsig, mu, h_ee = gains[4], gains[5], gains[6], gains[7], gains[8]
-    cs = geom[4]  # the switch distance c
-    x0, y0, th, v, w = x[0], x[1], x[2], x[3], x[4]
+@_compiled(inline="always")
+def _frame(x, n, lengths, half_len, half_wid, a_h):
+    """The robot's bodies at state x: the joints (n+1, 3), the links' unit directions and
+    their derivatives ∂u_i/∂θi (n, 3) each, and the four side faces (front, rear, right,
+    left; ``kinematics.platform_sides``): centres, half-extents along and up, (4, 3) each."""
+    x0, y0, th = x[0], x[1], x[2]
     theta = x[5 : 6 + n]
-    omega = x[6 + n : 7 + 2 * n]
     yaw = th + theta[0]
     cy, sy = math.cos(yaw), math.sin(yaw)
     ch, sh = math.cos(th), math.sin(th)
-
-    # kinematics
     joints = np.empty((n + 1, 3))
     udir = np.empty((n, 3))
     uprime = np.empty((n, 3))
@@ -351,6 +342,73 @@ def _kernel(x, phase, mode, geom, lengths, limits, theta0, e0, ea, eta, bound_al
         centers[k, 2] = 0.5 * a_h
         half_u[k, 2] = 0.0
         half_e[k, 2] = 0.5 * a_h
+    return joints, udir, uprime, centers, half_u, half_e
+
+
+@_compiled(inline="always")
+def _joint_levers(qg, n, lengths, uprime, link_f, own):
+    """qg[4 + i] = ∂/∂θ(i+1) of the point forces on the arm: ``link_f[i]`` the forces on
+    link i (at its points and its end), ``own[i]`` their moments along it (λ g, λ ∈ [0, 1]),
+    each force acting on every link from its own outward."""
+    beyond0, beyond1, beyond2 = 0.0, 0.0, 0.0
+    for i in range(n - 1, -1, -1):
+        lever0 = beyond0 + own[i, 0]
+        lever1 = beyond1 + own[i, 1]
+        lever2 = beyond2 + own[i, 2]
+        qg[4 + i] = lengths[i] * (uprime[i, 0] * lever0 + uprime[i, 1] * lever1
+                                  + uprime[i, 2] * lever2)
+        beyond0 += link_f[i, 0]
+        beyond1 += link_f[i, 1]
+        beyond2 += link_f[i, 2]
+
+
+@_compiled(inline="always")
+def _law_and_rate(x, n, gx, gy, lx, ly, qg, den, delta, half):
+    """Law (13) from the position gradient the law reads ((lx, ly, qg[2:]), with qg the
+    (n+4,) gradient in (x0, y0, ϑ, θ0..θn)) and its denominators ``den``, and dL/dt = ∇L ·
+    f(x, u) with the true gradient (gx, gy, qg[2:]); ``half`` is ℓ0/2."""
+    v, w = x[3], x[4]
+    omega = x[6 + n : 7 + 2 * n]
+    ch, sh = math.cos(x[2]), math.sin(x[2])
+    control = np.empty(n + 3)
+    control[0] = -(delta * v + lx * ch + ly * sh) / den[0]
+    control[1] = -(delta * w - lx * half * sh + ly * half * ch + qg[2]) / den[1]
+    for i in range(n + 1):
+        control[2 + i] = -(delta * omega[i] + qg[3 + i]) / den[2 + i]
+    rate = gx * (v * ch - half * w * sh) + gy * (v * sh + half * w * ch) + qg[2] * w
+    rate += v * den[0] * control[0] + w * den[1] * control[1]
+    for i in range(n + 1):
+        rate += qg[3 + i] * omega[i] + omega[i] * den[2 + i] * control[2 + i]
+    return control, rate
+
+
+@_compiled()
+def _kernel(x, phase, mode, geom, lengths, limits, theta0, e0, ea, eta, bound_all,
+            sph_c, sph_r, rod_a, rod_b, rod_r, gains, cut, extra_a):
+    """Control (13), (L, dL/dt, dissipation), clearances, :data:`INFO`, and for a team
+    (:func:`_team_packed`) the position gradient ∂L/∂(x0, y0, ϑ, θ0..θn), (2, n+4): the true
+    one (row 0), the one law (13) reads (row 1), and law (13)'s denominators 1 + G α/U².
+
+    ``extra_a`` is added to A (12): the robot's share Σ_b A_ab of a team's pair terms, which
+    G multiplies as it multiplies the obstacles' (model.team); 0 for one robot."""
+    n = lengths.shape[0]
+    q = sph_r.shape[0]
+    m = rod_r.shape[0]
+    ell0, half_len, half_wid, a_h = geom[0], geom[1], geom[2], geom[3]
+    v_max, varpi_max, u_max = limits[0], limits[1], limits[2]
+    delta, kappa, alpha, beta = gains[0], gains[1], gains[2], gains[3]
+    zeta, xi, vsig, mu, h_ee = gains[4], gains[5], gains[6], gains[7], gains[8]
+    cs = geom[4]  # the switch distance c
+    x0, y0, th, v, w = x[0], x[1], x[2], x[3], x[4]
+    theta = x[5 : 6 + n]
+    omega = x[6 + n : 7 + 2 * n]
+    ch, sh = math.cos(th), math.sin(th)
+
+    # kinematics
+    joints, udir, uprime, centers, half_u, half_e = _frame(x, n, lengths, half_len, half_wid,
+                                                           a_h)
+    hx, hy = ch, sh
+    rx, ry = sh, -ch
     # corners: front-right, rear-right, front-left, rear-left
     corners = np.empty((4, 2))
     for k in range(4):
@@ -468,6 +526,7 @@ def _kernel(x, phase, mode, geom, lengths, limits, theta0, e0, ea, eta, bound_al
                 A += mu / H[k, r]
                 min_h_bounded = min(min_h_bounded, H[k, r])
             mins[5] = min(mins[5], H[k, r])
+    A += extra_a  # a team's pair terms (model.team); + 0.0 leaves A as it is
     if cut > 0.0:  # the obstacles out of range: W and R at the bound on their distance
         for j in range(q_all + m_all):
             if not active[j]:
@@ -554,16 +613,7 @@ def _kernel(x, phase, mode, geom, lengths, limits, theta0, e0, ea, eta, bound_al
     qg[1] = fy + (1.0 + A) * dy
     qg[2] = -torque_plat - torque_arm
     qg[3] = -torque_arm
-    beyond0, beyond1, beyond2 = 0.0, 0.0, 0.0
-    for i in range(n - 1, -1, -1):
-        lever0 = beyond0 + own[i, 0]
-        lever1 = beyond1 + own[i, 1]
-        lever2 = beyond2 + own[i, 2]
-        qg[4 + i] = lengths[i] * (uprime[i, 0] * lever0 + uprime[i, 1] * lever1
-                                  + uprime[i, 2] * lever2)
-        beyond0 += link_f[i, 0]
-        beyond1 += link_f[i, 1]
-        beyond2 += link_f[i, 2]
+    _joint_levers(qg, n, lengths, uprime, link_f, own)
     for i in range(n + 1):
         qg[3 + i] += kappa * k3 * (theta[i] - theta0[i])
     qg[4] += beta * G * (1.0 / S[1] ** 2 - 1.0 / S[0] ** 2)
@@ -582,23 +632,16 @@ def _kernel(x, phase, mode, geom, lengths, limits, theta0, e0, ea, eta, bound_al
     if mode == 1:
         lx, ly = qg[0], qg[1]
 
-    # law (13)
+    # law (13) and dL/dt = ∇L · f(x, u)
     den = np.empty(n + 3)
     for i in range(n + 3):
         den[i] = 1.0 + G * alpha / (U[i] * U[i])
-    half = 0.5 * ell0
-    control = np.empty(n + 3)
-    control[0] = -(delta * v + lx * ch + ly * sh) / den[0]
-    control[1] = -(delta * w - lx * half * sh + ly * half * ch + qg[2]) / den[1]
-    for i in range(n + 1):
-        control[2 + i] = -(delta * omega[i] + qg[3 + i]) / den[2 + i]
-
-    # dL/dt = ∇L · f(x, u)
-    rate = gx * (v * ch - half * w * sh) + gy * (v * sh + half * w * ch) + qg[2] * w
-    rate += v * den[0] * control[0] + w * den[1] * control[1]
-    for i in range(n + 1):
-        rate += qg[3 + i] * omega[i] + omega[i] * den[2 + i] * control[2 + i]
+    control, rate = _law_and_rate(x, n, gx, gy, lx, ly, qg, den, delta, 0.5 * ell0)
     dissipation = -delta * (v * v + w * w + sum_w2)
+    grads = np.empty((2, n + 4))
+    grads[0, :] = qg
+    grads[1, :] = qg
+    grads[0, 0], grads[0, 1], grads[1, 0], grads[1, 1] = gx, gy, lx, ly
 
     clearance = np.empty(q + m)
     for j in range(q + m):
@@ -629,14 +672,12 @@ def _kernel(x, phase, mode, geom, lengths, limits, theta0, e0, ea, eta, bound_al
         info[4 + k] = mins[k]
     info[10] = 1.0 if in_domain else 0.0
     info[11] = min_h_bounded  # the corners L bounds (ERRATA E5); min_H covers all four
-    return control, lyap, clearance, info
+    return control, lyap, clearance, info, grads, den
 
 
 @_compiled()
-def _kernel_packed(x, phase, packed):
-    """:func:`_kernel` with its parameters packed in one array (:class:`FastParameters`) and
-    its results in one array: one array to unbox and one to box per call instead of fifteen
-    and five; the same arithmetic, the same numbers."""
+def _unpacked_kernel(x, phase, packed, extra_a):
+    """:func:`_kernel` with its parameters packed in one array (:class:`FastParameters`)."""
     mode = int(packed[0])
     n, q, m = int(packed[1]), int(packed[2]), int(packed[3])
     bound_all = packed[4] != 0.0
@@ -667,9 +708,16 @@ def _kernel_packed(x, phase, packed):
     k += m
     gains = packed[k : k + 9]
     cut = packed[k + 9]
-    control, lyap, clearance, info = _kernel(x, phase, mode, geom, lengths, limits, theta0, e0,
-                                             ea, eta, bound_all, sph_c, sph_r, rod_a, rod_b,
-                                             rod_r, gains, cut)
+    return _kernel(x, phase, mode, geom, lengths, limits, theta0, e0, ea, eta, bound_all,
+                   sph_c, sph_r, rod_a, rod_b, rod_r, gains, cut, extra_a)
+
+
+@_compiled()
+def _kernel_packed(x, phase, packed):
+    """:func:`_kernel` with its parameters packed in one array (:class:`FastParameters`) and
+    its results in one array: one array to unbox and one to box per call instead of fifteen
+    and five; the same arithmetic, the same numbers."""
+    control, lyap, clearance, info, _, _ = _unpacked_kernel(x, phase, packed, 0.0)
     # one array to box on the way back, too: control | lyap | clearance | info
     out = np.empty(control.size + 3 + clearance.size + info.size)
     out[: control.size] = control
@@ -677,6 +725,272 @@ def _kernel_packed(x, phase, packed):
     out[k : k + 3] = lyap
     out[k + 3 : k + 3 + clearance.size] = clearance
     out[k + 3 + clearance.size :] = info
+    return out
+
+
+# ---- a team's law (model.team): every robot's kernel and the pair terms between robots ----
+
+
+@_compiled()
+def _footprints_closest(fa, fb, pa, pb):
+    """The closest points of two footprints on the ground (each (3, 3): centre, half-extent
+    vectors u and e, z = 0) into pa, pb: the 4 × 4 edge pairs, then a centre inside the other
+    rectangle, the first of equally near ones (``geometry.closest_points_coplanar_rectangles``).
+    """
+    best = np.inf
+    for k in range(4):
+        sa = -1.0 if k < 3 else 1.0
+        ea_ = -1.0 if k != 1 else 1.0
+        dsa = 2.0 if k < 2 else 0.0
+        dea = 0.0 if k < 2 else 2.0
+        g0 = fa[0, 0] + sa * fa[1, 0] + ea_ * fa[2, 0]
+        g1 = fa[0, 1] + sa * fa[1, 1] + ea_ * fa[2, 1]
+        h0 = dsa * fa[1, 0] + dea * fa[2, 0]
+        h1 = dsa * fa[1, 1] + dea * fa[2, 1]
+        for j in range(4):
+            sb = -1.0 if j < 3 else 1.0
+            eb_ = -1.0 if j != 1 else 1.0
+            dsb = 2.0 if j < 2 else 0.0
+            deb = 0.0 if j < 2 else 2.0
+            k0 = fb[0, 0] + sb * fb[1, 0] + eb_ * fb[2, 0]
+            k1 = fb[0, 1] + sb * fb[1, 1] + eb_ * fb[2, 1]
+            m0 = dsb * fb[1, 0] + deb * fb[2, 0]
+            m1 = dsb * fb[1, 1] + deb * fb[2, 1]
+            s, t = _segment_segment_s(g0 - k0, g1 - k1, 0.0, h0, h1, 0.0, m0, m1, 0.0)
+            q0, q1 = g0 + s * h0, g1 + s * h1
+            r0, r1 = k0 + t * m0, k1 + t * m1
+            dist2 = (q0 - r0) ** 2 + (q1 - r1) ** 2
+            if dist2 < best:
+                best = dist2
+                pa[0], pa[1], pb[0], pb[1] = q0, q1, r0, r1
+    pa[2] = pb[2] = 0.0
+    for which in range(2):  # the centre of b inside a, then the centre of a inside b
+        f, g = (fa, fb) if which == 0 else (fb, fa)
+        w0, w1 = g[0, 0] - f[0, 0], g[0, 1] - f[0, 1]
+        uu = f[1, 0] * f[1, 0] + f[1, 1] * f[1, 1]
+        ee = f[2, 0] * f[2, 0] + f[2, 1] * f[2, 1]
+        if (0.0 < best and abs(w0 * f[1, 0] + w1 * f[1, 1]) <= uu
+                and abs(w0 * f[2, 0] + w1 * f[2, 1]) <= ee):
+            best = 0.0
+            pa[0], pa[1], pb[0], pb[1] = g[0, 0], g[0, 1], g[0, 0], g[0, 1]
+
+
+@_compiled(inline="always")
+def _add_point_force(acc, link_f, own, link, p, g, x0, y0, joints, udir, lengths):
+    """Adds the force g (3,) at the point p (3,) of a robot's body — its platform (link −1)
+    or link ``link`` — to its accumulators, as :func:`_kernel`'s loop does: acc = (fx, fy,
+    the platform's torque, the arm's), and per link its force and moment λ g."""
+    acc[0] += g[0]
+    acc[1] += g[1]
+    tq = (p[1] - y0) * g[0] - (p[0] - x0) * g[1]
+    if link < 0:
+        acc[2] += tq
+        return
+    acc[3] += tq
+    lam = 0.0
+    for k in range(3):
+        lam += (p[k] - joints[link, k]) * udir[link, k]
+    lam /= lengths[link]
+    for k in range(3):
+        link_f[link, k] += g[k]
+        own[link, k] += lam * g[k]
+
+
+@_compiled()
+def _pair_gradients(a_frame, b_frame, foot_a, foot_b, radii, gain, cut, grad_a, grad_b):
+    """The terms between two robots' bodies (``model.team``): returns (A_ab, the smallest
+    d − r, Q's minimum per kind (4,)) and writes ∂A_ab/∂(x0, y0, ϑ, θ0..θn) of each robot
+    into grad_a, grad_b. A frame is (x, n, lengths, joints, udir, uprime, centres, half_u,
+    half_e) of :func:`_frame`."""
+    xa, na, la_, ja, ua, upa, ca, hua, hea = a_frame
+    xb, nb, lb_, jb, ub, upb, cb, hub, heb = b_frame
+    count = 1 + 4 * nb + 4 * na + na * nb
+    pa = np.empty((count, 3))
+    pb = np.empty((count, 3))
+    kind = np.empty(count, dtype=np.int64)
+    link_a = np.full(count, -1, dtype=np.int64)
+    link_b = np.full(count, -1, dtype=np.int64)
+    _footprints_closest(foot_a, foot_b, pa[0], pb[0])
+    kind[0] = 0
+    r = 1
+    for sd in range(4):  # a's side faces against b's links
+        for j in range(nb):
+            _, s0, s1, s2, q0, q1, q2 = _segment_rectangle_s(
+                jb[j, 0], jb[j, 1], jb[j, 2], jb[j + 1, 0], jb[j + 1, 1], jb[j + 1, 2],
+                ca[sd, 0], ca[sd, 1], ca[sd, 2], hua[sd, 0], hua[sd, 1], hua[sd, 2],
+                hea[sd, 0], hea[sd, 1], hea[sd, 2])
+            pa[r, 0], pa[r, 1], pa[r, 2] = q0, q1, q2
+            pb[r, 0], pb[r, 1], pb[r, 2] = s0, s1, s2
+            kind[r], link_b[r] = 1, j
+            r += 1
+    for i in range(na):  # a's links against b's side faces
+        for sd in range(4):
+            _, s0, s1, s2, q0, q1, q2 = _segment_rectangle_s(
+                ja[i, 0], ja[i, 1], ja[i, 2], ja[i + 1, 0], ja[i + 1, 1], ja[i + 1, 2],
+                cb[sd, 0], cb[sd, 1], cb[sd, 2], hub[sd, 0], hub[sd, 1], hub[sd, 2],
+                heb[sd, 0], heb[sd, 1], heb[sd, 2])
+            pa[r, 0], pa[r, 1], pa[r, 2] = s0, s1, s2
+            pb[r, 0], pb[r, 1], pb[r, 2] = q0, q1, q2
+            kind[r], link_a[r] = 2, i
+            r += 1
+    for i in range(na):  # link against link
+        d0, d1, d2 = ja[i + 1, 0] - ja[i, 0], ja[i + 1, 1] - ja[i, 1], ja[i + 1, 2] - ja[i, 2]
+        for j in range(nb):
+            e0 = jb[j + 1, 0] - jb[j, 0]
+            e1 = jb[j + 1, 1] - jb[j, 1]
+            e2 = jb[j + 1, 2] - jb[j, 2]
+            s, t = _segment_segment_s(ja[i, 0] - jb[j, 0], ja[i, 1] - jb[j, 1],
+                                      ja[i, 2] - jb[j, 2], d0, d1, d2, e0, e1, e2)
+            pa[r, 0], pa[r, 1], pa[r, 2] = ja[i, 0] + s * d0, ja[i, 1] + s * d1, ja[i, 2] + s * d2
+            pb[r, 0], pb[r, 1], pb[r, 2] = jb[j, 0] + t * e0, jb[j, 1] + t * e1, jb[j, 2] + t * e2
+            kind[r], link_a[r], link_b[r] = 3, i, j
+            r += 1
+    A, clearance = 0.0, np.inf
+    q_min = np.full(4, np.inf)
+    acc_a, acc_b = np.zeros(4), np.zeros(4)
+    force_a, moment_a = np.zeros((na, 3)), np.zeros((na, 3))
+    force_b, moment_b = np.zeros((nb, 3)), np.zeros((nb, 3))
+    g = np.empty(3)
+    minus_g = np.empty(3)
+    for r in range(count):
+        rad = radii[kind[r]]
+        d = math.sqrt((pa[r, 0] - pb[r, 0]) ** 2 + (pa[r, 1] - pb[r, 1]) ** 2
+                      + (pa[r, 2] - pb[r, 2]) ** 2)
+        Q = 0.5 * (d * d - rad * rad)
+        q_min[kind[r]] = min(q_min[kind[r]], Q)
+        clearance = min(clearance, d - rad)
+        if cut > 0.0:  # ERRATA E22, as the obstacles' terms
+            chi, dchi = _cutoff(d - rad, cut)
+            if chi == 0.0:
+                continue
+            A += gain * chi / Q
+            k = -chi / (Q * Q)
+            if dchi != 0.0:
+                k += dchi / (Q * d)
+            k *= gain
+        else:
+            A += gain / Q
+            k = -gain / (Q * Q)
+        for c in range(3):  # ∇_a = k (p_a − p_b), ∇_b = k (p_b − p_a)
+            g[c] = k * (pa[r, c] - pb[r, c])
+            minus_g[c] = -g[c]
+        _add_point_force(acc_a, force_a, moment_a, link_a[r], pa[r], g, xa[0], xa[1], ja, ua,
+                         la_)
+        _add_point_force(acc_b, force_b, moment_b, link_b[r], pb[r], minus_g, xb[0], xb[1],
+                         jb, ub, lb_)
+    for grad, acc, n, lengths, up, force, moment in (
+            (grad_a, acc_a, na, la_, upa, force_a, moment_a),
+            (grad_b, acc_b, nb, lb_, upb, force_b, moment_b)):
+        grad[0], grad[1] = acc[0], acc[1]
+        grad[2] = -acc[2] - acc[3]
+        grad[3] = -acc[3]
+        _joint_levers(grad, n, lengths, up, force, moment)
+    return A, clearance, q_min
+
+
+@_compiled()
+def _robot_frame(x, p):
+    """(x, n, lengths, joints, udir, uprime, centres, half_u, half_e) of a robot with packed
+    parameters p (:class:`FastParameters`), and its footprint (3, 3)."""
+    n = int(p[1])
+    half_len, half_wid, a_h = p[6], p[7], p[8]
+    lengths = p[10 : 10 + n]
+    joints, udir, uprime, centers, half_u, half_e = _frame(x, n, lengths, half_len, half_wid,
+                                                           a_h)
+    foot = np.zeros((3, 3))
+    ch, sh = math.cos(x[2]), math.sin(x[2])
+    foot[0, 0], foot[0, 1] = x[0], x[1]
+    foot[1, 0], foot[1, 1] = half_len * ch, half_len * sh
+    foot[2, 0], foot[2, 1] = half_wid * sh, -half_wid * ch
+    return (x, n, lengths, joints, udir, uprime, centers, half_u, half_e), foot
+
+
+@_compiled()
+def _team_packed(xs, phases, packed, layout, pair):
+    """The team's L, gradients and law (13) (``model.team``) in one array.
+
+    ``xs`` and ``packed`` are the robots' states and :class:`FastParameters` packs end to end;
+    ``layout`` = (K, the K+1 offsets of the states in xs, the K+1 of the packs in packed);
+    ``pair`` = (ξ_p, r_p, r_l, barrier range). Returns, robot by robot, its control (n+3),
+    (L_a + G_a Σ_b A_ab, its share of dL_team/dt, its dissipation, in its own domain, G_a),
+    ∂L_team/∂(x0, y0, ϑ, θ0..θn) (n+4) and the gradient law (13) reads (n+4); then per pair
+    a < b, (A_ab, the smallest d − r, Q's minimum per kind (4)).
+    """
+    K = layout[0]
+    xo = layout[1 : K + 2]
+    po = layout[K + 2 : 2 * K + 3]
+    gain, r_p, r_l, cut = pair[0], pair[1], pair[2], pair[3]
+    radii = np.array([2.0 * r_p, r_p + r_l, r_p + r_l, 2.0 * r_l])
+    frames = []
+    feet = []
+    ns = np.empty(K, dtype=np.int64)
+    for k in range(K):
+        frame, foot = _robot_frame(xs[xo[k] : xo[k + 1]], packed[po[k] : po[k + 1]])
+        frames.append(frame)
+        feet.append(foot)
+        ns[k] = frame[1]
+    nmax = ns.max()
+    pairs = K * (K - 1) // 2
+    pair_out = np.empty((pairs, 6))
+    pair_grads = np.zeros((pairs, 2, nmax + 4))
+    extra = np.zeros(K)
+    ip = 0
+    for a in range(K):
+        for b in range(a + 1, K):
+            A, clearance, q_min = _pair_gradients(frames[a], frames[b], feet[a], feet[b], radii,
+                                                  gain, cut, pair_grads[ip, 0], pair_grads[ip, 1])
+            pair_out[ip, 0], pair_out[ip, 1] = A, clearance
+            pair_out[ip, 2:] = q_min
+            extra[a] += A
+            extra[b] += A
+            ip += 1
+    # every robot's own terms, its share of the pairs' A multiplying its G
+    G = np.empty(K)
+    grads = np.zeros((K, 2, nmax + 4))
+    dens = np.zeros((K, nmax + 3))
+    lyaps = np.empty((K, 3))
+    inside = np.empty(K)
+    for k in range(K):
+        n = ns[k]
+        _, lyap, _, info, grad, den = _unpacked_kernel(xs[xo[k] : xo[k + 1]], phases[k],
+                                                       packed[po[k] : po[k + 1]], extra[k])
+        G[k] = info[2]
+        grads[k, :, : n + 4] = grad
+        dens[k, : n + 3] = den
+        lyaps[k] = lyap
+        inside[k] = info[10]
+    # the pairs' forces, weighted by G_a + G_b (they hold no h_c gradient: both rows alike)
+    ip = 0
+    for a in range(K):
+        for b in range(a + 1, K):
+            w = G[a] + G[b]
+            for side, k in ((0, a), (1, b)):
+                for c in range(ns[k] + 4):
+                    grads[k, 0, c] += w * pair_grads[ip, side, c]
+                    grads[k, 1, c] += w * pair_grads[ip, side, c]
+            ip += 1
+    size = 0
+    for k in range(K):
+        size += 3 * ns[k] + 16
+    out = np.empty(size + 6 * pairs)
+    o = 0
+    for k in range(K):
+        n = ns[k]
+        p = packed[po[k] : po[k + 1]]
+        q, m = int(p[2]), int(p[3])
+        delta = p[22 + 2 * n + 4 * q + 7 * m]  # gains[0], δ (FastParameters' order)
+        tg, lg = grads[k, 0, : n + 4], grads[k, 1, : n + 4]
+        control, rate = _law_and_rate(xs[xo[k] : xo[k + 1]], n, tg[0], tg[1], lg[0], lg[1], tg,
+                                      dens[k, : n + 3], delta, 0.5 * p[5])
+        out[o : o + n + 3] = control
+        o += n + 3
+        out[o], out[o + 1], out[o + 2], out[o + 3], out[o + 4] = (lyaps[k, 0], rate, lyaps[k, 2],
+                                                                  inside[k], G[k])
+        o += 5
+        out[o : o + n + 4] = tg
+        out[o + n + 4 : o + 2 * n + 8] = lg
+        o += 2 * n + 8
+    out[o:] = pair_out.ravel()
     return out
 
 
@@ -815,6 +1129,14 @@ def FastEvaluation(x, fast: FastParameters, phase: int = 1) -> KernelEvaluation:
     return KernelEvaluation(evaluate_packed(x, fast, phase), fast.sizes)
 
 
+def team_function():
+    """The compiled team's law, :func:`_team_packed` on contiguous arrays (``model.team``'s
+    fast path), from the kernel's module."""
+    if _team_entry is None:
+        _resolve()
+    return _team_entry
+
+
 def dynamics_function():
     """The compiled ẋ = f(x, u) of system (3), ``f(x, u, ℓ0/2)`` on contiguous float arrays:
     :func:`kinematics.dynamics` (the reference) in scalar code, from the kernel's module."""
@@ -851,9 +1173,11 @@ BUILD_NOTE = "building the compiled kernel once (about 20 s); later runs start a
 
 _SIGNATURE = "f8[::1](f8[::1], i8, f8[::1])"
 _DYNAMICS_SIGNATURE = "f8[::1](f8[::1], f8[::1], f8)"
+_TEAM_SIGNATURE = "f8[::1](f8[::1], i8[::1], f8[::1], i8[::1], f8[::1])"
 
 _entry = None  # the resolved compiled function
 _dynamics_entry = None  # the compiled system (3), from the same module
+_team_entry = None  # the compiled team's law (:func:`_team_packed`), from the same module
 BACKEND = None  # "aot" or "jit" once resolved
 _builder = None  # the background process building the ahead-of-time module, once started
 
@@ -926,7 +1250,7 @@ def _import_aot(path, name):
     spec = importlib.util.spec_from_file_location(name, path)
     module = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(module)
-    return module.kernel, module.dynamics
+    return module.kernel, module.dynamics, module.team
 
 
 def _failed(folder, name):
@@ -1044,6 +1368,7 @@ def build_aot(folder, name) -> None:
             cc.verbose = False
             cc.export("kernel", _SIGNATURE)(_kernel_packed.py_func)
             cc.export("dynamics", _DYNAMICS_SIGNATURE)(_dynamics.py_func)
+            cc.export("team", _TEAM_SIGNATURE)(_team_packed.py_func)
             cc.compile()
             (built,) = [p for p in staging.iterdir() if p.name.startswith(name)]
             os.replace(built, folder / built.name)
@@ -1052,15 +1377,15 @@ def build_aot(folder, name) -> None:
 
 
 def _jit():
-    """Replaces the marked functions by numba dispatchers (``cache=True``); returns the two
-    entries (the packed kernel, the dynamics)."""
+    """Replaces the marked functions by numba dispatchers (``cache=True``); returns the three
+    entries (the packed kernel, the dynamics, the team's law)."""
     from numba import njit
 
     namespace = globals()
     for fname, options in _COMPILED.items():
         if not hasattr(namespace[fname], "py_func"):
             namespace[fname] = njit(cache=True, **options)(namespace[fname])
-    return namespace["_kernel_packed"], namespace["_dynamics"]
+    return namespace["_kernel_packed"], namespace["_dynamics"], namespace["_team_packed"]
 
 
 def _in_numba_cache(dispatcher) -> bool:
@@ -1073,22 +1398,23 @@ def _in_numba_cache(dispatcher) -> bool:
 
 
 def _compile_jit(why: str = ""):
-    """numba's JIT of the two entries, compiled now or loaded from numba's cache, with
+    """numba's JIT of the three entries, compiled now or loaded from numba's cache, with
     :data:`BUILD_NOTE` (and ``why`` the module is not used) first where it compiles."""
-    kernel_entry, dynamics_entry = _jit()
-    if not (_in_numba_cache(kernel_entry) and _in_numba_cache(dynamics_entry)):
+    kernel_entry, dynamics_entry, team_entry = _jit()
+    if not all(_in_numba_cache(e) for e in (kernel_entry, dynamics_entry, team_entry)):
         log.info(BUILD_NOTE + (f" ({why}; numba's JIT compiles it into its cache)" if why else ""))
     elif why:
         log.debug("numba's JIT serves the kernel from its cache (%s)", why)
     kernel_entry.compile(_SIGNATURE)  # the types every call passes (evaluate_packed)
     dynamics_entry.compile(_DYNAMICS_SIGNATURE)
-    return kernel_entry, dynamics_entry
+    team_entry.compile(_TEAM_SIGNATURE)
+    return kernel_entry, dynamics_entry, team_entry
 
 
 def _resolve():
     """The compiled entry point, chosen once per process (:data:`KERNEL_ENV`): the module
     built ahead of time, else numba's JIT, starting the module's build for the next runs."""
-    global _entry, _dynamics_entry, BACKEND
+    global _entry, _dynamics_entry, _team_entry, BACKEND
     choice = _choice()
     if choice == "reference" or _numba_spec() is None and choice == "jit":
         raise RuntimeError(f"the compiled kernel is off ({KERNEL_ENV}={choice}) or numba is "
@@ -1098,11 +1424,11 @@ def _resolve():
         folder, name = _aot_location()
         path = _find_aot(folder, name)
         if path is not None:
-            (_entry, _dynamics_entry), BACKEND = _import_aot(path, name), "aot"
+            (_entry, _dynamics_entry, _team_entry), BACKEND = _import_aot(path, name), "aot"
             return _entry
         if _numba_spec() is not None:
             why = _pycc_missing() or _failed_reason(folder, name)
-    (_entry, _dynamics_entry), BACKEND = _compile_jit(why), "jit"
+    (_entry, _dynamics_entry, _team_entry), BACKEND = _compile_jit(why), "jit"
     if choice == "aot" and not why:  # numba's cache is full now: the module starts from it
         why = _start_background_build(folder, name)
         if why:

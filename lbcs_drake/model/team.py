@@ -502,3 +502,107 @@ def team_control_law(xs: Sequence, params_list: Sequence[LbcsParameters],
     """
     ev = team_evaluate(xs, params_list, pair_params, phases)
     return ev.controls, ev.lyapunov, ev.lyapunov_rate, ev.dissipation
+
+
+# ---- the compiled fast path ------------------------------------------------------------------
+
+
+class TeamFastParameters:
+    """The arrays the compiled team's law takes (``kernel._team_packed``), built once: every
+    robot's :class:`~lbcs_drake.model.kernel.FastParameters` pack end to end, their offsets,
+    and the pair terms' (ξ_p, r_p, r_l, barrier range)."""
+
+    def __init__(self, params_list: Sequence[LbcsParameters], pair_params: PairParameters):
+        from lbcs_drake.model import kernel
+
+        if not params_list:
+            raise ValueError("a team has at least one robot")
+        self.params = tuple(params_list)
+        packs = [kernel.FastParameters(P).packed for P in self.params]
+        count = len(packs)
+        self.state_offsets = np.concatenate(
+            [[0], np.cumsum([StateIndex(P.n).size for P in self.params])]).astype(np.int64)
+        pack_offsets = np.concatenate([[0], np.cumsum([len(p) for p in packs])])
+        self.packed = np.concatenate(packs).astype(float)
+        self.layout = np.concatenate([[count], self.state_offsets, pack_offsets]).astype(np.int64)
+        self.pair = np.array([pair_params.gain, pair_params.platform_radius,
+                              pair_params.link_radius, pair_params.barrier_range], dtype=float)
+        #: where each robot's block starts in the result, and where the pairs' start
+        sizes = [3 * P.n + 16 for P in self.params]
+        self.robot_offsets = np.concatenate([[0], np.cumsum(sizes)]).astype(int)
+
+
+@dataclasses.dataclass(frozen=True)
+class PairSummary:
+    """What the compiled team's law gives of a pair a < b (the fields :class:`PairTerms` has
+    that a run reads): ``avoidance`` holds each kind's smallest Q, shaped (1,)."""
+
+    a: int
+    b: int
+    A: float
+    clearance: float
+    avoidance: tuple
+
+
+class TeamKernelEvaluation:
+    """The compiled team's law at one team state, with the fields of :class:`TeamEvaluation`
+    a controller and a run read: ``lyapunov``, ``controls``, ``lyapunov_rate``,
+    ``dissipation``, ``pairs`` (:class:`PairSummary`), ``pair_clearance``, ``in_domain``;
+    ``position_gradients`` and ``law_position_gradients`` are ∂L_team/∂(x0, y0, ϑ, θ0..θn).
+    """
+
+    def __init__(self, out: np.ndarray, fast: TeamFastParameters):
+        count = len(fast.params)
+        offsets = fast.robot_offsets
+        self.controls, self.position_gradients, self.law_position_gradients = [], [], []
+        rows = []
+        for k, P in enumerate(fast.params):
+            o, n = offsets[k], P.n
+            self.controls.append(out[o : o + n + 3])
+            rows.append(out[o + n + 3 : o + n + 8])
+            self.position_gradients.append(out[o + n + 8 : o + 2 * n + 12])
+            self.law_position_gradients.append(out[o + 2 * n + 12 : o + 3 * n + 16])
+        rows = np.array(rows)
+        self.lyapunov_shares, self.lyapunov_rates, self.dissipations = rows[:, 0], rows[:, 1], rows[:, 2]
+        self._own_domain = bool(np.all(rows[:, 3] != 0.0))
+        self.auxiliaries = rows[:, 4]
+        self.lyapunov = float(rows[:, 0].sum())
+        self.lyapunov_rate = float(rows[:, 1].sum())
+        self.dissipation = float(rows[:, 2].sum())
+        table = out[offsets[count]:].reshape(-1, 6)
+        self.pairs = [
+            PairSummary(a, b, float(r[0]), float(r[1]), tuple(r[2:6, None]))
+            for (a, b), r in zip(
+                ((a, b) for a in range(count) for b in range(a + 1, count)), table, strict=True)
+        ]
+
+    @property
+    def pair_clearance(self) -> float:
+        return min((p.clearance for p in self.pairs), default=math.inf)
+
+    @property
+    def pairs_apart(self) -> bool:
+        return all(_positive(p.avoidance) for p in self.pairs)
+
+    @property
+    def in_domain(self) -> bool:
+        return self._own_domain and self.pairs_apart and math.isfinite(self.lyapunov)
+
+
+def team_evaluate_fast(xs: Sequence, fast: TeamFastParameters,
+                       phases: Sequence[int] | None = None) -> TeamKernelEvaluation:
+    """:func:`team_evaluate` by the compiled kernel (floats only): the same L_team, gradients
+    and law (13) to rounding, some hundred times faster."""
+    from lbcs_drake.model import kernel
+
+    count = len(fast.params)
+    phases = np.ones(count, dtype=np.int64) if phases is None else np.asarray(phases, np.int64)
+    if len(xs) != count or phases.shape != (count,):
+        raise ValueError(f"one state and one phase per robot: {len(xs)} states, "
+                         f"{phases.size} phases for {count} robots")
+    flat = np.concatenate([np.asarray(x, dtype=float) for x in xs])
+    if flat.shape != (fast.state_offsets[-1],):
+        raise ValueError("the states' sizes are not the robots' (2n+7 each)")
+    out = kernel.team_function()(flat, phases, fast.packed, fast.layout, fast.pair)
+    out.flags.writeable = False
+    return TeamKernelEvaluation(out, fast)

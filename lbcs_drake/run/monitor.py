@@ -293,10 +293,14 @@ class MinimumStep:
     over the last step, would lose less than a quarter of its value in h."""
 
     def __init__(self, h: float, params):
+        """``params``: the robot's :class:`LbcsParameters`, or a team's, one per robot (whose
+        speeds :meth:`update_values` then reads robot after robot)."""
         self.h = h  # 0: off
-        self._omega = StateIndex(params.n).omega
-        self._speed_limits = ([float(params.v_max), float(params.varpi_max)]
-                              + [float(params.u_max)] * (params.n + 1))
+        team = isinstance(params, (list, tuple))
+        self._omega = None if team else StateIndex(params.n).omega
+        self._speed_limits = [limit for P in (params if team else [params])
+                              for limit in ([float(P.v_max), float(P.varpi_max)]
+                                            + [float(P.u_max)] * (P.n + 1))]
         self._on = False
         self._integrator = None
         self._last_margins = None  # (t, barrier margins) at the last step
@@ -309,13 +313,18 @@ class MinimumStep:
     def update(self, t, x, ev) -> None:
         """After a step inside D: forces the next step to h or frees it. ``x`` a list of the
         state's floats, ``ev`` its evaluation."""
+        self.update_values(t, x[3:5] + x[self._omega], ev.control.tolist(),
+                           ev.barrier_margins.tolist())
+
+    def update_values(self, t, speeds, controls, margins) -> None:
+        """:meth:`update` from lists of floats: the speeds (v, ϖ, ω0..ωn of each robot),
+        their accelerations (the controls) and the smallest avoidance function of each
+        bounded family (inf: an empty family)."""
         h = self.h
-        margins = ev.barrier_margins.tolist()  # Python floats: a handful, read one by one
         last, self._last_margins = self._last_margins, (t, margins)
         safe = last is not None and t > last[0]
         if safe:
-            speeds = x[3:5] + x[self._omega]
-            for a, s, limit in zip(ev.control.tolist(), speeds, self._speed_limits):
+            for a, s, limit in zip(controls, speeds, self._speed_limits, strict=True):
                 if not abs(a) * h < 0.5 * (limit - abs(s)):
                     safe = False
                     break

@@ -53,6 +53,7 @@ from lbcs_drake.run.monitor import (
     Convergence,
     Extrema,
     LyapunovStall,
+    MinimumStep,
     StateEvaluator,
     WallClock,
     largest_speed,
@@ -174,7 +175,14 @@ class TeamMonitor:
         self._stall_time = run.stall_time
         self.stall = LyapunovStall(run.stall_time)
         self.clock = WallClock(max_wall_time)
+        #: ``simulation.minimum_step_size`` where it is safe (ERRATA E7), for every robot
+        #: and every pair: the pairs' smallest Q is one more bounded family
+        self.minimum_step = MinimumStep(float(run.minimum_step_size), list(self._params))
         self.outcome, self.message = None, ""
+
+    def set_integrator(self, integrator) -> None:
+        """The integrator whose steps the minimum step sets."""
+        self.minimum_step.set_integrator(integrator)
 
     def __call__(self, root_context):
         t = root_context.get_time()
@@ -197,6 +205,8 @@ class TeamMonitor:
             extrema.track(x, ev)
         if not team_ev.in_domain or not math.isfinite(team_ev.lyapunov):
             return self._finish("constraint_violated", self._left_domain(t, xs, team_ev, evs))
+        if self.minimum_step.h:
+            self._hold_minimum_step(t, xs, team_ev, evs)
         arrived = []
         for k, (convergence, x, ev) in enumerate(zip(self.convergence, xs, evs, strict=True)):
             if convergence.reached(x, ev):
@@ -220,6 +230,17 @@ class TeamMonitor:
             return self._finish("wall_time_limit", self.clock.message(t))
         return _DID_NOTHING
 
+    def _hold_minimum_step(self, t, xs, team_ev, evs) -> None:
+        speeds, controls, margins = [], [], []
+        for x, omega, control, ev in zip(xs, self._omegas, team_ev.controls, evs, strict=True):
+            values = x.tolist()
+            speeds += values[3:5] + values[omega]
+            controls += list(control)
+            margins += ev.barrier_margins.tolist()
+        margins += [min(float(np.min(Q)) for Q in p.avoidance if np.size(Q))
+                    for p in team_ev.pairs]
+        self.minimum_step.update_values(t, speeds, controls, margins)
+
     def _left_domain(self, t, xs, team_ev, evs) -> str:
         """Which robots touch, or which robot left its own D and by what."""
         for p in team_ev.pairs:
@@ -241,8 +262,8 @@ class TeamMonitor:
             if arrived[k]:
                 continue
             P, ev = self._params[k], evs[k]
-            names = ([f"sphere {i + 1}" for i in range(P.num_spheres)]
-                     + [f"rod {i + 1}" for i in range(P.num_rods)])
+            names = ([f"sphere {i + 1}" for i in range(len(P.sphere_radii))]
+                     + [f"rod {i + 1}" for i in range(len(P.rod_radii))])
             near = [(float(c), name) for c, name in zip(ev.clearance, names, strict=True)]
             near += [(float(pairs[tuple(sorted((k, j)))].clearance), f"robot {j}")
                      for j in range(count) if j != k]
@@ -295,6 +316,7 @@ def simulate_team(scenario, scenario_name: str = "scenario",
     simulator = make_simulator(diagram, scenario)
     monitor = TeamMonitor(diagram, handles, run, max_wall_time)
     simulator.set_monitor(monitor)
+    monitor.set_integrator(simulator.get_mutable_integrator())
     wall = _run(simulator, monitor, run.duration)
     result = _collect(handles, simulator, scenario, scenario_name)
     result.summary = _summarise(result, handles, simulator, monitor, wall)

@@ -3,7 +3,8 @@
 :class:`TeamController` is the counterpart of
 :class:`~lbcs_drake.systems.controller.LbcsController` for several robots in one workspace, a
 thin adapter over :func:`lbcs_drake.model.team.team_evaluate`: it reads every robot's state,
-evaluates L_team, its gradients and the team's law once per context in a cache entry, and
+evaluates L_team, its gradients and the team's law once per context in a cache entry (by the
+compiled kernel, :func:`~lbcs_drake.model.team.team_evaluate_fast`, where it is available), and
 gives the controls of the robots it owns. Each owned robot in the latched two-step mode
 (ERRATA E11) holds its phase as discrete state, switched once, for good, by a witness
 function on its own d − c, or by the initialization event when it starts inside its disc.
@@ -45,10 +46,17 @@ from pydrake.systems.framework import (
 )
 from pydrake.systems.primitives import LogVectorOutput, Multiplexer, VectorLogSink
 
-from lbcs_drake.model import potentials
+from lbcs_drake.model import kernel, potentials
 from lbcs_drake.model.kinematics import StateIndex
 from lbcs_drake.model.potentials import LbcsParameters
-from lbcs_drake.model.team import PairParameters, TeamEvaluation, team_evaluate, team_lyapunov
+from lbcs_drake.model.team import (
+    PairParameters,
+    TeamEvaluation,
+    TeamFastParameters,
+    team_evaluate,
+    team_evaluate_fast,
+    team_lyapunov,
+)
 from lbcs_drake.systems.modes.latch import LYAPUNOV_AFTER, LYAPUNOV_BEFORE, PHASE, SWITCH_TIME
 from lbcs_drake.systems.plant import MobileManipulatorPlant
 
@@ -96,14 +104,21 @@ class TeamEvaluations:
         params_list: one :class:`LbcsParameters` per robot.
         pair_params: the terms between every two robots.
         size: how many evaluations it remembers.
+        compiled: evaluate with the compiled kernel
+            (:func:`~lbcs_drake.model.team.team_evaluate_fast`, a
+            :class:`~lbcs_drake.model.team.TeamKernelEvaluation`) or the NumPy reference
+            (:func:`~lbcs_drake.model.team.team_evaluate`); None: the kernel where it is
+            available (``kernel.AVAILABLE``), as the single controller chooses.
     """
 
     def __init__(self, params_list: Sequence[LbcsParameters], pair_params: PairParameters,
-                 size: int = 8):
+                 size: int = 8, compiled: bool | None = None):
         self.params = tuple(params_list)
         self.pair_params = pair_params
         self._size = int(size)
         self._memo = {}
+        self.compiled = bool(kernel.AVAILABLE if compiled is None else compiled)
+        self._fast = TeamFastParameters(self.params, pair_params) if self.compiled else None
 
     def __call__(self, xs: Sequence[np.ndarray], phases: Sequence[int]) -> TeamEvaluation:
         """The team's evaluation at states xs in phases."""
@@ -111,7 +126,10 @@ class TeamEvaluations:
         memo = self._memo
         ev = memo.get(key)
         if ev is None:
-            ev = team_evaluate(xs, self.params, self.pair_params, list(phases))
+            if self._fast is not None:
+                ev = team_evaluate_fast(xs, self._fast, phases)
+            else:
+                ev = team_evaluate(xs, self.params, self.pair_params, list(phases))
             if len(memo) >= self._size:
                 del memo[next(iter(memo))]  # the oldest
             memo[key] = ev
@@ -395,7 +413,7 @@ class TeamHandles(typing.NamedTuple):
 
 def build_team_diagram(
     robots: Sequence[TeamRobot], pair_params: PairParameters, log_period: float | None = None,
-    per_robot: bool = True,
+    per_robot: bool = True, compiled: bool | None = None,
 ) -> tuple[Diagram, TeamHandles]:
     """Wires one plant (system (3)) per robot and the team's law (13).
 
@@ -407,6 +425,8 @@ def build_team_diagram(
         per_robot: one :class:`TeamController` per robot (``controller_<k>``, owning robot
             k, reading every state and the other robots' phases, sharing one
             :class:`TeamEvaluations`); False: one for the team (``team_controller``).
+        compiled: evaluate the team's law with the compiled kernel; None: where it is
+            available (:class:`TeamEvaluations`).
 
     Returns:
         (diagram, handles). The diagram exports ``state_<k>`` and ``control_<k>`` per robot,
@@ -423,16 +443,16 @@ def build_team_diagram(
         for k, robot in enumerate(robots)
     )
     # the team's law (13): one controller per robot over one shared evaluation, or one
+    evaluations = TeamEvaluations(params_list, pair_params, compiled=compiled)
     if per_robot:
-        evaluations = TeamEvaluations(params_list, pair_params)
         controllers = tuple(
             builder.AddNamedSystem(f"controller_{k}", TeamController(
                 params_list, pair_params, robots=[k], evaluations=evaluations))
             for k in range(count)
         )
     else:
-        controllers = (builder.AddNamedSystem("team_controller",
-                                              TeamController(params_list, pair_params)),)
+        controllers = (builder.AddNamedSystem(
+            "team_controller", TeamController(params_list, pair_params, evaluations=evaluations)),)
     # every controller reads every state; robot k's control drives plant k
     for controller in controllers:
         for k, plant in enumerate(plants):
