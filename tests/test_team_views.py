@@ -1,0 +1,137 @@
+"""The team's figures (views.team)."""
+
+from __future__ import annotations
+
+import dataclasses
+import struct
+
+import numpy as np
+import pytest
+from matplotlib.colors import to_rgba
+from matplotlib.patches import Circle, Polygon
+
+from lbcs_drake import config
+from lbcs_drake.model.kinematics import RobotGeometry
+from lbcs_drake.run.team import simulate_team
+from lbcs_drake.views import team as views
+
+TEAMS = config.DEFAULT_SCENARIO_FILE.parent / "teams.yaml"
+PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
+
+
+@pytest.fixture(scope="module")
+def swap():
+    """The first 3 s of ``swap``: the two robots on their lanes, not yet in the gap."""
+    scenario = config.load_scenario(TEAMS, "swap")
+    scenario = dataclasses.replace(
+        scenario, simulation=dataclasses.replace(scenario.simulation, duration=3.0))
+    return simulate_team(scenario, "swap", crosscheck=False)
+
+
+def _png_size(path) -> tuple[int, int]:
+    """(width, height) of a PNG file from its IHDR chunk [pixels]."""
+    data = path.read_bytes()
+    assert data[:8] == PNG_SIGNATURE and data[12:16] == b"IHDR", path
+    return struct.unpack(">II", data[16:24])
+
+
+def _lines(ax, label: str):
+    return [line for line in ax.get_lines() if line.get_label() == label]
+
+
+def _same_colour(a, b) -> bool:
+    return to_rgba(a) == to_rgba(b)
+
+
+# ---- the figures ----
+
+
+def test_save_team_figures_writes_three_pngs(swap, tmp_path):
+    paths = views.save_team_figures(swap, tmp_path / "figures")
+    assert [p.name for p in paths] == ["team_paths.png", "team_clearance.png",
+                                       "team_lyapunov.png"]
+    for path in paths:
+        width, height = _png_size(path)
+        assert 500 < width < 3000 and 300 < height < 3000, (path.name, width, height)
+
+
+def test_team_paths_are_the_platform_centres_in_each_robots_colour(swap):
+    fig = views.team_paths_figure(swap)
+    (ax,) = fig.axes
+    singles = config.robot_scenarios(swap.scenario)
+    assert len(singles) == swap.robot_count == 2
+    for k, single in enumerate(singles):
+        (path,) = _lines(ax, f"robot {k}")
+        np.testing.assert_array_equal(path.get_xydata(), swap.states[k][:, :2])
+        assert _same_colour(path.get_color(), views.robot_colour(k))
+        ours = [line for line in ax.get_lines() if _same_colour(line.get_color(), path.get_color())]
+        # the start and the pseudo-target as the scenario gives them, not as the run logged
+        (start,) = [line for line in ours if line.get_marker() == "o"]
+        np.testing.assert_allclose(start.get_xydata()[0], single.start.position, atol=1e-9)
+        (target,) = [line for line in ours if line.get_marker() == "x"]
+        np.testing.assert_allclose(target.get_xydata()[0], single.goal.pseudo_target)
+        # the outline at the start: a rectangle of the safety box's size around the start
+        robot = RobotGeometry.from_config(single.robot)
+        outlines = [p for p in ax.patches if isinstance(p, Polygon)
+                    and _same_colour(p.get_edgecolor(), views.robot_colour(k))]
+        assert len(outlines) == 2
+        corners = outlines[0].get_xy()[:4]
+        np.testing.assert_allclose(corners.mean(axis=0), single.start.position, atol=1e-9)
+        sides = np.linalg.norm(np.diff(corners[[0, 1, 2]], axis=0), axis=1)
+        np.testing.assert_allclose(sorted(sides), sorted([2 * robot.half_width,
+                                                          2 * robot.half_length]))
+    legend = [t.get_text() for t in ax.get_legend().get_texts()]
+    assert legend[:2] == ["robot 0", "robot 1"]
+    circles = sorted((tuple(c.center), c.radius) for c in ax.patches if isinstance(c, Circle))
+    assert circles == [((0.0, -10.0), 2.0), ((0.0, 10.0), 2.0)]  # swap's two spheres
+    fig.clf()
+
+
+def test_team_clearance_draws_each_pair_and_each_robots_nearest_obstacle(swap):
+    fig = views.team_clearance_figure(swap)
+    (ax,) = fig.axes
+    (pair,) = _lines(ax, "robots 0–1")
+    np.testing.assert_array_equal(pair.get_xdata(), swap.time)
+    np.testing.assert_array_equal(pair.get_ydata(), swap.pair_clearance[:, 0])
+    for k in range(swap.robot_count):
+        (nearest,) = _lines(ax, f"robot {k}: nearest obstacle")
+        assert _same_colour(nearest.get_color(), views.robot_colour(k))
+        assert nearest.get_linewidth() < pair.get_linewidth()
+        # the nearer of swap's two spheres, whichever column it is
+        np.testing.assert_array_equal(nearest.get_ydata(),
+                                      np.minimum(*swap.clearances[k].T))
+    assert any(np.all(np.asarray(line.get_ydata()) == 0.0) for line in ax.get_lines())
+    fig.clf()
+
+
+def test_team_lyapunov_overlays_the_rate_and_the_dissipation(swap):
+    fig = views.team_lyapunov_figure(swap)
+    ax_l, ax_rate = fig.axes[:2]
+    (L,) = _lines(ax_l, "L_team")
+    np.testing.assert_array_equal(L.get_ydata(), swap.lyapunov)
+    (rate,) = _lines(ax_rate, "dL_team/dt")
+    (dissipation,) = _lines(ax_rate, "dissipation")
+    np.testing.assert_array_equal(rate.get_ydata(), swap.lyapunov_rate)
+    np.testing.assert_array_equal(dissipation.get_ydata(), swap.dissipation)
+    # the identity the figure shows: along a run of the law, dL/dt is the dissipation
+    scale = np.abs(swap.dissipation).max()
+    np.testing.assert_allclose(swap.lyapunov_rate, swap.dissipation, atol=1e-6 * scale)
+    assert ax_l.get_yscale() == "linear"  # 3 s: L_team falls by less than a decade
+    fig.clf()
+
+
+@pytest.mark.parametrize("values, scale", [
+    (np.geomspace(1e3, 1e-2, 31), "log"),
+    (np.linspace(1e3, -1.0, 31), "linear"),
+])
+def test_team_lyapunov_is_on_a_log_scale_only_when_positive_over_decades(swap, values, scale):
+    fig = views.team_lyapunov_figure(dataclasses.replace(swap, lyapunov=values))
+    assert fig.axes[0].get_yscale() == scale
+    fig.clf()
+
+
+def test_robot_colours_are_distinct_and_not_the_obstacles():
+    colours = [to_rgba(views.robot_colour(k)) for k in range(len(views.ROBOT_COLOURS))]
+    assert len(set(colours)) == len(colours)
+    assert to_rgba("grey") not in colours and to_rgba("tab:gray") not in colours
+    assert views.robot_colour(len(colours) + 1) == views.robot_colour(1)
