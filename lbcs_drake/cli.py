@@ -237,24 +237,17 @@ def _handling_ctrl_c():
         signal.signal(signal.SIGINT, previous)
 
 
-def _write_outputs(
-    result, output_dir: Path, figures: bool, overwrite: bool = True, replay: bool = False,
-    worker=None,
-) -> Path:
-    """Writes into a hidden temporary sibling folder, then moves it into place.
+def _write_folder(output_dir: Path, overwrite: bool, fill) -> Path:
+    """Writes a run's folder into a hidden temporary sibling folder, then moves it into place.
 
     A half-written folder therefore never bears the output's name: a failure, or a second
     Ctrl-C (the first is deferred until the folder is complete), removes the temporary folder.
 
     Args:
-        result: the SimulationResult.
         output_dir: where the folder goes.
-        figures: also write the PNG figures.
         overwrite: replace an existing ``output_dir``. Otherwise, when one has appeared since
             the run began, the results go to a new sibling folder instead of being lost.
-        replay: also write ``replay.html``, the self-contained Meshcat recording.
-        worker: a ``plotting.FigureWorker`` started before the run to draw the figures; None:
-            one is started here on a machine with two cores or more.
+        fill: called with the temporary folder; writes the run's files into it.
 
     Returns:
         The folder written: ``output_dir``, or the new sibling.
@@ -265,18 +258,7 @@ def _write_outputs(
         umask = os.umask(0)
         os.umask(umask)
         staging.chmod(0o777 & ~umask)  # mkdtemp's folder is private (0700); a folder is not
-        if figures:
-            from lbcs_drake.views import plotting
-
-            # the figures in forked processes while the replay and the data are written here
-            with plotting.drawing_figures(result, staging, processes=FIGURE_PROCESSES,
-                                          worker=worker):
-                _write_data_and_replay(result, staging, replay)
-            if result.summary.get("outcome") == "stalled" and plotting.has_lyapunov(result):
-                # what holds the robot (E16); a controller without L has no such forces
-                plotting.save_figure(plotting.plot_stall(result), staging / "stall.png")
-        else:
-            _write_data_and_replay(result, staging, replay)
+        fill(staging)
         if output_dir.exists() and not overwrite:
             output_dir = Path(tempfile.mkdtemp(prefix=f"{output_dir.name}-", dir=output_dir.parent))
             output_dir.rmdir()
@@ -292,6 +274,56 @@ def _write_outputs(
     finally:
         if staging.exists():
             shutil.rmtree(staging, ignore_errors=True)
+
+
+def _write_outputs(
+    result, output_dir: Path, figures: bool, overwrite: bool = True, replay: bool = False,
+    worker=None,
+) -> Path:
+    """Writes a single robot's run as :func:`_write_folder` does.
+
+    Args:
+        result: the SimulationResult.
+        output_dir: where the folder goes.
+        figures: also write the PNG figures.
+        overwrite: replace an existing ``output_dir`` (:func:`_write_folder`).
+        replay: also write ``replay.html``, the self-contained Meshcat recording.
+        worker: a ``plotting.FigureWorker`` started before the run to draw the figures; None:
+            one is started here on a machine with two cores or more.
+
+    Returns:
+        The folder written: ``output_dir``, or the new sibling.
+    """
+
+    def fill(staging: Path) -> None:
+        if not figures:
+            _write_data_and_replay(result, staging, replay)
+            return
+        from lbcs_drake.views import plotting
+
+        # the figures in forked processes while the replay and the data are written here
+        with plotting.drawing_figures(result, staging, processes=FIGURE_PROCESSES,
+                                      worker=worker):
+            _write_data_and_replay(result, staging, replay)
+        if result.summary.get("outcome") == "stalled" and plotting.has_lyapunov(result):
+            # what holds the robot (E16); a controller without L has no such forces
+            plotting.save_figure(plotting.plot_stall(result), staging / "stall.png")
+
+    return _write_folder(output_dir, overwrite, fill)
+
+
+def _write_team_outputs(result, output_dir: Path, figures: bool, overwrite: bool) -> Path:
+    """Writes a team's run (``TeamResult.save``, and the team's figures if ``figures``) as
+    :func:`_write_folder` does; returns the folder written."""
+
+    def fill(staging: Path) -> None:
+        result.save(staging)
+        if figures:
+            from lbcs_drake.views import team
+
+            team.save_team_figures(result, staging)
+
+    return _write_folder(output_dir, overwrite, fill)
 
 
 #: How many processes draw the figures of ``simulate`` (one per core, at most two: on two
@@ -317,6 +349,8 @@ def _simulate(args) -> int:
     if output_dir.exists() and not args.overwrite:
         _error(f"{output_dir} exists; pass --overwrite to replace it")
         return 2
+    if scenario.robots:
+        return _simulate_team(args, scenario, output_dir)
     from lbcs_drake.run.simulate import simulate
 
     worker = _figure_worker(not args.no_figures)
@@ -365,6 +399,47 @@ def _simulate_and_write(args, scenario, output_dir: Path, simulate, worker) -> i
     )
     if meshcat is not None:
         _keep_serving(result, meshcat)
+    if written != output_dir:
+        _error(f"{output_dir} appeared during the run; the results are in {written} instead")
+        return 1
+    return 130 if ctrl_c.deferred or summary["outcome"] == "interrupted" else 0
+
+
+def _simulate_team(args, scenario, output_dir: Path) -> int:
+    """Runs a scenario's ``robots:`` with ``simulate_team`` and writes its folder: the
+    summary, trajectory and scenario, and the team's figures unless ``--no_figures``.
+
+    ``--meshcat`` and ``--crosscheck full`` are refused (exit code 2, nothing run); the
+    replay, not built for a team yet, is skipped with a note (none with ``--quiet`` or
+    ``--no_replay``).
+    """
+    if args.meshcat:
+        _error("--meshcat: a team is not shown in Meshcat yet; run it without --meshcat")
+        return 2
+    if args.crosscheck == "full":
+        _error("--crosscheck full: a team's distances are compared at the closest approaches "
+               "and a sparse grid only; use --crosscheck closest or off")
+        return 2
+    if not (args.no_replay or args.quiet):
+        print("lbcs-drake: the replay of a team is not built yet; no replay.html",
+              file=sys.stderr)
+    from lbcs_drake.run.team import simulate_team
+
+    try:
+        with _handling_ctrl_c() as ctrl_c:
+            result = simulate_team(scenario, args.scenario_name, max_wall_time=args.max_wall_time,
+                                   crosscheck=args.crosscheck != "off")
+            ctrl_c.writing = True
+            written = _write_team_outputs(result, output_dir, not args.no_figures,
+                                          args.overwrite)
+    except OSError as error:
+        _error(f"cannot write the results to {output_dir}: {error}")
+        return 1
+    summary = result.summary
+    print(
+        f"{args.scenario_name} ({summary['robots']} robots, {summary['converged_robots']} "
+        f"converged): {summary['outcome']} — {summary['message']}; results in {written}"
+    )
     if written != output_dir:
         _error(f"{output_dir} appeared during the run; the results are in {written} instead")
         return 1

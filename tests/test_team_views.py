@@ -1,8 +1,9 @@
-"""The team's figures (views.team)."""
+"""The team's figures (views.team) and a team scenario on the command line (cli simulate)."""
 
 from __future__ import annotations
 
 import dataclasses
+import json
 import struct
 
 import numpy as np
@@ -10,7 +11,7 @@ import pytest
 from matplotlib.colors import to_rgba
 from matplotlib.patches import Circle, Polygon
 
-from lbcs_drake import config
+from lbcs_drake import cli, config
 from lbcs_drake.model.kinematics import RobotGeometry
 from lbcs_drake.run.team import simulate_team
 from lbcs_drake.views import team as views
@@ -135,3 +136,58 @@ def test_robot_colours_are_distinct_and_not_the_obstacles():
     assert len(set(colours)) == len(colours)
     assert to_rgba("grey") not in colours and to_rgba("tab:gray") not in colours
     assert views.robot_colour(len(colours) + 1) == views.robot_colour(1)
+
+
+# ---- the command line ----
+
+
+def _simulate(capsys, *argv):
+    code = cli.main(["simulate", "--scenario_file", str(TEAMS), "--scenario_name", "swap",
+                     *map(str, argv)])
+    out, err = capsys.readouterr()
+    return code, out, err
+
+
+def test_simulate_runs_a_team_scenario_and_writes_its_folder(tmp_path, capsys):
+    out_dir = tmp_path / "out"
+    code, out, err = _simulate(capsys, "--output_dir", out_dir,
+                               "--scenario_text", "{simulation: {duration: 3.0}}")
+    assert code == 0, err
+    summary = json.loads((out_dir / "summary.json").read_text())
+    assert summary["robots"] == 2 and summary["outcome"] == "time_limit"
+    assert summary["final_time"] == pytest.approx(3.0)
+    assert "distance_crosscheck_ok" in summary  # --crosscheck closest, the default
+    assert len(np.load(out_dir / "trajectory.npz")["state_1"]) == 31  # 0 to 3 s every 0.1 s
+    for name in views.TEAM_FIGURES:
+        assert _png_size(out_dir / f"{name}.png")[0] > 500
+    assert not (out_dir / "replay.html").exists()
+    assert "the replay of a team is not built yet" in err
+    assert out.startswith("swap (2 robots, 0 converged): time_limit — time limit 3 s reached")
+
+
+def test_simulate_maps_the_team_options(tmp_path, capsys):
+    out_dir = tmp_path / "out"
+    code, out, err = _simulate(capsys, "--output_dir", out_dir, "--no_figures", "--no_replay",
+                               "--crosscheck", "off", "--max_wall_time", "1e-9")
+    assert code == 0 and err == "" and ": wall_time_limit — wall-time limit" in out
+    summary = json.loads((out_dir / "summary.json").read_text())
+    assert summary["outcome"] == "wall_time_limit" and summary["final_time"] < 1.0
+    assert "distance_crosscheck_ok" not in summary
+    assert sorted(p.name for p in out_dir.iterdir()) == ["scenario.yaml", "summary.json",
+                                                         "trajectory.npz"]
+    # the folder exists now: refused without --overwrite, as for one robot
+    code, _, err = _simulate(capsys, "--output_dir", out_dir, "--no_figures")
+    assert code == 2 and "exists; pass --overwrite" in err
+
+
+@pytest.mark.parametrize("option, message", [
+    (["--meshcat"], "--meshcat: a team is not shown in Meshcat yet"),
+    (["--crosscheck", "full"], "--crosscheck full: a team's distances are compared"),
+])
+def test_what_a_team_run_cannot_do_yet_is_refused_in_one_line(tmp_path, capsys, option,
+                                                              message):
+    code, out, err = _simulate(capsys, "--output_dir", tmp_path / "out", *option)
+    assert code == 2 and out == ""
+    (line,) = err.strip().splitlines()
+    assert line.startswith(f"lbcs-drake: error: {message}"), line
+    assert not (tmp_path / "out").exists()
