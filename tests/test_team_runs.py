@@ -268,3 +268,25 @@ def test_every_team_scenario_runs_briefly(name, count):
     assert summary["distance_crosscheck_ok"], summary["distance_crosscheck_worst"]
     assert all(r["min_clearance"] is None or r["min_clearance"] > 0.0
                for r in summary["robots_summary"])
+
+
+@pytest.mark.parametrize("name, count", [("swap", 2), ("shelf", 3)])
+def test_the_team_scenarios_converge_apart(name, count):
+    """Every robot reaches its goal: no body of one robot touches another's or an obstacle,
+    L_team never rises within a phase, its rate is the dissipation, and Drake's distances
+    between the robots' bodies are ours."""
+    scenario = config.load_scenario(TEAMS, name)
+    summary = simulate_team(scenario, name).summary
+    assert summary["outcome"] == "converged", summary["message"]
+    assert summary["converged_robots"] == summary["robots"] == count
+    assert summary["min_robot_clearance"] > 0.0
+    assert summary["lyapunov_identity_error"] <= 1e-9
+    assert summary["lyapunov_max_rise"] <= 1e-9 * summary["lyapunov_initial"]
+    assert summary["distance_crosscheck_ok"], summary["distance_crosscheck_worst"]
+    assert summary["distance_crosscheck_max_error"] <= 1e-4
+    tolerance = scenario.simulation.convergence_tolerance
+    for robot in summary["robots_summary"]:
+        assert robot["outcome"] == "converged"
+        assert robot["platform_error"] <= tolerance and robot["end_effector_error"] <= tolerance
+        assert robot["min_clearance"] > 0.0
+        assert robot["distance_crosscheck_ok"]
