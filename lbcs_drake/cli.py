@@ -312,12 +312,14 @@ def _write_outputs(
     return _write_folder(output_dir, overwrite, fill)
 
 
-def _write_team_outputs(result, output_dir: Path, figures: bool, overwrite: bool) -> Path:
-    """Writes a team's run (``TeamResult.save``, and the team's figures if ``figures``) as
-    :func:`_write_folder` does; returns the folder written."""
+def _write_team_outputs(result, output_dir: Path, figures: bool, overwrite: bool,
+                        replay: bool = False) -> Path:
+    """Writes a team's run (``TeamResult.save``, ``replay.html`` if ``replay``, and the
+    team's figures if ``figures``) as :func:`_write_folder` does; returns the folder
+    written."""
 
     def fill(staging: Path) -> None:
-        result.save(staging)
+        _write_data_and_replay(result, staging, replay)
         if figures:
             from lbcs_drake.views import team
 
@@ -372,12 +374,7 @@ def _figure_worker(figures: bool):
 
 
 def _simulate_and_write(args, scenario, output_dir: Path, simulate, worker) -> int:
-    meshcat = None
-    if args.meshcat:
-        from lbcs_drake.systems import visualization
-
-        meshcat = visualization.start_meshcat()
-        print(f"Meshcat: {meshcat.web_url()}", flush=True)
+    meshcat = _live_meshcat() if args.meshcat else None
     try:
         with _handling_ctrl_c() as ctrl_c:
             result = simulate(
@@ -409,29 +406,23 @@ def _simulate_team(args, scenario, output_dir: Path) -> int:
     """Runs a scenario's ``robots:`` with ``simulate_team`` and writes its folder: the
     summary, trajectory and scenario, and the team's figures unless ``--no_figures``.
 
-    ``--meshcat`` and ``--crosscheck full`` are refused (exit code 2, nothing run); the
-    replay, not built for a team yet, is skipped with a note (none with ``--quiet`` or
-    ``--no_replay``).
+    ``--crosscheck full`` is refused (exit code 2, nothing run); ``replay.html`` is written
+    unless ``--no_replay``; ``--meshcat`` shows the run live, then serves its replay.
     """
-    if args.meshcat:
-        _error("--meshcat: a team is not shown in Meshcat yet; run it without --meshcat")
-        return 2
     if args.crosscheck == "full":
         _error("--crosscheck full: a team's distances are compared at the closest approaches "
                "and a sparse grid only; use --crosscheck closest or off")
         return 2
-    if not (args.no_replay or args.quiet):
-        print("lbcs-drake: the replay of a team is not built yet; no replay.html",
-              file=sys.stderr)
     from lbcs_drake.run.team import simulate_team
 
+    meshcat = _live_meshcat() if args.meshcat else None
     try:
         with _handling_ctrl_c() as ctrl_c:
             result = simulate_team(scenario, args.scenario_name, max_wall_time=args.max_wall_time,
-                                   crosscheck=args.crosscheck != "off")
+                                   crosscheck=args.crosscheck != "off", meshcat=meshcat)
             ctrl_c.writing = True
             written = _write_team_outputs(result, output_dir, not args.no_figures,
-                                          args.overwrite)
+                                          args.overwrite, not args.no_replay)
     except OSError as error:
         _error(f"cannot write the results to {output_dir}: {error}")
         return 1
@@ -440,10 +431,21 @@ def _simulate_team(args, scenario, output_dir: Path) -> int:
         f"{args.scenario_name} ({summary['robots']} robots, {summary['converged_robots']} "
         f"converged): {summary['outcome']} — {summary['message']}; results in {written}"
     )
+    if meshcat is not None:
+        _keep_serving(result, meshcat)
     if written != output_dir:
         _error(f"{output_dir} appeared during the run; the results are in {written} instead")
         return 1
     return 130 if ctrl_c.deferred or summary["outcome"] == "interrupted" else 0
+
+
+def _live_meshcat():
+    """A Meshcat server for ``--meshcat``, its URL printed."""
+    from lbcs_drake.systems import visualization
+
+    meshcat = visualization.start_meshcat()
+    print(f"Meshcat: {meshcat.web_url()}", flush=True)
+    return meshcat
 
 
 def _keep_serving(result, meshcat) -> None:
@@ -453,7 +455,10 @@ def _keep_serving(result, meshcat) -> None:
     """
     from lbcs_drake.views import replay
 
-    replay.record_replay(result, meshcat)
+    if hasattr(result, "robot_count"):  # a team's run.team.TeamResult
+        replay.record_team_replay(result, meshcat)
+    else:
+        replay.record_replay(result, meshcat)
     if not sys.stdin.isatty():
         return
     print(f"Meshcat is serving the replay at {meshcat.web_url()}; press Enter (or Ctrl-C) to quit.")

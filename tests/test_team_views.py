@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import io
 import json
 import struct
 
@@ -160,8 +161,7 @@ def test_simulate_runs_a_team_scenario_and_writes_its_folder(tmp_path, capsys):
     assert len(np.load(out_dir / "trajectory.npz")["state_1"]) == 31  # 0 to 3 s every 0.1 s
     for name in views.TEAM_FIGURES:
         assert _png_size(out_dir / f"{name}.png")[0] > 500
-    assert not (out_dir / "replay.html").exists()
-    assert "the replay of a team is not built yet" in err
+    assert (out_dir / "replay.html").stat().st_size > 100_000  # Meshcat's page and frames
     assert out.startswith("swap (2 robots, 0 converged): time_limit — time limit 3 s reached")
 
 
@@ -181,7 +181,6 @@ def test_simulate_maps_the_team_options(tmp_path, capsys):
 
 
 @pytest.mark.parametrize("option, message", [
-    (["--meshcat"], "--meshcat: a team is not shown in Meshcat yet"),
     (["--crosscheck", "full"], "--crosscheck full: a team's distances are compared"),
 ])
 def test_what_a_team_run_cannot_do_yet_is_refused_in_one_line(tmp_path, capsys, option,
@@ -191,3 +190,30 @@ def test_what_a_team_run_cannot_do_yet_is_refused_in_one_line(tmp_path, capsys, 
     (line,) = err.strip().splitlines()
     assert line.startswith(f"lbcs-drake: error: {message}"), line
     assert not (tmp_path / "out").exists()
+
+
+def test_simulate_shows_a_team_live_in_meshcat(tmp_path, capsys, monkeypatch):
+    monkeypatch.setattr("sys.stdin", io.StringIO())  # not a terminal: no wait at the end
+    code, out, err = _simulate(capsys, "--output_dir", tmp_path / "out", "--meshcat",
+                               "--no_figures", "--no_replay", "--crosscheck", "off",
+                               "--scenario_text", "{simulation: {duration: 0.5}}")
+    assert code == 0, err
+    assert out.startswith("Meshcat: http://localhost:")
+
+
+# ---- the replay ----
+
+
+def test_the_team_replay_shows_every_robot(swap):
+    """Each robot's bodies in Meshcat under its own source (the frames of two robots would
+    otherwise share one path, and one robot would hide the other), and its path drawn."""
+    from lbcs_drake.systems.visualization import OVERLAY_PREFIX, VISUALIZER_PREFIX, start_meshcat
+    from lbcs_drake.views import replay
+
+    meshcat = start_meshcat()
+    replay.record_team_replay(swap, meshcat)
+    for k in range(len(swap.states)):
+        for body in ("platform", "base", "link1", "link2"):
+            assert meshcat.HasPath(f"{VISUALIZER_PREFIX}/robot_{k}/{body}"), (k, body)
+        assert meshcat.HasPath(f"{OVERLAY_PREFIX}/paths/platform_centre_{k}")
+    assert not meshcat.HasPath(f"{VISUALIZER_PREFIX}/platform")

@@ -287,7 +287,8 @@ def team_robots(scenario) -> list[TeamRobot]:
 
 def simulate_team(scenario, scenario_name: str = "scenario",
                   pair_params: PairParameters | None = None, per_robot: bool = True,
-                  max_wall_time: float | None = None, crosscheck: bool = True) -> TeamResult:
+                  max_wall_time: float | None = None, crosscheck: bool = True,
+                  meshcat=None) -> TeamResult:
     """Runs a scenario's team to its outcome.
 
     Args:
@@ -303,6 +304,8 @@ def simulate_team(scenario, scenario_name: str = "scenario",
             distances to the obstacles as a single run's are
             (:func:`lbcs_drake.run.crosscheck.crosscheck_states`), at the logged states of
             the closest approaches and a sparse grid (``select_samples``).
+        meshcat: a ``pydrake.geometry.Meshcat`` to show the run live (every robot in its
+            colour; :func:`build_team_diagram`); None: the fast diagram without geometry.
 
     Returns:
         The :class:`TeamResult`, with the summary of the run.
@@ -312,7 +315,7 @@ def simulate_team(scenario, scenario_name: str = "scenario",
         pair_params = default_pair_parameters([r.params for r in robots])
     run = scenario.simulation
     diagram, handles = build_team_diagram(robots, pair_params, log_period=run.log_period,
-                                          per_robot=per_robot)
+                                          per_robot=per_robot, meshcat=meshcat)
     simulator = make_simulator(diagram, scenario)
     monitor = TeamMonitor(diagram, handles, run, max_wall_time)
     simulator.set_monitor(monitor)

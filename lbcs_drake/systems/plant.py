@@ -59,7 +59,8 @@ def MobileManipulatorPlant_(T):
 
         def _construct(self, robot: RobotGeometry, initial_state=None, scene_graph=None,
                        link_radius: float = scene.LINK_RADIUS, converter=None,
-                       compiled: bool | None = None, source_name: str = "robot"):
+                       compiled: bool | None = None, source_name: str = "robot",
+                       platform_rgba=scene.PLATFORM_RGBA, link_rgba=scene.LINK_RGBA):
             """
             Args:
                 robot: the robot's dimensions.
@@ -73,12 +74,15 @@ def MobileManipulatorPlant_(T):
                     compiled kernel is available. Double only.
                 source_name: the geometry source's name (with ``scene_graph``), unique within
                     the SceneGraph: one per robot of a team.
+                platform_rgba, link_rgba: the platform's and the links' colours (with
+                    ``scene_graph``).
             """
             if scene_graph is not None and T is not float:
                 raise _geometry_error()
             geometry = None
             if scene_graph is not None:
-                geometry = scene.register_robot(scene_graph, robot, link_radius, source_name)
+                geometry = scene.register_robot(scene_graph, robot, link_radius, source_name,
+                                                platform_rgba, link_rgba)
             Impl._declare(self, robot, initial_state, geometry, link_radius, converter,
                           compiled)
 

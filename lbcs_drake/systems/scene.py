@@ -59,6 +59,20 @@ SWITCH_DISC_RGBA = (1.0, 0.85, 0.2, 0.3)
 WALL_RGBA = (0.6, 0.7, 0.85, 0.15)
 FLOOR_RGBA = (0.85, 0.85, 0.8, 0.5)
 
+#: A team's robots' colours (RGB), robot k the k-th, cycling: matplotlib's "tab10" without
+#: its grey (the obstacles' colour in the figures); every view of a team uses them.
+ROBOT_RGB = ((0.122, 0.467, 0.706), (1.0, 0.498, 0.055), (0.173, 0.627, 0.173),
+             (0.839, 0.153, 0.157), (0.580, 0.404, 0.741), (0.549, 0.337, 0.294),
+             (0.890, 0.467, 0.761), (0.737, 0.741, 0.133), (0.090, 0.745, 0.812))
+
+
+def robot_rgba(k: int, shade: float = 1.0) -> tuple[float, float, float, float]:
+    """Robot k's colour (:data:`ROBOT_RGB`), opaque, each channel times ``shade`` (< 1:
+    darker, e.g. its links)."""
+    r, g, b = ROBOT_RGB[k % len(ROBOT_RGB)]
+    return (shade * r, shade * g, shade * b, 1.0)
+
+
 #: Sizes of the illustration-only markers [ft].
 TARGET_RADIUS = 0.4
 PSEUDO_TARGET_SIZE = (0.3, 3.0)  # radius, height of a post
@@ -125,7 +139,7 @@ def _axis_pose(start, end) -> RigidTransform:
 
 def register_robot(
     scene_graph: SceneGraph, robot: RobotGeometry, link_radius: float = LINK_RADIUS,
-    source_name: str = "robot",
+    source_name: str = "robot", platform_rgba=PLATFORM_RGBA, link_rgba=LINK_RGBA,
 ) -> RobotIds:
     """Registers the platform, the base and the links as frames with geometry.
 
@@ -133,19 +147,26 @@ def register_robot(
         scene_graph: the SceneGraph (before the diagram is built).
         robot: the robot's dimensions.
         link_radius: the radius of the link capsules [ft].
-        source_name: the geometry source's name (unique within the SceneGraph).
+        source_name: the geometry source's name (unique within the SceneGraph); other than
+            the default "robot", the frames' names begin with it ("robot_1/platform"), so
+            that Meshcat shows every robot of a team.
+        platform_rgba, link_rgba: the platform's and the links' colours (a team's robots each
+            in its own, ``views.team.robot_colour``).
     """
     source = scene_graph.RegisterSource(source_name)
-    platform_frame = scene_graph.RegisterFrame(source, GeometryFrame("platform"))
-    base_frame = scene_graph.RegisterFrame(source, GeometryFrame("base"))
+    # Meshcat's paths are the frames' names: a team's robots' frames under their sources'
+    prefix = "" if source_name == "robot" else f"{source_name}/"
+    platform_frame = scene_graph.RegisterFrame(source, GeometryFrame(f"{prefix}platform"))
+    base_frame = scene_graph.RegisterFrame(source, GeometryFrame(f"{prefix}base"))
     link_frames = tuple(
-        scene_graph.RegisterFrame(source, GeometryFrame(f"link{i}")) for i in range(1, robot.n + 1)
+        scene_graph.RegisterFrame(source, GeometryFrame(f"{prefix}link{i}"))
+        for i in range(1, robot.n + 1)
     )
     a = robot.base_height
     box = Box(2.0 * robot.half_length, robot.axle_length, a)
     platform = scene_graph.RegisterGeometry(
         source, platform_frame,
-        _instance(RigidTransform([0.0, 0.0, 0.5 * a]), box, "platform", PLATFORM_RGBA, True),
+        _instance(RigidTransform([0.0, 0.0, 0.5 * a]), box, "platform", platform_rgba, True),
     )
     radius, height = BASE_SIZE
     base = scene_graph.RegisterGeometry(
@@ -157,7 +178,7 @@ def register_robot(
         scene_graph.RegisterGeometry(
             source, frame,
             _instance(RigidTransform([0.0, 0.0, 0.5 * ell]), Capsule(link_radius, ell),
-                      f"link{i}", LINK_RGBA, True),
+                      f"link{i}", link_rgba, True),
         )
         for i, (frame, ell) in enumerate(zip(link_frames, robot.link_lengths), start=1)
     )
@@ -231,6 +252,25 @@ def register_environment(scene_graph: SceneGraph, params, source_name: str = "wo
         anchored(X, shape, name, rgba) for X, shape, name, rgba in _workspace_shapes(params.eta)
     )
     return EnvironmentIds(source, spheres, rods, target, pseudo_target, switch_disc, walls)
+
+
+def register_team_goals(scene_graph: SceneGraph, params_list, source_name: str = "team_goals"):
+    """Registers the targets and pseudo-target posts of a team's robots 1, 2, ... as anchored
+    illustration geometry, each in its robot's colour (:func:`robot_rgba`, translucent); robot
+    0's are those of :func:`register_environment`. Returns the geometry ids, two per robot."""
+    source = scene_graph.RegisterSource(source_name)
+    radius, height = PSEUDO_TARGET_SIZE
+    ids = []
+    for k, params in enumerate(params_list[1:], start=1):
+        rgba = robot_rgba(k)[:3] + (0.6,)
+        tau = np.asarray(params.pseudo_target, float)
+        for X, shape, name in (
+                (RigidTransform(params.target), Sphere(TARGET_RADIUS), f"target_{k}"),
+                (RigidTransform([tau[0], tau[1], 0.5 * height]), Cylinder(radius, height),
+                 f"pseudo_target_{k}")):
+            ids.append(scene_graph.RegisterAnchoredGeometry(
+                source, _instance(X, shape, name, rgba, False)))
+    return tuple(ids)
 
 
 def _workspace_shapes(eta):

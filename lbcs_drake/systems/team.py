@@ -35,6 +35,7 @@ from collections.abc import Sequence
 
 import numpy as np
 from pydrake.common.value import AbstractValue
+from pydrake.geometry import SceneGraph
 from pydrake.systems.framework import (
     Diagram,
     DiagramBuilder,
@@ -57,6 +58,7 @@ from lbcs_drake.model.team import (
     team_evaluate_fast,
     team_lyapunov,
 )
+from lbcs_drake.systems import scene
 from lbcs_drake.systems.modes.latch import LYAPUNOV_AFTER, LYAPUNOV_BEFORE, PHASE, SWITCH_TIME
 from lbcs_drake.systems.plant import MobileManipulatorPlant
 
@@ -396,6 +398,9 @@ class TeamHandles(typing.NamedTuple):
     loggers: dict[str, VectorLogSink]
     robots: tuple[TeamRobot, ...]
     pair_params: PairParameters
+    #: with a Meshcat: the SceneGraph of every robot and the obstacles, and its visualizer
+    scene_graph: SceneGraph | None = None
+    visualizer: object = None
 
     def controller_of(self, k: int) -> TeamController:
         """The controller that owns robot k."""
@@ -413,7 +418,8 @@ class TeamHandles(typing.NamedTuple):
 
 def build_team_diagram(
     robots: Sequence[TeamRobot], pair_params: PairParameters, log_period: float | None = None,
-    per_robot: bool = True, compiled: bool | None = None,
+    per_robot: bool = True, compiled: bool | None = None, meshcat=None,
+    publish_period: float = 0.1,
 ) -> tuple[Diagram, TeamHandles]:
     """Wires one plant (system (3)) per robot and the team's law (13).
 
@@ -427,6 +433,11 @@ def build_team_diagram(
             :class:`TeamEvaluations`); False: one for the team (``team_controller``).
         compiled: evaluate the team's law with the compiled kernel; None: where it is
             available (:class:`TeamEvaluations`).
+        meshcat: a ``pydrake.geometry.Meshcat`` to show the team in: a SceneGraph then holds
+            every robot's geometry (robot k under the source ``robot_<k>``, in its colour
+            ``scene.robot_rgba(k)``) and the shared obstacles, shown by a MeshcatVisualizer;
+            None: no geometry (the fast diagram).
+        publish_period: the visualizer's period [s].
 
     Returns:
         (diagram, handles). The diagram exports ``state_<k>`` and ``control_<k>`` per robot,
@@ -436,12 +447,28 @@ def build_team_diagram(
     params_list = [robot.params for robot in robots]
     count = len(robots)
     builder = DiagramBuilder()
+    scene_graph = None
+    if meshcat is not None:
+        scene_graph = builder.AddNamedSystem("scene_graph", SceneGraph())
+        scene.register_environment(scene_graph, params_list[0])  # the obstacles are shared
+        scene.register_team_goals(scene_graph, params_list)
     # the robots, system (3) each, at their starts
     plants = tuple(
-        builder.AddNamedSystem(
-            f"plant_{k}", MobileManipulatorPlant(robot.params.robot, robot.initial_state))
+        builder.AddNamedSystem(f"plant_{k}", MobileManipulatorPlant(
+            robot.params.robot, robot.initial_state, scene_graph=scene_graph,
+            source_name=f"robot_{k}", platform_rgba=scene.robot_rgba(k),
+            link_rgba=scene.robot_rgba(k, shade=0.6)))
         for k, robot in enumerate(robots)
     )
+    visualizer = None
+    if scene_graph is not None:
+        from lbcs_drake.systems import visualization
+
+        for plant in plants:
+            builder.Connect(plant.GetOutputPort("geometry_pose"),
+                            scene_graph.get_source_pose_port(plant.geometry.source))
+        visualizer = visualization.add_team_view(builder, scene_graph, params_list[0],
+                                                 meshcat, publish_period)
     # the team's law (13): one controller per robot over one shared evaluation, or one
     evaluations = TeamEvaluations(params_list, pair_params, compiled=compiled)
     if per_robot:
@@ -502,7 +529,8 @@ def build_team_diagram(
 
     diagram = builder.Build()
     diagram.set_name("lbcs_team")
-    return diagram, TeamHandles(plants, controllers, loggers, robots, pair_params)
+    return diagram, TeamHandles(plants, controllers, loggers, robots, pair_params, scene_graph,
+                                visualizer)
 
 
 def _control_port(controllers, k: int):

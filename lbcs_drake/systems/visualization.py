@@ -253,6 +253,19 @@ def add_live_view(builder, scene_graph, plant, environment, params, meshcat, pub
     return visualizer, overlay
 
 
+def add_team_view(builder, scene_graph, params, meshcat, publish_period):
+    """A MeshcatVisualizer of a team's illustration geometry (every robot in its colour, the
+    shared obstacles), the camera on the workspace of ``params`` (any robot's). A team has no
+    closest-point overlay yet. Returns the visualizer."""
+    visualizer = MeshcatVisualizer.AddToBuilder(
+        builder, scene_graph, meshcat,
+        MeshcatVisualizerParams(publish_period=publish_period, role=Role.kIllustration,
+                                prefix=VISUALIZER_PREFIX),
+    )
+    _set_camera(meshcat, params)
+    return visualizer
+
+
 def camera_pose(lower, upper, fov_deg: float = CAMERA_FOV_DEG, aspect: float = CAMERA_ASPECT,
                 fill: float = CAMERA_FILL):
     """Where the camera stands to see the whole box ``lower``–``upper`` (a workspace).

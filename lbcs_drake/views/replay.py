@@ -243,25 +243,96 @@ def _draw_blocking(meshcat: Meshcat, scenario, names) -> None:
                             BLOCKING_RGBA)
 
 
+def _private_meshcat() -> Meshcat:
+    """A Meshcat server for a recording only: no URL to show."""
+    drake_log = logging.getLogger("drake")
+    level = drake_log.level
+    drake_log.setLevel(logging.WARNING)
+    try:
+        return start_meshcat()
+    finally:
+        drake_log.setLevel(level)
+
+
 def save_replay(result, path, frame_rate: float = REPLAY_FRAME_RATE) -> Path:
     """Writes ``replay.html``: the run as a self-contained Meshcat recording.
 
     Args:
-        result: a ``simulate.SimulationResult``.
+        result: a ``simulate.SimulationResult``, or a team's ``run.team.TeamResult``
+            (:func:`record_team_replay`).
         path: the HTML file to write.
         frame_rate: frames per simulated second.
 
     Returns:
         The path written.
     """
-    drake_log = logging.getLogger("drake")
-    level = drake_log.level
-    drake_log.setLevel(logging.WARNING)  # a private server for the recording: no URL to show
-    try:
-        meshcat = start_meshcat()
-    finally:
-        drake_log.setLevel(level)
-    record_replay(result, meshcat, frame_rate)
+    meshcat = _private_meshcat()
+    if hasattr(result, "robot_count"):
+        record_team_replay(result, meshcat, frame_rate)
+    else:
+        record_replay(result, meshcat, frame_rate)
     path = Path(path)
     path.write_text(meshcat.StaticHtml())
     return path
+
+
+def record_team_replay(result, meshcat: Meshcat, frame_rate: float = REPLAY_FRAME_RATE) -> None:
+    """Records a team's run into ``meshcat``: every robot in its colour
+    (``scene.robot_rgba``), the obstacles, each robot's platform-centre path as a line in its
+    colour, at most :data:`REPLAY_MAX_FRAMES` frames (frames where no robot moved by
+    :data:`REPLAY_TOLERANCE` dropped). A team has no closest-point overlay yet.
+
+    Args:
+        result: a ``run.team.TeamResult``.
+        meshcat: where to record (its current scene is replaced).
+        frame_rate: frames per simulated second.
+    """
+    from lbcs_drake.run.team import default_pair_parameters, team_robots
+    from lbcs_drake.systems import scene
+    from lbcs_drake.systems.team import build_team_diagram
+
+    times = np.asarray(result.time, dtype=float)
+    duration = float(times[-1] - times[0]) if len(times) else 0.0
+    if duration * frame_rate > REPLAY_MAX_FRAMES:
+        frame_rate = REPLAY_MAX_FRAMES / duration
+    meshcat.Delete(VISUALIZER_PREFIX)
+    meshcat.Delete(OVERLAY_PREFIX)
+    robots = team_robots(result.scenario)
+    params_list = [r.params for r in robots]
+    diagram, handles = build_team_diagram(robots, default_pair_parameters(params_list),
+                                          meshcat=meshcat, publish_period=1.0 / frame_rate)
+    context = diagram.CreateDefaultContext()
+    plant_contexts = [p.GetMyContextFromRoot(context) for p in handles.plants]
+    visualizer_context = handles.visualizer.GetMyContextFromRoot(context)
+    frames = []  # one frame per 1/frame_rate of simulated time, and the last
+    if len(times):
+        wanted = np.arange(times[0], times[-1], 1.0 / frame_rate)
+        frames = sorted(set(np.searchsorted(times, wanted).tolist()) | {len(times) - 1})
+    poses = [np.concatenate([s[:, [0, 1, 2]], s[:, 5 : 6 + P.n]], axis=1)
+             for s, P in zip(result.states, params_list, strict=True)]
+    kept, last = [], None
+    for i in frames:
+        pose = np.concatenate([p[i] for p in poses])
+        if last is None or i == frames[-1] or np.abs(pose - last).max() >= REPLAY_TOLERANCE:
+            kept.append(i)
+            last = pose
+    lower, upper = visualization.workspace_box(params_list[0])
+    for k, states in enumerate(result.states):
+        centre = np.column_stack([states[:, 0], states[:, 1], np.full(len(states), 0.02)])
+        centre = centre[np.isfinite(centre).all(axis=1)]
+        if len(centre):
+            meshcat.SetLine(f"{OVERLAY_PREFIX}/paths/platform_centre_{k}", centre.T.copy(), 3.0,
+                            Rgba(*scene.robot_rgba(k)))
+            lower = np.minimum(lower, centre.min(axis=0))
+            upper = np.maximum(upper, centre.max(axis=0))
+    visualization.set_camera(meshcat, lower, upper)
+    meshcat.StartRecording(frame_rate, set_visualizations_while_recording=False)
+    for i in kept:
+        context.SetTime(float(times[i]))
+        for plant, plant_context, states in zip(handles.plants, plant_contexts, result.states,
+                                                strict=True):
+            plant.set_state(plant_context, states[i])
+        handles.visualizer.ForcedPublish(visualizer_context)
+    meshcat.StopRecording()
+    meshcat.get_mutable_recording().set_autoplay(True)
+    meshcat.PublishRecording()

@@ -22,6 +22,7 @@ import numpy as np
 
 from lbcs_drake import config
 from lbcs_drake.model.kinematics import RobotGeometry, platform_corners
+from lbcs_drake.systems import scene
 from lbcs_drake.systems.team import pair_indices
 from lbcs_drake.views.plotting import (
     _OBSTACLE_COLOUR,
@@ -36,12 +37,11 @@ from lbcs_drake.views.plotting import (
 
 #: The robots' colours, robot k in colour k modulo their number: matplotlib's tab10 without
 #: its grey, which is the obstacles'.
-ROBOT_COLOURS = ("tab:blue", "tab:orange", "tab:green", "tab:red", "tab:purple", "tab:brown",
-                 "tab:pink", "tab:olive", "tab:cyan")
+ROBOT_COLOURS = scene.ROBOT_RGB
 
 
-def robot_colour(k: int) -> str:
-    """The colour of robot k in every view of a team (a matplotlib colour name)."""
+def robot_colour(k: int) -> tuple[float, float, float]:
+    """The colour of robot k in every view of a team (RGB, as Meshcat shows it)."""
     return ROBOT_COLOURS[k % len(ROBOT_COLOURS)]
 
 
