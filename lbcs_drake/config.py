@@ -576,6 +576,12 @@ def _members(where: str, entries, scenario: Scenario) -> list[TeamMember]:
     return members
 
 
+def with_robots(scenario: Scenario, entries: list[dict], where: str = "robots") -> Scenario:
+    """``scenario`` with its ``robots:`` set from entries as a file gives them (mappings
+    merged over the scenario's own robot, limits, start, goal and gains), not validated."""
+    return dataclasses.replace(scenario, robots=_members(where, entries, scenario))
+
+
 def robot_scenario(scenario: Scenario, k: int) -> Scenario:
     """Robot k of a team alone: the scenario with entry k's robot, limits, start, goal and
     gains and no ``robots``; of a scenario without ``robots``, k = 0 is the scenario itself.

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 import re
+import warnings
 
 import numpy as np
 import pytest
@@ -290,3 +291,50 @@ def test_the_team_scenarios_converge_apart(name, count):
         assert robot["platform_error"] <= tolerance and robot["end_effector_error"] <= tolerance
         assert robot["min_clearance"] > 0.0
         assert robot["distance_crosscheck_ok"]
+
+
+# ---- random teams (studies.fields, the sweep) ----
+
+
+def test_random_teams_are_feasible_apart_and_repeatable():
+    from lbcs_drake.studies import fields
+
+    base = config.load_scenario(None, "scenario1")
+    kind = fields.TeamFieldConfig()
+    counts = set()
+    for index in range(6):
+        team = fields.draw(base, 3, index, kind)
+        count = len(team.robots)
+        counts.add(count)
+        assert kind.min_robots <= count <= kind.max_robots
+        assert fields.is_feasible(team) and (team.spheres or team.rods)
+        starts = np.array([m.start.position for m in team.robots])
+        goals = np.array([m.goal.pseudo_target for m in team.robots])
+        for points, spacing in ((starts, kind.start_spacing), (goals, kind.goal_spacing)):
+            gaps = np.linalg.norm(points[:, None] - points[None], axis=-1)
+            assert gaps[np.triu_indices(count, 1)].min() >= spacing
+        assert np.linalg.norm(goals - starts, axis=1).min() >= kind.min_travel
+        # the same team again, and its YAML text loads to it
+        assert fields.draw(base, 3, index, kind) == team
+        with warnings.catch_warnings():  # a slow start (E19) is a field worth running
+            warnings.simplefilter("ignore", config.EnergeticStartWarning)
+            loaded = config.load_scenario(None, "scenario1", text=fields.field_text(team, kind))
+        assert loaded.spheres == team.spheres and loaded.rods == team.rods
+        for a, b in zip(loaded.robots, team.robots, strict=True):
+            assert (a.start, a.goal) == (b.start, b.goal)
+    assert len(counts) > 1  # teams of different sizes
+
+
+def test_a_sweep_of_random_teams_runs_each_team():
+    plan = sweep.plan_sweep(None, "scenario1", "{simulation: {duration: 0.3}}",
+                            random_workspaces=2, seed=5, field="{kind: team}")
+    assert len(plan.runs) == 2
+    for run in plan.runs:
+        row = sweep.run_one(run)
+        scenario = config.load_scenario(run.scenario_file, run.scenario_name,
+                                        run.scenario_text)
+        assert row["robots"] == len(scenario.robots) >= 2
+        assert row["outcome"] == "time_limit", row["message"]
+        assert row["min_robot_clearance"] > 0.0 and row["min_clearance"] > 0.0
+        assert row["min_clearance"] == min(r["min_clearance"] for r in row["robots_summary"])
+        assert row["lyapunov_identity_error"] <= 1e-9

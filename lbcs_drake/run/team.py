@@ -462,6 +462,9 @@ def _summarise(result: TeamResult, handles, simulator, monitor: TeamMonitor, wal
         "time_to_converge": float(result.time[-1]) if converged else None,
         "converged_robots": sum(r["outcome"] == "converged" for r in robots),
         "min_robot_clearance": (_finite_or_none(by_pair.min()) if by_pair.size else None),
+        #: the smallest clearance of any robot to any obstacle (None: no obstacle)
+        "min_clearance": min((r["min_clearance"] for r in robots
+                              if r["min_clearance"] is not None), default=None),
         "min_robot_clearance_by_pair": named,
         "pair_platform_radius": float(handles.pair_params.platform_radius),
         "pair_link_radius": float(handles.pair_params.link_radius),

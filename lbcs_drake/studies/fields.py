@@ -205,7 +205,68 @@ def draw_corridor(scenario: config.Scenario, seed: int, index: int,
 
 
 #: The kinds of field, and their configurations (``--field '{kind: corridor, fill: 0.1}'``).
-FIELD_KINDS = {"random": FieldConfig, "corridor": CorridorConfig}
+@dataclasses.dataclass
+class TeamFieldConfig(FieldConfig):
+    """A random team (ERRATA E24) in a random field: 2–4 robots of the base scenario, each
+    with a random start and goal, then obstacles drawn as :class:`FieldConfig`'s, kept when
+    every robot stays feasible. Sizes in feet."""
+
+    min_robots: int = 2  # [-]
+    max_robots: int = 4  # [-]
+    wall_margin: float = 6.0  # starts and pseudo-targets at least this far inside the walls
+    min_travel: float = 12.0  # each pseudo-target at least this far from its start
+    start_spacing: float = 9.0  # platform centres at the starts at least this far apart
+    goal_spacing: float = 9.0  # pseudo-targets at least this far apart
+
+
+def _team_robot(rng, scenario, c: TeamFieldConfig) -> dict:
+    """A robot entry of ``robots:``: a random start (position, heading) and goal, the
+    end-effector target at the base scenario's offset from the pseudo-target, turned by a
+    random angle."""
+    start = _xy(rng, scenario, c.wall_margin)
+    while True:
+        goal = _xy(rng, scenario, c.wall_margin)
+        if np.linalg.norm(goal - start) >= c.min_travel:
+            break
+    base_goal = scenario.goal
+    offset = np.subtract(base_goal.end_effector_target[:2], base_goal.pseudo_target)
+    turn = rng.uniform(-math.pi, math.pi)
+    rotated = [math.cos(turn) * offset[0] - math.sin(turn) * offset[1],
+               math.sin(turn) * offset[0] + math.cos(turn) * offset[1]]
+    return {
+        "start": {"position": _round(start), "heading_deg": round(float(rng.uniform(-180, 180)), 1)},
+        "goal": {"pseudo_target": _round(goal),
+                 "end_effector_target": _round([*(goal + rotated),
+                                                base_goal.end_effector_target[2]])},
+    }
+
+
+def _apart(points, spacing: float) -> bool:
+    points = np.asarray(points, dtype=float)
+    gaps = np.linalg.norm(points[:, None] - points[None], axis=-1)
+    return bool(np.all(gaps[np.triu_indices(len(points), 1)] >= spacing))
+
+
+def draw_team(scenario: config.Scenario, seed: int, index: int,
+              c: TeamFieldConfig | None = None) -> config.Scenario:
+    """Random team ``index`` of ``seed``: the base scenario with ``robots:`` (2–4, each
+    feasible alone and their starts and goals apart, :func:`is_feasible` of the whole team)
+    and a random field of obstacles (:func:`draw_field`'s, every robot kept feasible)."""
+    c = c or TeamFieldConfig()
+    rng = np.random.default_rng([seed, index, 24])  # the team's own stream
+    while True:
+        count = int(rng.integers(c.min_robots, c.max_robots + 1))
+        entries = [_team_robot(rng, scenario, c) for _ in range(count)]
+        starts = [e["start"]["position"] for e in entries]
+        goals = [e["goal"]["pseudo_target"] for e in entries]
+        if not (_apart(starts, c.start_spacing) and _apart(goals, c.goal_spacing)):
+            continue
+        team = config.with_robots(dataclasses.replace(scenario, spheres=[], rods=[]), entries)
+        if is_feasible(team):
+            return draw_field(team, seed, index, c)
+
+
+FIELD_KINDS = {"random": FieldConfig, "corridor": CorridorConfig, "team": TeamFieldConfig}
 
 
 def field_config(text: str | dict | None) -> FieldConfig | CorridorConfig:
@@ -254,12 +315,24 @@ def draw(scenario: config.Scenario, seed: int, index: int,
     """Field ``index`` of ``seed`` of the kind ``field`` configures (default: random)."""
     if isinstance(field, CorridorConfig):
         return draw_corridor(scenario, seed, index, field)
+    if isinstance(field, TeamFieldConfig):
+        return draw_team(scenario, seed, index, field)
     return draw_field(scenario, seed, index, field)
 
 
 def field_text(field: config.Scenario, kind: FieldConfig | CorridorConfig | None = None) -> str:
-    """What a field sets in its scenario, as one line of YAML: the obstacles, and for a
-    corridor map also its workspace, the robot's margin, the start and the goal."""
+    """What a field sets in its scenario, as one line of YAML: the obstacles, for a team also
+    its robots' starts and goals, and for a corridor map also its workspace, the robot's
+    margin, the start and the goal."""
+    if isinstance(kind, TeamFieldConfig):
+        data = yaml.safe_load(obstacles_text(field))
+        data["robots"] = [
+            {"start": {"position": list(m.start.position), "heading_deg": m.start.heading_deg},
+             "goal": {"pseudo_target": list(m.goal.pseudo_target),
+                      "end_effector_target": list(m.goal.end_effector_target)}}
+            for m in field.robots]
+        return yaml.safe_dump(data, default_flow_style=True, width=math.inf,
+                              sort_keys=False).strip()
     if not isinstance(kind, CorridorConfig):
         return obstacles_text(field)
     data = yaml.safe_load(obstacles_text(field))

@@ -265,7 +265,8 @@ def plan_sweep(
                 if drawn is not None:
                     data = config.merge_mappings(overrides,
                                   yaml.safe_load(random_workspace.field_text(drawn, kind)))
-                    if isinstance(kind, random_workspace.CorridorConfig):  # more than obstacles
+                    if isinstance(kind, (random_workspace.CorridorConfig,  # more than obstacles
+                                         random_workspace.TeamFieldConfig)):
                         scenario = config.load_scenario(path, name, _text(data))
                     else:
                         scenario = dataclasses.replace(point, spheres=drawn.spheres,
@@ -299,6 +300,8 @@ def run_one(run: Run) -> dict:
         scenario = config.load_scenario(run.scenario_file, run.scenario_name, run.scenario_text)
     if run_id(run.scenario_name, scenario) != run.run_id:
         raise SweepError(f"run {run.run_id}: {run.scenario_file} changed since the sweep began")
+    if scenario.robots:  # a team (ERRATA E24): its summary, one row
+        return _row(run, _team_run(run, scenario))
     from lbcs_drake.run.simulate import simulate
 
     result = simulate(
@@ -309,6 +312,21 @@ def run_one(run: Run) -> dict:
         result.save(run.keep_dir)
         plotting.save_figures(result, run.keep_dir)
     return _row(run, result.summary)
+
+
+def _team_run(run: Run, scenario) -> dict:
+    """A team's run (``simulate_team``): its summary, ``robots_summary`` kept as one JSON
+    cell; ``--crosscheck full`` compares as ``closest`` (a team has only that)."""
+    from lbcs_drake.run.team import simulate_team
+
+    result = simulate_team(scenario, run.scenario_name, max_wall_time=run.max_wall_time,
+                           crosscheck=run.crosscheck != "off")
+    if run.keep_dir:
+        from lbcs_drake.views import team as team_views
+
+        result.save(run.keep_dir)
+        team_views.save_team_figures(result, run.keep_dir)
+    return result.summary
 
 
 def _lost_row(run: Run, message: str, retries: int) -> dict:
