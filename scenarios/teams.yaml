@@ -1,7 +1,8 @@
 # Teams of mobile manipulators in one workspace (ERRATA E24): each scenario's `robots:` lists
 # the robots, each entry merged over the scenario's own robot, limits, start, goal and gains
 # (here scenario 1's robot and gains); the workspace, the obstacles and the simulation are
-# shared. Run with lbcs_drake.run.team.simulate_team. The scenario's own start and goal are
+# shared. Run with `lbcs-drake simulate --scenario_file scenarios/teams.yaml --scenario_name
+# swap`, or lbcs_drake.run.team.simulate_team. The scenario's own start and goal are
 # robot 0's (they are the defaults of every entry, and validated as a robot of their own).
 # Units: lengths in feet, angles in degrees, times in seconds.
 
@@ -76,7 +77,14 @@ shelf:
       goal: {pseudo_target: [15.0, 0.0], end_effector_target: [22.0, 0.0, 12.0]}
 
 # Four robots start at the corners of a 24 ft square, each facing the opposite corner, and
-# cross it to there.
+# cross it to there. It does not converge yet: the four meet at the centre at once and lock
+# in a pinwheel, each robot's way blocked by its right-hand neighbour, every pair term pushing
+# a car sideways or back (nonholonomic stalls, ERRATA E16, in a symmetric team). Measured,
+# with these settings (pair terms within 2 ft of clearance, 1 ms minimum steps): at the time
+# limit of 150 s, all four robots 21-24 ft from their pseudo-targets, never touching (closest 1.9 ft);
+# with every pair term at every distance the four crawl and hold 3.3 ft apart; robots
+# staggered by their speeds (5, 3, 1.8, 1 ft/s) stall at t = 45 s. What would get them through
+# is a per-robot escape or an order of passage, neither built for a team yet.
 crossing:
   start:
     position: [-12.0, -12.0]
@@ -86,8 +94,10 @@ crossing:
     end_effector_target: [15.0, 15.0, 5.0]
   rods: []
   simulation:
-    duration: 300.0
+    duration: 150.0
     simulator_config: {integration_scheme: runge_kutta3, accuracy: 1.0e-4}
+    minimum_step_size: 0.001
+  barriers: {range: 2.0}
   robots:
     - {}
     - start: {position: [12.0, -12.0], heading_deg: 135.0}
