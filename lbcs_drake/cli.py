@@ -390,10 +390,15 @@ def _simulate_and_write(args, scenario, output_dir: Path, simulate, worker) -> i
         _error(f"cannot write the results to {output_dir}: {error}")
         return 1
     summary = result.summary
-    print(
-        f"{args.scenario_name} ({summary['two_step']}): {summary['outcome']} — "
-        f"{summary['message']}; results in {written}"
-    )
+    return _report(f"{args.scenario_name} ({summary['two_step']})", result, written,
+                   output_dir, meshcat, ctrl_c)
+
+
+def _report(label: str, result, written: Path, output_dir: Path, meshcat, ctrl_c) -> int:
+    """Prints a run's outcome line, serves its replay with ``--meshcat``, and returns the exit
+    code: 1 if the results went elsewhere, 130 if interrupted, else 0."""
+    summary = result.summary
+    print(f"{label}: {summary['outcome']} — {summary['message']}; results in {written}")
     if meshcat is not None:
         _keep_serving(result, meshcat)
     if written != output_dir:
@@ -427,16 +432,9 @@ def _simulate_team(args, scenario, output_dir: Path) -> int:
         _error(f"cannot write the results to {output_dir}: {error}")
         return 1
     summary = result.summary
-    print(
-        f"{args.scenario_name} ({summary['robots']} robots, {summary['converged_robots']} "
-        f"converged): {summary['outcome']} — {summary['message']}; results in {written}"
-    )
-    if meshcat is not None:
-        _keep_serving(result, meshcat)
-    if written != output_dir:
-        _error(f"{output_dir} appeared during the run; the results are in {written} instead")
-        return 1
-    return 130 if ctrl_c.deferred or summary["outcome"] == "interrupted" else 0
+    return _report(f"{args.scenario_name} ({summary['robots']} robots, "
+                   f"{summary['converged_robots']} converged)", result, written, output_dir,
+                   meshcat, ctrl_c)
 
 
 def _live_meshcat():

@@ -22,7 +22,7 @@ from jupyter_client.manager import KernelManager
 NOTEBOOK_DIR = Path(__file__).resolve().parent.parent / "notebooks"
 NOTEBOOKS = sorted(NOTEBOOK_DIR.glob("*.ipynb"))
 EXPECTED = {"building_the_diagram", "lyapunov_function", "scenario1", "scenario2", "scenario3",
-            "stability", "two_step_modes"}
+            "stability", "teams", "two_step_modes"}
 KERNEL = "lbcs_drake_test"
 #: The notebooks that draw the system diagram with Graphviz's ``dot`` (views.rendering).
 DIAGRAM_NOTEBOOKS = [path for path in NOTEBOOKS if "rendering.svg_text" in path.read_text()]

@@ -15,6 +15,11 @@ takes about 20–60 s once: the note :data:`BUILD_NOTE` is logged at INFO (:data
 before, which the command line prints; :func:`ensure_compiled` builds it now and waits.
 ``LBCS_KERNEL=jit`` or ``reference`` chooses explicitly (:data:`KERNEL_ENV`). Without numba
 installed and no module built, :data:`AVAILABLE` is False and the controller uses the reference.
+
+The module's third entry, :func:`_team_packed` (:func:`team_function`), is a team's law
+(``model.team``, ERRATA E24): every robot's :func:`_kernel` with its share of the pair terms
+added to its A, the pair terms between every two robots' bodies, and each robot's law (13)
+from the sum, held to ``model.team.team_evaluate`` by the tests.
 """
 
 from __future__ import annotations
@@ -731,6 +736,18 @@ def _kernel_packed(x, phase, packed):
 # ---- a team's law (model.team): every robot's kernel and the pair terms between robots ----
 
 
+@_compiled(inline="always")
+def _footprint_edge(f, k):
+    """Edge k of a footprint f (centre, half-extents u, e): its start and direction in the
+    plane, in :func:`_segment_rectangle_s`'s order of edges."""
+    s = -1.0 if k < 3 else 1.0
+    e = -1.0 if k != 1 else 1.0
+    ds = 2.0 if k < 2 else 0.0
+    de = 0.0 if k < 2 else 2.0
+    return (f[0, 0] + s * f[1, 0] + e * f[2, 0], f[0, 1] + s * f[1, 1] + e * f[2, 1],
+            ds * f[1, 0] + de * f[2, 0], ds * f[1, 1] + de * f[2, 1])
+
+
 @_compiled()
 def _footprints_closest(fa, fb, pa, pb):
     """The closest points of two footprints on the ground (each (3, 3): centre, half-extent
@@ -739,23 +756,9 @@ def _footprints_closest(fa, fb, pa, pb):
     """
     best = np.inf
     for k in range(4):
-        sa = -1.0 if k < 3 else 1.0
-        ea_ = -1.0 if k != 1 else 1.0
-        dsa = 2.0 if k < 2 else 0.0
-        dea = 0.0 if k < 2 else 2.0
-        g0 = fa[0, 0] + sa * fa[1, 0] + ea_ * fa[2, 0]
-        g1 = fa[0, 1] + sa * fa[1, 1] + ea_ * fa[2, 1]
-        h0 = dsa * fa[1, 0] + dea * fa[2, 0]
-        h1 = dsa * fa[1, 1] + dea * fa[2, 1]
+        g0, g1, h0, h1 = _footprint_edge(fa, k)
         for j in range(4):
-            sb = -1.0 if j < 3 else 1.0
-            eb_ = -1.0 if j != 1 else 1.0
-            dsb = 2.0 if j < 2 else 0.0
-            deb = 0.0 if j < 2 else 2.0
-            k0 = fb[0, 0] + sb * fb[1, 0] + eb_ * fb[2, 0]
-            k1 = fb[0, 1] + sb * fb[1, 1] + eb_ * fb[2, 1]
-            m0 = dsb * fb[1, 0] + deb * fb[2, 0]
-            m1 = dsb * fb[1, 1] + deb * fb[2, 1]
+            k0, k1, m0, m1 = _footprint_edge(fb, j)
             s, t = _segment_segment_s(g0 - k0, g1 - k1, 0.0, h0, h1, 0.0, m0, m1, 0.0)
             q0, q1 = g0 + s * h0, g1 + s * h1
             r0, r1 = k0 + t * m0, k1 + t * m1
