@@ -254,8 +254,10 @@ def draw_team(scenario: config.Scenario, seed: int, index: int,
     and a random field of obstacles (:func:`draw_field`'s, every robot kept feasible)."""
     c = c or TeamFieldConfig()
     rng = np.random.default_rng([seed, index, 24])  # the team's own stream
+    # the size first, kept while its robots are drawn (redrawing it with them would favour
+    # the small teams, which are apart more often)
+    count = int(rng.integers(c.min_robots, c.max_robots + 1))
     while True:
-        count = int(rng.integers(c.min_robots, c.max_robots + 1))
         entries = [_team_robot(rng, scenario, c) for _ in range(count)]
         starts = [e["start"]["position"] for e in entries]
         goals = [e["goal"]["pseudo_target"] for e in entries]
