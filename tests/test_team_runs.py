@@ -16,6 +16,7 @@ from lbcs_drake.model.potentials import LbcsParameters
 from lbcs_drake.run.simulate import simulate
 from lbcs_drake.run.team import (
     DEFAULT_PAIR_RADII,
+    default_pair_parameters,
     TeamDistanceCrosscheck,
     simulate_team,
     team_robots,
@@ -338,3 +339,44 @@ def test_a_sweep_of_random_teams_runs_each_team():
         assert row["min_robot_clearance"] > 0.0 and row["min_clearance"] > 0.0
         assert row["min_clearance"] == min(r["min_clearance"] for r in row["robots_summary"])
         assert row["lyapunov_identity_error"] <= 1e-9
+
+
+def test_the_minimum_step_is_never_forced_into_a_latched_switch():
+    """simulation.minimum_step_size is held where safe, and released while a robot in phase
+    1 could reach its switch disc within a step: the switch makes law (13) jump."""
+    from lbcs_drake.run.team import TeamMonitor
+    from lbcs_drake.systems.builders import make_simulator
+    from lbcs_drake.systems.team import build_team_diagram
+
+    scenario = config.load_scenario(TEAMS, "swap")
+    robots = team_robots(scenario)
+    params = [r.params for r in robots]
+    diagram, handles = build_team_diagram(
+        robots, default_pair_parameters(params), log_period=None)
+    simulator = make_simulator(diagram, scenario)
+    monitor = TeamMonitor(diagram, handles, scenario.simulation)
+    integrator = simulator.get_mutable_integrator()
+    monitor.set_integrator(integrator)
+    root = simulator.get_mutable_context()
+    h = scenario.simulation.minimum_step_size
+    assert h > 0.0
+
+    def step(t, xs):
+        root.SetTime(t)
+        for plant, x in zip(handles.plants, xs, strict=True):
+            plant.set_state(plant.GetMyMutableContextFromRoot(root), x)
+        monitor(root)
+        return integrator.get_requested_minimum_step_size()
+
+    xs = [r.initial_state.copy() for r in robots]
+    for x in xs:
+        x[3] = 1.0  # moving, far from the discs and the limits
+    step(0.0, xs)
+    assert step(0.01, xs) == h  # safe: held
+    # robot 0 a hair outside its disc, heading for it
+    P = params[0]
+    near = xs[0].copy()
+    near[0:2] = P.pseudo_target - [P.switch_distance + 1e-4, 0.0]
+    assert step(0.02, [near, xs[1]]) == 0.0
+    assert step(0.03, xs) == 0.0  # the rates start afresh
+    assert step(0.04, xs) == h

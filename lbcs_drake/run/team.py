@@ -231,6 +231,20 @@ class TeamMonitor:
         return _DID_NOTHING
 
     def _hold_minimum_step(self, t, xs, team_ev, evs) -> None:
+        """The minimum step where it is safe, and never into a latched switch: a robot in
+        phase 1 within a step's reach of its switch disc may switch at the next step's start,
+        where L and law (13) jump (the end-effector's term joins) and a forced step of h
+        could carry a speed across its limit (measured in ``crossing``: a joint speed at 1.6
+        times its limit in one forced step after the last robot's switch)."""
+        h = self.minimum_step.h
+        phases = self._controller.phases(self._contexts[1])
+        for x, P, phase in zip(xs, self._params, phases, strict=True):
+            if P.two_step == "latched" and phase == 1:
+                reach = (abs(float(x[3])) + 0.5 * P.robot.axle_distance * abs(float(x[4]))) * h
+                d = math.hypot(x[0] - P.pseudo_target[0], x[1] - P.pseudo_target[1])
+                if d - P.switch_distance <= 2.0 * reach + 1e-9:
+                    self.minimum_step.release()
+                    return
         speeds, controls, margins = [], [], []
         for x, omega, control, ev in zip(xs, self._omegas, team_ev.controls, evs, strict=True):
             values = x.tolist()
