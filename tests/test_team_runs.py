@@ -16,8 +16,8 @@ from lbcs_drake.model.potentials import LbcsParameters
 from lbcs_drake.run.simulate import simulate
 from lbcs_drake.run.team import (
     DEFAULT_PAIR_RADII,
-    default_pair_parameters,
     TeamDistanceCrosscheck,
+    default_pair_parameters,
     simulate_team,
     team_robots,
 )
