@@ -77,21 +77,28 @@ shelf:
       goal: {pseudo_target: [15.0, 0.0], end_effector_target: [22.0, 0.0, 12.0]}
 
 # Four robots start at the corners of a 24 ft square, each facing the opposite corner, and
-# cross it to there. It does not converge yet: the four meet at the centre at once and lock
-# in a pinwheel, each robot's way blocked by its right-hand neighbour, every pair term pushing
-# a car sideways or back (nonholonomic stalls, ERRATA E16, in a symmetric team). Measured,
-# with these settings (pair terms within 2 ft of clearance, 1 ms minimum steps): at the time
-# limit of 150 s, all four robots 21-24 ft from their pseudo-targets, never touching (closest 1.9 ft);
-# with every pair term at every distance the four crawl and hold 3.3 ft apart; robots
-# staggered by their speeds (5, 3, 1.8, 1 ft/s) stall at t = 45 s. What would get them through
-# is a per-robot escape or an order of passage, neither built for a team yet.
+# cross it to there. It does not converge yet.
+# - Alike, they meet at the centre at once and lock in a pinwheel, each robot's way blocked by
+#   its right-hand neighbour (nonholonomic stalls, ERRATA E16, in a symmetric team; measured:
+#   at the time limit of 150 s all four 21-24 ft from their pseudo-targets, 1.9 ft apart).
+#   Arms held forward reach into the crossing 4 ft ahead of each platform, so two robots
+#   10 ft from the centre already push each other.
+# - Here, an order of passage: the robots' top speeds differ (5, 3, 1.8, 1 ft/s), so they
+#   reach the centre one after another, and each carries its arm backwards (base angle 180°)
+#   with its end-effector target behind its pseudo-target. All four cross: measured, every
+#   platform within 0.45 ft of its pseudo-target at t = 65 s, the robots never closer than
+#   0.65 ft. Then robot 3, the last to arrive, ends the run `constraint_violated`: a joint
+#   speed a hair over its limit (U5 = -0.001) one step after its arm's last motion, a speed
+#   barrier faded at the goal (ERRATA E13; one robot's run redoes such a step with
+#   `simulation.reject_crossing_steps`, E21, which a team does not do yet).
 crossing:
   start:
     position: [-12.0, -12.0]
     heading_deg: 45.0
+    base_angle_deg: 180.0
   goal:
     pseudo_target: [12.0, 12.0]
-    end_effector_target: [15.0, 15.0, 5.0]
+    end_effector_target: [9.0, 9.0, 5.0]
   rods: []
   simulation:
     duration: 150.0
@@ -101,8 +108,11 @@ crossing:
   robots:
     - {}
     - start: {position: [12.0, -12.0], heading_deg: 135.0}
-      goal: {pseudo_target: [-12.0, 12.0], end_effector_target: [-15.0, 15.0, 5.0]}
+      goal: {pseudo_target: [-12.0, 12.0], end_effector_target: [-9.0, 9.0, 5.0]}
+      limits: {max_speed: 3.0}
     - start: {position: [12.0, 12.0], heading_deg: -135.0}
-      goal: {pseudo_target: [-12.0, -12.0], end_effector_target: [-15.0, -15.0, 5.0]}
+      goal: {pseudo_target: [-12.0, -12.0], end_effector_target: [-9.0, -9.0, 5.0]}
+      limits: {max_speed: 1.8}
     - start: {position: [-12.0, 12.0], heading_deg: -45.0}
-      goal: {pseudo_target: [12.0, -12.0], end_effector_target: [15.0, -15.0, 5.0]}
+      goal: {pseudo_target: [12.0, -12.0], end_effector_target: [9.0, -9.0, 5.0]}
+      limits: {max_speed: 1.0}
