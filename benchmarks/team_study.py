@@ -63,8 +63,9 @@ def table(rows: list[dict]) -> str:
     for row in rows:
         groups[int(row["robots"])].append(row)
     lines = ["| robots | runs | " + " | ".join(OUTCOMES) + " | other | median time to converge [s] "
+             "| median time reached at the wall-time limit [s] "
              "| closest two robots [ft] | closest to an obstacle [ft] |",
-             "|---|" + "---|" * (len(OUTCOMES) + 5)]
+             "|---|" + "---|" * (len(OUTCOMES) + 6)]
     for label, group in [*sorted(groups.items()), ("all", rows)]:
         counts = collections.Counter(r["outcome"] for r in group)
         other = len(group) - sum(counts[o] for o in OUTCOMES)
@@ -72,9 +73,11 @@ def table(rows: list[dict]) -> str:
         robot = min((_float(r["min_robot_clearance"]) for r in group), default=math.nan)
         obstacle = min((_float(r["min_clearance"]) for r in group
                         if math.isfinite(_float(r["min_clearance"]))), default=math.nan)
+        reached = [_float(r["final_time"]) for r in group if r["outcome"] == "wall_time_limit"]
         median = f"{statistics.median(times):.1f}" if times else "–"
+        cut = f"{statistics.median(reached):.1f}" if reached else "–"
         lines.append(f"| {label} | {len(group)} | " + " | ".join(str(counts[o]) for o in OUTCOMES)
-                     + f" | {other} | {median} | {robot:.2f} | {obstacle:.2f} |")
+                     + f" | {other} | {median} | {cut} | {robot:.2f} | {obstacle:.2f} |")
     return "\n".join(lines)
 
 
@@ -100,6 +103,13 @@ def facts(rows: list[dict]) -> dict:
 def write_page(rows: list[dict]) -> None:
     f = facts(rows)
     converged = sum(r["outcome"] == "converged" for r in rows)
+    cut = [r for r in rows if r["outcome"] == "wall_time_limit"]
+    wall = len(cut)
+    reached = statistics.median([_float(r["final_time"]) for r in cut]) if cut else math.nan
+    ms = statistics.median([1e3 * _float(r["wall_time_s"]) / _float(r["steps"]) for r in cut]
+                           ) if cut else math.nan
+    rtf = statistics.median([_float(r["realtime_factor"]) for r in cut]) if cut else math.nan
+    violated = sum(r["outcome"] == "constraint_violated" for r in rows)
     held_robot, held_obstacle = f["holders"]["robot"], f["holders"]["obstacle"]
     PAGE.write_text(f"""# The team study
 
@@ -136,6 +146,15 @@ robot to any obstacle).
   ({f['touching']} runs with a clearance ≤ 0), and the team's identity dL/dt = dissipation
   holds to {f['identity']:.1e} in every run. Drake's signed distances agree with ours to
   {f['crosscheck']:.1e} ft over every run's cross-checked states.
+- **{wall} runs reached the {MAX_WALL_TIME:.0f} s wall-time limit** before their end, at a
+  median {reached:.0f} s of simulated time. Where two robots' parallel faces or links make the
+  minimum distance kink, the steps are held at 1 ms, and one step of a team of three or four
+  costs about {ms:.1f} ms of wall time on this study's two shared cores (a median {rtf:.2f}×
+  real time in these runs), so a team that needs 50 s of simulated time does not finish in
+  {MAX_WALL_TIME:.0f} s; some of these runs are slow, some crawl where robots meet, moving at
+  1 ms steps without getting on (as `crossing`'s pinwheel does). They count as not converged
+  here; a longer limit would tell how many of them get there. {violated} run left its domain at
+  once: a rear corner, which L does not bound by default (ERRATA E5), at a wall.
 - **What holds a team back.** In the stalled teams, {held_robot} robots not at their goals
   had another robot as their nearest body and {held_obstacle} an obstacle. The first are
   stalls between robots: two cars nose to nose, or several meeting in one place, push each
