@@ -799,6 +799,18 @@ def _add_point_force(acc, link_f, own, link, p, g, x0, y0, joints, udir, lengths
         own[link, k] += lam * g[k]
 
 
+@_compiled(inline="always")
+def _link_face(joints, i, centers, half_u, half_e, sd, on_link, on_face):
+    """The closest points of link i (between ``joints[i]`` and ``joints[i + 1]``) and side
+    face ``sd`` (:func:`_frame`'s) into on_link and on_face."""
+    _, s0, s1, s2, q0, q1, q2 = _segment_rectangle_s(
+        joints[i, 0], joints[i, 1], joints[i, 2], joints[i + 1, 0], joints[i + 1, 1],
+        joints[i + 1, 2], centers[sd, 0], centers[sd, 1], centers[sd, 2], half_u[sd, 0],
+        half_u[sd, 1], half_u[sd, 2], half_e[sd, 0], half_e[sd, 1], half_e[sd, 2])
+    on_link[0], on_link[1], on_link[2] = s0, s1, s2
+    on_face[0], on_face[1], on_face[2] = q0, q1, q2
+
+
 @_compiled()
 def _pair_gradients(a_frame, b_frame, foot_a, foot_b, radii, gain, cut, grad_a, grad_b):
     """The terms between two robots' bodies (``model.team``): returns (A_ab, the smallest
@@ -818,22 +830,12 @@ def _pair_gradients(a_frame, b_frame, foot_a, foot_b, radii, gain, cut, grad_a, 
     r = 1
     for sd in range(4):  # a's side faces against b's links
         for j in range(nb):
-            _, s0, s1, s2, q0, q1, q2 = _segment_rectangle_s(
-                jb[j, 0], jb[j, 1], jb[j, 2], jb[j + 1, 0], jb[j + 1, 1], jb[j + 1, 2],
-                ca[sd, 0], ca[sd, 1], ca[sd, 2], hua[sd, 0], hua[sd, 1], hua[sd, 2],
-                hea[sd, 0], hea[sd, 1], hea[sd, 2])
-            pa[r, 0], pa[r, 1], pa[r, 2] = q0, q1, q2
-            pb[r, 0], pb[r, 1], pb[r, 2] = s0, s1, s2
+            _link_face(jb, j, ca, hua, hea, sd, pb[r], pa[r])
             kind[r], link_b[r] = 1, j
             r += 1
     for i in range(na):  # a's links against b's side faces
         for sd in range(4):
-            _, s0, s1, s2, q0, q1, q2 = _segment_rectangle_s(
-                ja[i, 0], ja[i, 1], ja[i, 2], ja[i + 1, 0], ja[i + 1, 1], ja[i + 1, 2],
-                cb[sd, 0], cb[sd, 1], cb[sd, 2], hub[sd, 0], hub[sd, 1], hub[sd, 2],
-                heb[sd, 0], heb[sd, 1], heb[sd, 2])
-            pa[r, 0], pa[r, 1], pa[r, 2] = s0, s1, s2
-            pb[r, 0], pb[r, 1], pb[r, 2] = q0, q1, q2
+            _link_face(ja, i, cb, hub, heb, sd, pa[r], pb[r])
             kind[r], link_a[r] = 2, i
             r += 1
     for i in range(na):  # link against link
