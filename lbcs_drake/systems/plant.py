@@ -60,7 +60,7 @@ def MobileManipulatorPlant_(T):
         def _construct(self, robot: RobotGeometry, initial_state=None, scene_graph=None,
                        link_radius: float = scene.LINK_RADIUS, converter=None,
                        compiled: bool | None = None, source_name: str = "robot",
-                       platform_rgba=scene.PLATFORM_RGBA, link_rgba=scene.LINK_RGBA):
+                       platform_rgba=None, link_rgba=None):
             """
             Args:
                 robot: the robot's dimensions.
@@ -75,7 +75,7 @@ def MobileManipulatorPlant_(T):
                 source_name: the geometry source's name (with ``scene_graph``), unique within
                     the SceneGraph: one per robot of a team.
                 platform_rgba, link_rgba: the platform's and the links' colours (with
-                    ``scene_graph``).
+                    ``scene_graph``); None: the scene's defaults.
             """
             if scene_graph is not None and T is not float:
                 raise _geometry_error()

@@ -139,7 +139,7 @@ def _axis_pose(start, end) -> RigidTransform:
 
 def register_robot(
     scene_graph: SceneGraph, robot: RobotGeometry, link_radius: float = LINK_RADIUS,
-    source_name: str = "robot", platform_rgba=PLATFORM_RGBA, link_rgba=LINK_RGBA,
+    source_name: str = "robot", platform_rgba=None, link_rgba=None,
 ) -> RobotIds:
     """Registers the platform, the base and the links as frames with geometry.
 
@@ -151,8 +151,11 @@ def register_robot(
             the default "robot", the frames' names begin with it ("robot_1/platform"), so
             that Meshcat shows every robot of a team.
         platform_rgba, link_rgba: the platform's and the links' colours (a team's robots each
-            in its own, ``views.team.robot_colour``).
+            in its own, :func:`robot_rgba`); None: :data:`PLATFORM_RGBA` and
+            :data:`LINK_RGBA`, read at the call.
     """
+    platform_rgba = PLATFORM_RGBA if platform_rgba is None else platform_rgba
+    link_rgba = LINK_RGBA if link_rgba is None else link_rgba
     source = scene_graph.RegisterSource(source_name)
     # Meshcat's paths are the frames' names: a team's robots' frames under their sources'
     prefix = "" if source_name == "robot" else f"{source_name}/"
