@@ -64,17 +64,33 @@ BLOCKING_MARGIN = 0.05
 
 def _frames(result, frame_rate: float):
     """(times, states, phases) of the replay: the logs interpolated at frame_rate."""
-    t = np.asarray(result.time)
+    return _sampled(result.time, result.state, result.phase, frame_rate)
+
+
+def _sampled(time, states, phases, frame_rate: float):
+    """(times, states, phases) of logs (times (T,), states (T, S), phases (T, ...))
+    interpolated at frame_rate, the last sample's time included."""
+    t = np.asarray(time)
+    states = np.asarray(states)
     if len(t) == 0:
-        return t, np.zeros((0, result.state.shape[1])), np.zeros(0)
+        return t, np.zeros((0, states.shape[1])), np.zeros((0, *np.shape(phases)[1:]))
     count = max(1, math.floor((t[-1] - t[0]) * frame_rate + 1e-9) + 1)
     times = t[0] + np.arange(count) / frame_rate
     if times[-1] < t[-1]:
         times = np.append(times, t[-1])
-    states = np.stack([np.interp(times, t, column) for column in result.state.T], axis=1)
+    states = np.stack([np.interp(times, t, column) for column in states.T], axis=1)
     # the phase holds from one sample to the next
-    phases = result.phase[np.clip(np.searchsorted(t, times, side="right") - 1, 0, len(t) - 1)]
+    phases = np.asarray(phases)[np.clip(np.searchsorted(t, times, side="right") - 1, 0,
+                                        len(t) - 1)]
     return times, states, phases
+
+
+def _capped_rate(time, frame_rate: float) -> float:
+    """The frame rate, lowered so that a long run has at most :data:`REPLAY_MAX_FRAMES`."""
+    duration = float(time[-1] - time[0]) if len(time) else 0.0
+    if duration * frame_rate > REPLAY_MAX_FRAMES:
+        return REPLAY_MAX_FRAMES / duration
+    return frame_rate
 
 
 def kept_frames(states, phases, n: int, tolerance: float = REPLAY_TOLERANCE) -> np.ndarray:
@@ -95,12 +111,17 @@ def kept_frames(states, phases, n: int, tolerance: float = REPLAY_TOLERANCE) -> 
         The indices of the frames kept, increasing.
     """
     states = np.asarray(states, dtype=float)
+    return _kept_poses(np.column_stack([states[:, :3], states[:, StateIndex(n).theta]]), phases,
+                       tolerance)
+
+
+def _kept_poses(pose, phases, tolerance: float) -> np.ndarray:
+    """:func:`kept_frames` of the frames' poses (F, P) (a team's robots' side by side) and
+    phases (F,)."""
     phases = np.asarray(phases)
-    count = len(states)
+    count = len(pose)
     if count <= 2:
         return np.arange(count)
-    index = StateIndex(n)
-    pose = np.column_stack([states[:, :3], states[:, index.theta]])
     keep = np.zeros(count, dtype=bool)
     keep[[0, -1]] = True
     last = pose[0]
@@ -124,9 +145,7 @@ def record_replay(result, meshcat: Meshcat, frame_rate: float = REPLAY_FRAME_RAT
         nearest: the closest-point segments of this many obstacles, the nearest the robot,
             are drawn at each frame (:func:`visualization.nearest_obstacles`).
     """
-    duration = float(result.time[-1] - result.time[0]) if len(result.time) else 0.0
-    if duration * frame_rate > REPLAY_MAX_FRAMES:
-        frame_rate = REPLAY_MAX_FRAMES / duration  # long runs: fewer frames per second
+    frame_rate = _capped_rate(result.time, frame_rate)  # long runs: fewer frames per second
     meshcat.Delete(VISUALIZER_PREFIX)
     meshcat.Delete(OVERLAY_PREFIX)
     diagram, handles = build_scene_diagram(
@@ -165,9 +184,14 @@ def record_replay(result, meshcat: Meshcat, frame_rate: float = REPLAY_FRAME_RAT
 
 def _frame_camera(meshcat: Meshcat, result, params) -> None:
     """The camera on the workspace, grown to hold every logged path (a run that left it)."""
-    lower, upper = visualization.workspace_box(params)
     points = np.vstack([np.column_stack([result.state[:, :2], np.zeros(len(result.state))]),
                         result.end_effector]) if len(result.time) else np.zeros((0, 3))
+    _frame_points(meshcat, params, points)
+
+
+def _frame_points(meshcat: Meshcat, params, points) -> None:
+    """The camera on the workspace of ``params``, grown to hold the finite ``points`` (P, 3)."""
+    lower, upper = visualization.workspace_box(params)
     points = points[np.isfinite(points).all(axis=1)]
     if len(points):
         lower, upper = np.minimum(lower, points.min(axis=0)), np.maximum(upper, points.max(axis=0))
@@ -279,8 +303,10 @@ def save_replay(result, path, frame_rate: float = REPLAY_FRAME_RATE) -> Path:
 def record_team_replay(result, meshcat: Meshcat, frame_rate: float = REPLAY_FRAME_RATE) -> None:
     """Records a team's run into ``meshcat``: every robot in its colour
     (``scene.robot_rgba``), the obstacles, each robot's platform-centre path as a line in its
-    colour, at most :data:`REPLAY_MAX_FRAMES` frames (frames where no robot moved by
-    :data:`REPLAY_TOLERANCE` dropped). A team has no closest-point overlay yet.
+    colour, the logs interpolated at the frame rate as for one robot (at most
+    :data:`REPLAY_MAX_FRAMES` frames; frames where no robot moved by :data:`REPLAY_TOLERANCE`
+    and no phase changed dropped, :func:`kept_frames`). A team has no closest-point overlay
+    yet.
 
     Args:
         result: a ``run.team.TeamResult``.
@@ -291,10 +317,7 @@ def record_team_replay(result, meshcat: Meshcat, frame_rate: float = REPLAY_FRAM
     from lbcs_drake.systems import scene
     from lbcs_drake.systems.team import build_team_diagram
 
-    times = np.asarray(result.time, dtype=float)
-    duration = float(times[-1] - times[0]) if len(times) else 0.0
-    if duration * frame_rate > REPLAY_MAX_FRAMES:
-        frame_rate = REPLAY_MAX_FRAMES / duration
+    frame_rate = _capped_rate(result.time, frame_rate)
     meshcat.Delete(VISUALIZER_PREFIX)
     meshcat.Delete(OVERLAY_PREFIX)
     robots = team_robots(result.scenario)
@@ -304,34 +327,30 @@ def record_team_replay(result, meshcat: Meshcat, frame_rate: float = REPLAY_FRAM
     context = diagram.CreateDefaultContext()
     plant_contexts = [p.GetMyContextFromRoot(context) for p in handles.plants]
     visualizer_context = handles.visualizer.GetMyContextFromRoot(context)
-    frames = []  # one frame per 1/frame_rate of simulated time, and the last
-    if len(times):
-        wanted = np.arange(times[0], times[-1], 1.0 / frame_rate)
-        frames = sorted(set(np.searchsorted(times, wanted).tolist()) | {len(times) - 1})
-    poses = [np.concatenate([s[:, [0, 1, 2]], s[:, 5 : 6 + P.n]], axis=1)
-             for s, P in zip(result.states, params_list, strict=True)]
-    kept, last = [], None
-    for i in frames:
-        pose = np.concatenate([p[i] for p in poses])
-        if last is None or i == frames[-1] or np.abs(pose - last).max() >= REPLAY_TOLERANCE:
-            kept.append(i)
-            last = pose
-    lower, upper = visualization.workspace_box(params_list[0])
-    for k, states in enumerate(result.states):
-        centre = np.column_stack([states[:, 0], states[:, 1], np.full(len(states), 0.02)])
+    # every robot's state side by side, its phases as one label per sample
+    phase = np.asarray(result.phase) @ (3.0 ** np.arange(len(params_list)))
+    times, side_by_side, phases = _sampled(result.time, np.hstack(result.states), phase,
+                                           frame_rate)
+    sizes = np.cumsum([StateIndex(P.n).size for P in params_list])[:-1]
+    states = np.split(side_by_side, sizes, axis=1)
+    pose = np.hstack([np.column_stack([s[:, :3], s[:, StateIndex(P.n).theta]])
+                      for s, P in zip(states, params_list, strict=True)])
+    kept = _kept_poses(pose, phases, REPLAY_TOLERANCE)
+    centres = []
+    for k, logged in enumerate(result.states):
+        centre = np.column_stack([logged[:, 0], logged[:, 1], np.full(len(logged), 0.02)])
         centre = centre[np.isfinite(centre).all(axis=1)]
+        centres.append(centre)
         if len(centre):
             meshcat.SetLine(f"{OVERLAY_PREFIX}/paths/platform_centre_{k}", centre.T.copy(), 3.0,
                             Rgba(*scene.robot_rgba(k)))
-            lower = np.minimum(lower, centre.min(axis=0))
-            upper = np.maximum(upper, centre.max(axis=0))
-    visualization.set_camera(meshcat, lower, upper)
+    _frame_points(meshcat, params_list[0], np.vstack(centres))
     meshcat.StartRecording(frame_rate, set_visualizations_while_recording=False)
     for i in kept:
         context.SetTime(float(times[i]))
-        for plant, plant_context, states in zip(handles.plants, plant_contexts, result.states,
-                                                strict=True):
-            plant.set_state(plant_context, states[i])
+        for plant, plant_context, robot_states in zip(handles.plants, plant_contexts, states,
+                                                      strict=True):
+            plant.set_state(plant_context, robot_states[i])
         handles.visualizer.ForcedPublish(visualizer_context)
     meshcat.StopRecording()
     meshcat.get_mutable_recording().set_autoplay(True)
