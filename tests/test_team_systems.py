@@ -30,7 +30,8 @@ from lbcs_drake.systems.team import (
 #: The pair terms' radii: platform 0.5 ft, links 0.25 ft.
 RADII = {"platform_radius": 0.5, "link_radius": 0.25}
 #: The runs' integrator accuracy: scenario 1's RK3 with error control, looser than its 1e-6
-#: (a NumPy team evaluation is some 6 ms; at 1e-4 a second is ~250 evaluations, not ~1200).
+#: (at 1e-4 a second is ~250 evaluations, not ~1200; without the compiled kernel the team is
+#: evaluated in NumPy, some 3 ms each).
 ACCURACY = 1e-4
 
 

@@ -205,8 +205,9 @@ class TeamMonitor:
             extrema.track(x, ev)
         if not team_ev.in_domain or not math.isfinite(team_ev.lyapunov):
             return self._finish("constraint_violated", self._left_domain(t, xs, team_ev, evs))
+        phases = tuple(self._controller.phases(controller_context))
         if self.minimum_step.h:
-            self._hold_minimum_step(t, xs, team_ev, evs)
+            self._hold_minimum_step(t, xs, team_ev, evs, phases)
         arrived = []
         for k, (convergence, x, ev) in enumerate(zip(self.convergence, xs, evs, strict=True)):
             if convergence.reached(x, ev):
@@ -219,7 +220,6 @@ class TeamMonitor:
                 arrived.append(False)
         if all(arrived):
             return self._finish("converged", f"every robot converged at t = {t:.1f} s")
-        phases = tuple(self._controller.phases(controller_context))
         stall = self.stall.check(t, float(team_ev.lyapunov), float(team_ev.dissipation),
                                  evs[arrived.index(False)], phases)
         at_rest = all(largest_speed(x, omega) < self._tolerance
@@ -230,14 +230,13 @@ class TeamMonitor:
             return self._finish("wall_time_limit", self.clock.message(t))
         return _DID_NOTHING
 
-    def _hold_minimum_step(self, t, xs, team_ev, evs) -> None:
+    def _hold_minimum_step(self, t, xs, team_ev, evs, phases) -> None:
         """The minimum step where it is safe, and never into a latched switch: a robot in
         phase 1 within a step's reach of its switch disc may switch at the next step's start,
         where L and law (13) jump (the end-effector's term joins) and a forced step of h
         could carry a speed across its limit (measured in ``crossing``: a joint speed at 1.6
         times its limit in one forced step after the last robot's switch)."""
         h = self.minimum_step.h
-        phases = self._controller.phases(self._contexts[1])
         for x, P, phase in zip(xs, self._params, phases, strict=True):
             if P.two_step == "latched" and phase == 1:
                 reach = (abs(float(x[3])) + 0.5 * P.robot.axle_distance * abs(float(x[4]))) * h

@@ -14,8 +14,8 @@ per robot and, by default, one controller per robot: robot k's controller owns r
 control, its phase, its witness), reads every state and the other robots' phases from their
 controllers, since law (13) for robot a reads ∂L_team/∂x_a, whose pair terms are weighted by
 G_a + G_b. The K controllers share one :class:`TeamEvaluations`, a memo of the team's
-evaluation, so the team is evaluated once per state, not K times (some 4–6 ms for two robots
-in NumPy). ``per_robot=False`` wires one controller owning every robot instead; both give
+evaluation, so the team is evaluated once per state, not K times (some 70 µs for two robots
+compiled, 3 ms in NumPy). ``per_robot=False`` wires one controller owning every robot instead; both give
 the same controls to the bit. A robot switching its phase changes L_team through every pair
 it is in, so its record (L_team just before and after) is the team's, from every state and
 phase its controller reads.
