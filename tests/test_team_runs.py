@@ -11,6 +11,7 @@ import pytest
 
 from lbcs_drake import config
 from lbcs_drake.config import ScenarioError
+from lbcs_drake.model import potentials
 from lbcs_drake.model import team as team_model
 from lbcs_drake.model.potentials import LbcsParameters
 from lbcs_drake.run.simulate import simulate
@@ -338,6 +339,10 @@ def test_a_sweep_of_random_teams_runs_each_team():
         assert row["outcome"] == "time_limit", row["message"]
         assert row["min_robot_clearance"] > 0.0 and row["min_clearance"] > 0.0
         assert row["min_clearance"] == min(r["min_clearance"] for r in row["robots_summary"])
+        # the closest approach over the run is at most the start's, of the reference evaluation
+        at_start = min(potentials.evaluate(x0, P).clearance.min()
+                       for P, x0 in config.team_problems(scenario))
+        assert row["min_clearance"] <= at_start + 1e-9
         assert row["lyapunov_identity_error"] <= 1e-9
 
 
