@@ -236,9 +236,17 @@ class Barriers:
     pair's clearance c: χ = 1 for c ≤ R/2 (the paper's term, unchanged near contact), χ = 0
     for c ≥ R, a C² quintic between. L stays a smooth Lyapunov function on the same domain D,
     law (13) its gradient law, and the compiled kernel skips the obstacles out of range.
+
+    With ``speed_floor`` γ > 0 the barriers of the speed limits (6) no longer fade with G at
+    the goal (ERRATA E13, E25): they weigh G + γ, less their value at rest, so a robot that has
+    arrived still brakes before its limits while something (its arm, another robot) still
+    moves it.
     """
 
     range: float = 0.0  # clearance beyond which an obstacle's terms vanish; 0: the paper's L [ft]
+    #: the speed barriers' weight never falls below this (ERRATA E25): L gains
+    #: γ α Σ (1/U − 1/U(rest)) and law (13)'s denominators read G + γ; 0: the paper's L [-]
+    speed_floor: float = 0.0
 
 
 @dataclasses.dataclass
@@ -816,6 +824,8 @@ def _check_numbers(s: Scenario) -> Iterator[tuple[str, str]]:
         yield "simulation.barrier_ratchet", f"must be in [0, 1), got {ratchet}"
     if (cut := s.barriers.range) < 0.0:
         yield "barriers.range", f"must be at least 0 (0: none, the paper's L), got {cut}"
+    if (floor := s.barriers.speed_floor) < 0.0:
+        yield "barriers.speed_floor", f"must be at least 0 (0: none, the paper's L), got {floor}"
     if s.route.replans < 0:
         yield "route.replans", f"must be at least 0, got {s.route.replans}"
     if s.escape.max_escapes < 1:
@@ -896,6 +906,7 @@ def _warn_lbcs_only(s: Scenario) -> Iterator[tuple[str, str]]:
         "simulation.reject_crossing_steps": (s.simulation.reject_crossing_steps,
                                              sim.reject_crossing_steps),
         "barriers.range": (s.barriers.range, Barriers().range),
+        "barriers.speed_floor": (s.barriers.speed_floor, Barriers().speed_floor),
         "route.mode": (s.route.mode, Route().mode),
     }
     for path, (value, default) in defaults.items():

@@ -106,6 +106,7 @@ scenario1:
     check_period: 0.5           # period of the controller's check [s]
   barriers:                     # obstacles that act only near the robot (ERRATA E22)
     range: 0.0                  # clearance beyond which an obstacle's terms vanish; 0: the paper's L [ft]
+    speed_floor: 0.0            # the speed barriers weigh G + this, never fading (E25); 0: the paper's L [-]
   route:                        # a route through free space (ERRATA E23)
     mode: none                  # none | plan
     waypoint_radius: 2.0        # within this of a waypoint the next takes over [ft]
@@ -211,6 +212,7 @@ scenario2:
     check_period: 0.5
   barriers:                     # obstacles that act only near the robot (ERRATA E22)
     range: 0.0                  # clearance beyond which an obstacle's terms vanish; 0: the paper's L [ft]
+    speed_floor: 0.0            # the speed barriers weigh G + this, never fading (E25); 0: the paper's L [-]
   route:                        # a route through free space (ERRATA E23)
     mode: none                  # none | plan
     waypoint_radius: 2.0        # within this of a waypoint the next takes over [ft]
@@ -320,6 +322,7 @@ scenario3:
     check_period: 0.5
   barriers:                     # obstacles that act only near the robot (ERRATA E22)
     range: 0.0                  # clearance beyond which an obstacle's terms vanish; 0: the paper's L [ft]
+    speed_floor: 0.0            # the speed barriers weigh G + this, never fading (E25); 0: the paper's L [-]
   route:                        # a route through free space (ERRATA E23)
     mode: none                  # none | plan
     waypoint_radius: 2.0        # within this of a waypoint the next takes over [ft]
@@ -428,6 +431,7 @@ scenario3_tuned:
     check_period: 0.5
   barriers:                     # obstacles that act only near the robot (ERRATA E22)
     range: 0.0                  # clearance beyond which an obstacle's terms vanish; 0: the paper's L [ft]
+    speed_floor: 0.0            # the speed barriers weigh G + this, never fading (E25); 0: the paper's L [-]
   route:                        # a route through free space (ERRATA E23)
     mode: none                  # none | plan
     waypoint_radius: 2.0        # within this of a waypoint the next takes over [ft]
@@ -539,6 +543,7 @@ scenario3_escape:
     check_period: 0.5
   barriers:                     # obstacles that act only near the robot (ERRATA E22)
     range: 0.0                  # clearance beyond which an obstacle's terms vanish; 0: the paper's L [ft]
+    speed_floor: 0.0            # the speed barriers weigh G + this, never fading (E25); 0: the paper's L [-]
   route:                        # a route through free space (ERRATA E23)
     mode: none                  # none | plan
     waypoint_radius: 2.0        # within this of a waypoint the next takes over [ft]

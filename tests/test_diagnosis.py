@@ -116,6 +116,8 @@ def _setup(rng, n, mode, inside, spheres=2, rods=2, all_corners=False):
 @pytest.mark.parametrize("mode,phase,inside", CASES)
 def test_family_shares_add_up_to_the_analytic_gradient(rng, n, mode, phase, inside):
     params, x = _setup(rng, n, mode, inside, all_corners=(n % 2 == 0))
+    if n == 3:  # the speed floor's term is the velocity limits' (ERRATA E25)
+        params = dataclasses.replace(params, speed_floor=2.0)
     ev = potentials.evaluate(x, params, phase)
     shares = diagnosis.family_gradients(x, params, phase)
     assert shares.names == (

@@ -109,11 +109,13 @@ def _law_13(x, P, grad):
 
 @pytest.mark.parametrize("two_step, phase", MODES)
 @pytest.mark.parametrize("inside", [False, True])
-@pytest.mark.parametrize("barrier_range", [0.0, 16.0])  # 16 ft: the rod's cut-off band at the start
+# 16 ft: the rod's cut-off band at the start (E22); a speed floor of 2 (E25)
+@pytest.mark.parametrize("barrier_range,speed_floor", [(0.0, 0.0), (16.0, 0.0), (0.0, 2.0)])
 def test_control_law_is_the_gradient_law_of_l(two_step, phase, inside, barrier_range,
-                                              monkeypatch):
+                                              speed_floor, monkeypatch):
     scenario = load_scenario(name="scenario1", text=(
-        f"{{two_step: {two_step}, barriers: {{range: {barrier_range}}}}}"))
+        f"{{two_step: {two_step}, barriers: {{range: {barrier_range}, "
+        f"speed_floor: {speed_floor}}}}}"))
     P = LbcsParameters.from_scenario(scenario)
     idx = StateIndex(P.n)
     rng = np.random.default_rng(3)

@@ -283,6 +283,11 @@ def _footprint2(x, P):
 # ---- L_team and its gradient ----
 
 
+def _floored(params_list, speed_floor):
+    """The robots with the speed floor γ (ERRATA E25); 0: the paper's L."""
+    return [dataclasses.replace(P, speed_floor=speed_floor) for P in params_list]
+
+
 def _pairs(params, barrier_range=0.0):
     pair = team.PairParameters.from_parameters(params, **RADII)
     return dataclasses.replace(pair, barrier_range=barrier_range)
@@ -290,8 +295,9 @@ def _pairs(params, barrier_range=0.0):
 
 @pytest.mark.parametrize("robots", [2, 3])
 @pytest.mark.parametrize("phases", [(1, 1, 1), (2, 1, 2)])
-def test_team_gradient_matches_autodiff(rng, team_params, robots, phases):
-    params_list = team_params[:robots]
+@pytest.mark.parametrize("speed_floor", [0.0, 2.0])
+def test_team_gradient_matches_autodiff(rng, team_params, robots, phases, speed_floor):
+    params_list = _floored(team_params[:robots], speed_floor)
     pair = _pairs(params_list[0])
     phases = phases[:robots]
     xs = _team_state(rng, params_list, pair, phases)
@@ -351,10 +357,10 @@ def test_team_gradient_with_h_c_matches_autodiff(rng, params):
 
 
 @pytest.mark.parametrize("robots", [2, 3])
-@pytest.mark.parametrize("barrier_range", [0.0, 4.0])
-def test_team_law_dissipates_exactly(rng, team_params, robots, barrier_range):
+@pytest.mark.parametrize("barrier_range,speed_floor", [(0.0, 0.0), (4.0, 0.0), (0.0, 2.0)])
+def test_team_law_dissipates_exactly(rng, team_params, robots, barrier_range, speed_floor):
     """Theorem 6.1 for the team: Σ_a ∂L_team/∂x_a · f(x_a, u_a) = −Σ_a (δ v² + δ ϖ² + Σ δ ω²)."""
-    params_list = team_params[:robots]
+    params_list = _floored(team_params[:robots], speed_floor)
     pair = _pairs(params_list[0], barrier_range=barrier_range)
     for _ in range(3):
         xs = _team_state(rng, params_list, pair)
@@ -542,11 +548,11 @@ def _position_part(gradient, P):
 
 @needs_kernel
 @pytest.mark.parametrize("robots", [2, 3])
-@pytest.mark.parametrize("phases,barrier_range", [((1, 1, 1), 0.0), ((2, 1, 2), 0.0),
-                                                  ((1, 2, 1), 4.0)])
+@pytest.mark.parametrize("phases,barrier_range,speed_floor", [
+    ((1, 1, 1), 0.0, 0.0), ((2, 1, 2), 0.0, 0.0), ((1, 2, 1), 4.0, 0.0), ((2, 1, 2), 0.0, 2.0)])
 def test_the_compiled_team_law_is_the_reference(rng, team_params, robots, phases,
-                                                barrier_range):
-    params_list = team_params[:robots]
+                                                barrier_range, speed_floor):
+    params_list = _floored(team_params[:robots], speed_floor)
     pair = _pairs(params_list[0], barrier_range=barrier_range)
     phases = phases[:robots]
     fast = team.TeamFastParameters(params_list, pair)

@@ -389,10 +389,11 @@ def _law_and_rate(x, n, gx, gy, lx, ly, qg, den, delta, half):
 
 @_compiled()
 def _kernel(x, phase, mode, geom, lengths, limits, theta0, e0, ea, eta, bound_all,
-            sph_c, sph_r, rod_a, rod_b, rod_r, gains, cut, extra_a):
+            sph_c, sph_r, rod_a, rod_b, rod_r, gains, cut, floor, extra_a):
     """Control (13), (L, dL/dt, dissipation), clearances, :data:`INFO`, and for a team
     (:func:`_team_packed`) the position gradient ∂L/∂(x0, y0, ϑ, θ0..θn), (2, n+4): the true
-    one (row 0), the one law (13) reads (row 1), and law (13)'s denominators 1 + G α/U².
+    one (row 0), the one law (13) reads (row 1), and law (13)'s denominators 1 + G α/U²
+    (G + γ with the speed floor γ = ``floor`` > 0, ERRATA E25).
 
     ``extra_a`` is added to A (12): the robot's share Σ_b A_ab of a team's pair terms, which
     G multiplies as it multiplies the obstacles' (model.team); 0 for one robot."""
@@ -546,6 +547,16 @@ def _kernel(x, phase, mode, geom, lengths, limits, theta0, e0, ea, eta, bound_al
         sum_w2 += omega[i] * omega[i]
     L = (0.5 * d2 + 0.5 * (v * v + w * w) + 0.5 * h * E2 + 0.5 * sum_w2
          + 0.5 * kappa * k3 * sum_dth2 + G * A)
+    speed_g = G
+    if floor > 0.0:  # ERRATA E25: γ α Σ (1/U − 1/U(rest)), and the barriers weigh G + γ
+        rest = np.empty(n + 3)
+        rest[0], rest[1] = 0.5 * v_max * v_max, 0.5 * varpi_max * varpi_max
+        rest[2:] = 0.5 * u_max * u_max
+        F = 0.0
+        for i in range(n + 3):
+            F += 1.0 / U[i] - 1.0 / rest[i]
+        L += floor * alpha * F
+        speed_g = G + floor
 
     # gradient wrt (x0, y0, ϑ, θ0..θn): point forces through the Jacobians
     qg = np.zeros(n + 4)
@@ -640,7 +651,7 @@ def _kernel(x, phase, mode, geom, lengths, limits, theta0, e0, ea, eta, bound_al
     # law (13) and dL/dt = ∇L · f(x, u)
     den = np.empty(n + 3)
     for i in range(n + 3):
-        den[i] = 1.0 + G * alpha / (U[i] * U[i])
+        den[i] = 1.0 + speed_g * alpha / (U[i] * U[i])
     control, rate = _law_and_rate(x, n, gx, gy, lx, ly, qg, den, delta, 0.5 * ell0)
     dissipation = -delta * (v * v + w * w + sum_w2)
     grads = np.empty((2, n + 4))
@@ -712,9 +723,9 @@ def _unpacked_kernel(x, phase, packed, extra_a):
     rod_r = packed[k : k + m]
     k += m
     gains = packed[k : k + 9]
-    cut = packed[k + 9]
+    cut, floor = packed[k + 9], packed[k + 10]
     return _kernel(x, phase, mode, geom, lengths, limits, theta0, e0, ea, eta, bound_all,
-                   sph_c, sph_r, rod_a, rod_b, rod_r, gains, cut, extra_a)
+                   sph_c, sph_r, rod_a, rod_b, rod_r, gains, cut, floor, extra_a)
 
 
 @_compiled()
@@ -1043,13 +1054,14 @@ class FastParameters:
                       P.sphere_avoidance, P.rod_avoidance, P.arm_workspace,
                       P.platform_workspace, P.end_effector_attraction]),
             float(getattr(P, "barrier_range", 0.0)),
+            float(getattr(P, "speed_floor", 0.0)),
         )
         (mode, geom, lengths, *rest, bound_all, sph_c, sph_r, rod_a, rod_b, rod_r, gains,
-         cut) = self.args
+         cut, floor) = self.args
         #: the same, packed for :func:`_kernel_packed`
         self.packed = np.concatenate([
             [mode, len(lengths), len(sph_r), len(rod_r), float(bound_all)], geom, lengths,
-            *rest, sph_c.ravel(), sph_r, rod_a.ravel(), rod_b.ravel(), rod_r, gains, [cut],
+            *rest, sph_c.ravel(), sph_r, rod_a.ravel(), rod_b.ravel(), rod_r, gains, [cut, floor],
         ]).astype(float)
         #: where the packed result splits: (n + 3, n + 6 + q + m)
         self.sizes = (len(lengths) + 3, len(lengths) + 6 + len(sph_r) + len(rod_r))

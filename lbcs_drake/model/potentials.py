@@ -86,6 +86,9 @@ class LbcsParameters:
     #: obstacle terms cut off smoothly beyond this clearance (ERRATA E22); 0: the paper's L
     #: (12), every obstacle everywhere [ft]
     barrier_range: float = 0.0
+    #: γ: the speed barriers weigh G + γ, less their value at rest (ERRATA E25); 0: the
+    #: paper's L (12), whose speed barriers fade with G at the goal (E13) [-]
+    speed_floor: float = 0.0
 
     @property
     def n(self) -> int:
@@ -151,6 +154,7 @@ class LbcsParameters:
             end_effector_attraction=float(g.end_effector_attraction),
             two_step=scenario.two_step,
             barrier_range=float(getattr(getattr(scenario, "barriers", None), "range", 0.0)),
+            speed_floor=float(getattr(getattr(scenario, "barriers", None), "speed_floor", 0.0)),
         )
 
     def initial_state(self, scenario) -> np.ndarray:
@@ -443,9 +447,27 @@ def _terms(x, P: LbcsParameters, phase: int) -> _Terms:
         + 0.5 * P.angle_restoring * k3 * sum_dtheta2
         + G * A
     )
+    if P.speed_floor > 0.0:  # ERRATA E25: speed barriers that do not fade with G
+        L = L + speed_floor_term(U, P)
     return _Terms(joints, sides, corners, dxy, d2, e_E, E2, h, k3, dh_dd2, dk3_dd2, dtheta,
                   sum_dtheta2, G, U, S, rel, W, R, B, H, n_corners, sphere_terms, rod_terms,
                   factors, A, L, sph, rod)
+
+
+def rest_speed_barriers(P: LbcsParameters) -> np.ndarray:
+    """U (6) at rest, ½ (v_max², ϖ_max², u_max², …): each speed barrier's largest value."""
+    return 0.5 * np.array([P.v_max**2, P.varpi_max**2] + [P.u_max**2] * (P.n + 1))
+
+
+def speed_floor_term(U, P: LbcsParameters):
+    """γ α Σ (1/U − 1/U(rest)) (ERRATA E25): zero at rest, positive in motion, unbounded at
+    a speed limit, and free of the position, so it adds no force; its ∂/∂v is γ α v/U²."""
+    return P.speed_floor * P.velocity_limits * np.sum(1.0 / U - 1.0 / rest_speed_barriers(P))
+
+
+def speed_weight(G, P: LbcsParameters):
+    """What the speed barriers' 1/U weigh in L: G (12), or G + γ with a speed floor (E25)."""
+    return G + P.speed_floor if P.speed_floor > 0.0 else G
 
 
 def lyapunov(x, P: LbcsParameters, phase: int = 1):
@@ -484,8 +506,9 @@ def _law(x, P: LbcsParameters, t: _Terms):
 
     # ---- the gradient ----
     grad = np.zeros(idx.size, dtype=dtype)
-    # velocities: ∂L/∂v = v (1 + G α/U1²), likewise ϖ and ωi (ERRATA E1)
-    denominators = 1.0 + G * alpha / U**2
+    # velocities: ∂L/∂v = v (1 + G α/U1²), likewise ϖ and ωi (ERRATA E1); G + γ with a
+    # speed floor (E25)
+    denominators = 1.0 + speed_weight(G, P) * alpha / U**2
     grad[3] = v * denominators[0]
     grad[4] = varpi * denominators[1]
     grad[idx.omega] = omega * denominators[2:]

@@ -81,6 +81,7 @@ from lbcs_drake.model.potentials import (
     _obstacle_terms,
     _point_gradient,
     _terms,
+    speed_weight,
 )
 
 #: The kinds of body pairs between two robots a and b, in the order of
@@ -315,11 +316,12 @@ def _pair_gradient(robot: _Robot, cps, factors, weight):
 
 
 def _law_13(x, P: LbcsParameters, t, law_grad):
-    """Law (13) from a gradient, with the robot's own denominators 1 + G α/U² (the same
+    """Law (13) from a gradient, with the robot's own denominators 1 + G α/U² (G + γ with a
+    speed floor, E25; the same
     operations as ``potentials._law``, so a team of one matches it bit for bit)."""
     idx = StateIndex(P.n)
     v, varpi, omega = x[3], x[4], x[idx.omega]
-    denominators = 1.0 + t.G * P.velocity_limits / t.U**2
+    denominators = 1.0 + speed_weight(t.G, P) * P.velocity_limits / t.U**2
     delta = P.convergence
     c, s = np.cos(x[2]), np.sin(x[2])
     half = 0.5 * P.robot.axle_distance

@@ -171,6 +171,17 @@ def run_id(scenario_name: str, scenario: config.Scenario) -> str:
     return hashlib.sha1(_without_later_defaults(text).encode()).hexdigest()[:12]
 
 
+def _later_default(section: str, line: str) -> bool:
+    """Whether ``line`` of a section is one of its :data:`_LATER_SUBKEYS` at its default
+    (a key of the section's mapping is indented by four spaces)."""
+    later = _LATER_SUBKEYS.get(section)
+    if not later or not line.startswith("    ") or line.startswith("     "):
+        return False
+    item = yaml.safe_load(line)
+    return isinstance(item, dict) and any(
+        name in item and item[name] == value for name, value in later.items())
+
+
 def _without_later_defaults(text: str) -> str:
     """The typed dump of a scenario without the sections of :data:`_LATER_DEFAULTS` that
     hold their defaults: the text (and so the id) a run had before those keys existed."""
@@ -187,6 +198,7 @@ def _without_later_defaults(text: str) -> str:
     kept = []
     for section in sections:
         key = section[0].strip().split(":", 1)[0]
+        section = [line for line in section if not _later_default(key, line)]
         if key in _LATER_DEFAULTS and yaml.safe_load("".join(
                 s[2:] for s in section)).get(key) == _LATER_DEFAULTS[key]:
             continue
@@ -201,6 +213,9 @@ _FIRST_SOLVER = "clarabel"
 #: so hashes as it did before they existed (``--resume`` of an older results.csv).
 _LATER_DEFAULTS = {"preset": "none", "barriers": {"range": 0.0},
                    "route": dataclasses.asdict(config.Route()), "robots": []}
+#: The keys added later inside a section, at their defaults: left out of the section's text
+#: for the same reason (``barriers.speed_floor``, ERRATA E25).
+_LATER_SUBKEYS = {"barriers": {"speed_floor": 0.0}}
 
 
 def plan_sweep(
