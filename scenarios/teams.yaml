@@ -77,7 +77,7 @@ shelf:
       goal: {pseudo_target: [15.0, 0.0], end_effector_target: [22.0, 0.0, 12.0]}
 
 # Four robots start at the corners of a 24 ft square, each facing the opposite corner, and
-# cross it to there. It does not converge yet.
+# cross it to there.
 # - Alike, they meet at the centre at once and lock in a pinwheel, each robot's way blocked by
 #   its right-hand neighbour (nonholonomic stalls, ERRATA E16, in a symmetric team; measured:
 #   at the time limit of 150 s all four 21-24 ft from their pseudo-targets, 1.9 ft apart).
@@ -85,12 +85,16 @@ shelf:
 #   10 ft from the centre already push each other.
 # - Here, an order of passage: the robots' top speeds differ (5, 3, 1.8, 1 ft/s), so they
 #   reach the centre one after another, and each carries its arm backwards (base angle 180°)
-#   with its end-effector target behind its pseudo-target. All four cross: measured, every
-#   platform within 0.45 ft of its pseudo-target at t = 65 s, the robots never closer than
-#   0.65 ft. Then robot 3, the last to arrive, ends the run `constraint_violated`: a joint
-#   speed a hair over its limit (U5 = -0.001) one step after its arm's last motion, a speed
-#   barrier faded at the goal (ERRATA E13; one robot's run redoes such a step with
-#   `simulation.reject_crossing_steps`, E21, which a team does not do yet).
+#   with its end-effector target behind its pseudo-target.
+# - With the paper's L all four cross (every platform within 0.45 ft of its pseudo-target at
+#   t = 65 s), and then the last to arrive ends the run `constraint_violated`: a joint speed a
+#   hair over its limit. At its goal its own G, which weighs its speed barriers, has faded
+#   (E13), while the pair terms, weighed by G_a + G_b, still move its arm. Step rejection
+#   (E21) does not help: steps down to 5e-11 s still cross. `barriers: {speed_floor: 1.0}`
+#   (E25) keeps every robot's speed barriers at a weight of at least 1, and every corner is
+#   bounded (E5: otherwise a robot pushed towards a wall leaves D by a corner L does not
+#   bound). Measured: every robot converged at t = 76.7 s, the robots never closer than
+#   1.03 ft.
 crossing:
   start:
     position: [-12.0, -12.0]
@@ -104,7 +108,8 @@ crossing:
     duration: 150.0
     simulator_config: {integration_scheme: runge_kutta3, accuracy: 1.0e-4}
     minimum_step_size: 0.001
-  barriers: {range: 2.0}
+  barriers: {range: 2.0, speed_floor: 1.0}
+  workspace: {bound_all_corners: true}
   robots:
     - {}
     - start: {position: [12.0, -12.0], heading_deg: 135.0}

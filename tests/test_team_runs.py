@@ -273,7 +273,7 @@ def test_every_team_scenario_runs_briefly(name, count):
                for r in summary["robots_summary"])
 
 
-@pytest.mark.parametrize("name, count", [("swap", 2), ("shelf", 3)])
+@pytest.mark.parametrize("name, count", [("swap", 2), ("shelf", 3), ("crossing", 4)])
 def test_the_team_scenarios_converge_apart(name, count):
     """Every robot reaches its goal: no body of one robot touches another's or an obstacle,
     L_team never rises within a phase, its rate is the dissipation, and Drake's distances
@@ -291,7 +291,10 @@ def test_the_team_scenarios_converge_apart(name, count):
     for robot in summary["robots_summary"]:
         assert robot["outcome"] == "converged"
         assert robot["platform_error"] <= tolerance and robot["end_effector_error"] <= tolerance
-        assert robot["min_clearance"] > 0.0
+        if scenario.spheres or scenario.rods:
+            assert robot["min_clearance"] > 0.0
+        else:  # crossing: the robots alone
+            assert robot["min_clearance"] is None
         assert robot["distance_crosscheck_ok"]
 
 
