@@ -20,6 +20,35 @@ from lbcs_drake.model.potentials import LbcsParameters
 pytestmark = pytest.mark.skipif(not kernel.AVAILABLE, reason="numba is not installed")
 
 
+def _law_agrees(x, params, fast, phase):
+    """Asserts the kernel's law (13), L, dL/dt and dissipation are the reference's; returns
+    both evaluations."""
+    ref = potentials.evaluate(x, params, phase)
+    got = kernel.FastEvaluation(x, fast, phase)
+    np.testing.assert_allclose(got.control, ref.control, rtol=1e-10, atol=1e-12)
+    np.testing.assert_allclose(
+        [got.lyapunov, got.lyapunov_rate, got.dissipation],
+        [ref.lyapunov, ref.lyapunov_rate, ref.dissipation],
+        rtol=1e-10, atol=1e-12,
+    )
+    return ref, got
+
+
+@pytest.mark.parametrize("trial", range(8))
+def test_the_kernel_with_a_speed_floor_is_the_reference(trial):
+    """The speed floor γ (ERRATA E25), with and without a barrier range."""
+    import dataclasses
+
+    rng = np.random.default_rng(70 + trial)
+    mode = ("exact", "gain_scheduled", "latched")[trial % 3]
+    scenario = random_scenario(rng, 1 + trial % 4, spheres=trial % 3, rods=1, two_step=mode)
+    params = dataclasses.replace(LbcsParameters.from_scenario(scenario),
+                                 speed_floor=0.25 * (trial + 1), barrier_range=6.0 * (trial % 2))
+    x = random_state(rng, params, scenario, inside_disc=bool(trial % 2))
+    for phase in (1, 2):
+        _law_agrees(x, params, kernel.FastParameters(params), phase)
+
+
 @pytest.mark.parametrize("trial", range(30))
 def test_kernel_matches_the_reference(trial):
     rng = np.random.default_rng(1000 + trial)
@@ -31,14 +60,7 @@ def test_kernel_matches_the_reference(trial):
     fast = kernel.FastParameters(params)
     x = random_state(rng, params, scenario, inside_disc=bool(trial % 2))
     for phase in (1, 2):
-        ref = potentials.evaluate(x, params, phase)
-        got = kernel.FastEvaluation(x, fast, phase)
-        np.testing.assert_allclose(got.control, ref.control, rtol=1e-10, atol=1e-12)
-        np.testing.assert_allclose(
-            [got.lyapunov, got.lyapunov_rate, got.dissipation],
-            [ref.lyapunov, ref.lyapunov_rate, ref.dissipation],
-            rtol=1e-10, atol=1e-12,
-        )
+        ref, got = _law_agrees(x, params, fast, phase)
         np.testing.assert_allclose(got.clearance, ref.clearance, rtol=1e-12, atol=1e-12)
         assert got.pseudo_target_distance == pytest.approx(ref.pseudo_target_distance, rel=1e-12)
         assert got.end_effector_error == pytest.approx(ref.end_effector_error, rel=1e-12)

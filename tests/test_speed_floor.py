@@ -2,10 +2,11 @@
 
 L (12) weighs the speed barriers 1/U by G, which vanishes at the goal (E13). With a floor γ
 they weigh G + γ, less their value at rest: L gains γ α Σ (1/U − 1/U(rest)). The checks here
-are the term's closed form, the kernel against the NumPy reference, and a run: with weak
-damping (δ = 2) scenario 1's platform reaches its pseudo-target at v_max and crosses
-|v| < v_max there; with the floor the speeds keep the bound the floor's term puts on them,
-U ≥ 1 / (1/U(rest) + L / (γ α)), at every logged sample.
+are the term's closed form and a run: with weak damping (δ = 2) scenario 1's platform
+reaches its pseudo-target at v_max and crosses |v| < v_max there; with the floor the speeds
+keep the bound the floor's term puts on them, U ≥ 1 / (1/U(rest) + L / (γ α)), at every
+logged sample. The kernel against the NumPy reference is in tests/test_kernel.py, law (13)
+as the gradient law of this L in tests/test_stability.py and tests/test_team_model.py.
 """
 
 from __future__ import annotations
@@ -18,7 +19,7 @@ import pytest
 from conftest import random_scenario, random_state
 
 from lbcs_drake import config
-from lbcs_drake.model import kernel, potentials
+from lbcs_drake.model import potentials
 from lbcs_drake.model.kinematics import StateIndex
 from lbcs_drake.model.potentials import LbcsParameters
 
@@ -66,25 +67,6 @@ def test_the_floor_leaves_the_forces_and_scales_the_speeds_denominators(rng):
     U = 0.5 * (_limits(paper) ** 2 - _speeds(x, paper) ** 2)
     expected = _speeds(x, paper) * (1.0 + (a.auxiliary + 3.0) * paper.velocity_limits / U**2)
     np.testing.assert_allclose(b.gradient[np.r_[3:5, idx.omega]], expected, rtol=1e-12)
-
-
-@pytest.mark.skipif(not kernel.AVAILABLE, reason="numba is not installed")
-@pytest.mark.parametrize("trial", range(8))
-def test_the_kernel_with_a_floor_is_the_reference(trial):
-    rng = np.random.default_rng(70 + trial)
-    mode = ("exact", "gain_scheduled", "latched")[trial % 3]
-    scenario = random_scenario(rng, 1 + trial % 4, spheres=trial % 3, rods=1, two_step=mode)
-    P = dataclasses.replace(LbcsParameters.from_scenario(scenario), speed_floor=0.25 * (trial + 1),
-                            barrier_range=6.0 * (trial % 2))
-    fast = kernel.FastParameters(P)
-    x = random_state(rng, P, scenario, inside_disc=bool(trial % 2))
-    for phase in (1, 2):
-        ref = potentials.evaluate(x, P, phase)
-        got = kernel.FastEvaluation(x, fast, phase)
-        np.testing.assert_allclose(got.control, ref.control, rtol=1e-10, atol=1e-12)
-        np.testing.assert_allclose([got.lyapunov, got.lyapunov_rate, got.dissipation],
-                                   [ref.lyapunov, ref.lyapunov_rate, ref.dissipation],
-                                   rtol=1e-10, atol=1e-12)
 
 
 def _run(text: str):
