@@ -267,6 +267,9 @@ class Route:
     resolution: float = 0.25  # the planning grid's cell [ft]
     replans: int = 3  # plans again from where the robot stands, at most this often [-]
     check_period: float = 0.5  # period of the check for an escape that gave up [s]
+    #: the next waypoint takes over only once every speed is at most this fraction of its
+    #: limit, so a switch does not multiply the energy held in the speed barriers; 1: at once
+    switch_speed: float = 1.0
 
 
 #: The presets (``preset: NAME``): the keys each sets, under the scenario's own (a key given
@@ -826,6 +829,8 @@ def _check_numbers(s: Scenario) -> Iterator[tuple[str, str]]:
         yield "barriers.range", f"must be at least 0 (0: none, the paper's L), got {cut}"
     if (floor := s.barriers.speed_floor) < 0.0:
         yield "barriers.speed_floor", f"must be at least 0 (0: none, the paper's L), got {floor}"
+    if not 0.0 < (fraction := s.route.switch_speed) <= 1.0:
+        yield "route.switch_speed", f"must be in (0, 1] (1: at once), got {fraction}"
     if s.route.replans < 0:
         yield "route.replans", f"must be at least 0, got {s.route.replans}"
     if s.escape.max_escapes < 1:

@@ -114,6 +114,7 @@ scenario1:
     resolution: 0.25            # the planning grid's cell [ft]
     replans: 3                  # plans again when the escape gives up, at most this often
     check_period: 0.5           # period of the check for an escape that gave up [s]
+    switch_speed: 1.0           # the next waypoint waits for every speed <= this x its limit; 1: at once
 
 # Scenario 2 (section 7.2, Table 1, Figures 7-10): two links, a low bar of three rods.
 scenario2:
@@ -220,6 +221,7 @@ scenario2:
     resolution: 0.25            # the planning grid's cell [ft]
     replans: 3                  # plans again when the escape gives up, at most this often
     check_period: 0.5           # period of the check for an escape that gave up [s]
+    switch_speed: 1.0           # the next waypoint waits for every speed <= this x its limit; 1: at once
 
 # Scenario 3 (section 7.3, Table 2, Figures 11-13): four links, a sphere, a shelf.
 scenario3:
@@ -330,6 +332,7 @@ scenario3:
     resolution: 0.25            # the planning grid's cell [ft]
     replans: 3                  # plans again when the escape gives up, at most this often
     check_period: 0.5           # period of the check for an escape that gave up [s]
+    switch_speed: 1.0           # the next waypoint waits for every speed <= this x its limit; 1: at once
 
 # Scenario 3 with two gains changed: with Table 2's gains the platform stalls in front of
 # the sphere, a real local minimum of L (ERRATA E12). Identical to scenario3 otherwise.
@@ -439,6 +442,7 @@ scenario3_tuned:
     resolution: 0.25            # the planning grid's cell [ft]
     replans: 3                  # plans again when the escape gives up, at most this often
     check_period: 0.5           # period of the check for an escape that gave up [s]
+    switch_speed: 1.0           # the next waypoint waits for every speed <= this x its limit; 1: at once
 
 # Scenario 3 with Table 2's gains and the escape on: where law (13) alone stalls in front
 # of the sphere (ERRATA E12, E16), the escape manoeuvres round it. Identical to scenario3
@@ -551,3 +555,4 @@ scenario3_escape:
     resolution: 0.25            # the planning grid's cell [ft]
     replans: 3                  # plans again when the escape gives up, at most this often
     check_period: 0.5           # period of the check for an escape that gave up [s]
+    switch_speed: 1.0           # the next waypoint waits for every speed <= this x its limit; 1: at once

@@ -12,6 +12,7 @@ import pytest
 
 from lbcs_drake import config
 from lbcs_drake.model import route
+from lbcs_drake.model.kinematics import StateIndex
 from lbcs_drake.model.potentials import LbcsParameters
 
 
@@ -219,6 +220,66 @@ def test_the_route_group_drives_the_platform_round_a_wall_in_a_plain_simulator()
         assert np.all(np.diff(L) <= 1e-9 * max(1.0, L.max())), k
 
 
+def _routed_run(switch_speed: float, until: float = 40.0):
+    """The walled scenario's route in a plain Simulator: (P, settings, plan, route_log, the
+    plant's state at each switch, from a second run stopped at the switch times)."""
+    from pydrake.systems.analysis import Simulator
+
+    from lbcs_drake.systems.builders import build_diagram
+    from lbcs_drake.systems.controller import LbcsController
+
+    s = _walled_scenario()
+    P = LbcsParameters.from_scenario(s)
+    plan = route.plan_route(P, s.start.position, s.goal.pseudo_target)
+    settings = route.RouteSettings(mode="plan", waypoint_radius=2.0, switch_speed=switch_speed)
+
+    def simulator():
+        controller = LbcsController(P, route=(settings, plan.waypoints))
+        diagram, handles = build_diagram(s, controller=controller)
+        sim = Simulator(diagram)
+        sim.get_mutable_context().SetAccuracy(1e-6)
+        plant = handles.plant
+        return sim, controller, lambda: plant.GetMyContextFromRoot(
+            sim.get_context()).get_continuous_state_vector().CopyToVector()
+
+    sim, controller, _ = simulator()
+    sim.AdvanceTo(until)
+    log = controller.summary_records(controller.GetMyContextFromRoot(sim.get_context()))[
+        "route_log"]
+    sim, _, state = simulator()
+    at_switch = []
+    for r in log:
+        sim.AdvanceTo(r["time"])
+        at_switch.append(state())
+    return P, settings, plan, log, at_switch
+
+
+def _speed_ratio(x, P) -> float:
+    limits = np.array([P.v_max, P.varpi_max] + [P.u_max] * (P.n + 1))
+    return float(np.max(np.abs(np.concatenate([x[3:5], x[StateIndex(P.n).omega]])) / limits))
+
+
+def test_a_waypoint_waits_for_the_speeds_to_fall_to_the_switch_speed():
+    """route.switch_speed f: the next waypoint takes over within the radius and only once
+    every speed is at most f × its limit, as a Drake witness event in a plain Simulator."""
+    P, settings, plan, at_once, states = _routed_run(1.0)
+    fast = [_speed_ratio(x, P) for x in states]
+    f = 0.15
+    assert max(fast) > f + 0.05  # at once, the platform switches faster than f × its limits
+    P, settings, plan, waiting, states = _routed_run(f)
+    assert [r["waypoint"] for r in waiting] == list(range(1, len(waiting) + 1))
+    assert len(waiting) >= 2
+    for r, x in zip(waiting, states, strict=True):
+        previous = plan.waypoints[r["waypoint"] - 1]
+        assert np.hypot(*(x[:2] - previous)) <= settings.waypoint_radius + 1e-6
+        assert _speed_ratio(x, P) <= f + 1e-6
+    # the same switches until the first one made too fast at once, which now comes later
+    first = next(j for j, ratio in enumerate(fast) if ratio > f)
+    for j in range(first):
+        assert waiting[j]["time"] == pytest.approx(at_once[j]["time"], abs=1e-9)
+    assert waiting[first]["time"] > at_once[first]["time"] + 0.01
+
+
 def test_simulate_drives_the_route_and_records_it():
     from lbcs_drake.run.simulate import simulate
 
@@ -313,3 +374,9 @@ def test_a_straight_way_with_room_is_the_pseudo_target_alone():
     assert r.found and np.array_equal(r.waypoints, [[10.0, -10.0]])
     assert r.length == pytest.approx(math.hypot(25.0, 20.0))
     assert r.clearance >= 0.0
+
+
+@pytest.mark.parametrize("fraction", [0.0, 1.5])
+def test_a_switch_speed_outside_0_1_is_refused(fraction):
+    with pytest.raises(config.ScenarioError, match="route.switch_speed"):
+        config.load_scenario(name="scenario1", text=f"{{route: {{switch_speed: {fraction}}}}}")

@@ -54,6 +54,7 @@ class RouteSettings:
     resolution: float = RESOLUTION  # the planning grid's cell [ft]
     replans: int = 3  # plans again from where the robot stands, at most this often [-]
     check_period: float = 0.5  # period of the check for a group that gave up [s]
+    switch_speed: float = 1.0  # the next waypoint waits for speeds ≤ this × their limits [-]
 
     @property
     def enabled(self) -> bool:

@@ -199,9 +199,12 @@ def _without_later_defaults(text: str) -> str:
     for section in sections:
         key = section[0].strip().split(":", 1)[0]
         section = [line for line in section if not _later_default(key, line)]
-        if key in _LATER_DEFAULTS and yaml.safe_load("".join(
-                s[2:] for s in section)).get(key) == _LATER_DEFAULTS[key]:
-            continue
+        if key in _LATER_DEFAULTS:
+            value = yaml.safe_load("".join(s[2:] for s in section)).get(key)
+            if isinstance(value, dict):  # the later keys left out above, at their defaults
+                value = {**_LATER_SUBKEYS.get(key, {}), **value}
+            if value == _LATER_DEFAULTS[key]:
+                continue
         kept.extend(section)
     return "".join(kept)
 
@@ -211,11 +214,11 @@ _FIRST_SOLVER = "clarabel"
 
 #: The scenario keys added after the first studies, at their defaults: a run that leaves them
 #: so hashes as it did before they existed (``--resume`` of an older results.csv).
-_LATER_DEFAULTS = {"preset": "none", "barriers": {"range": 0.0},
+_LATER_DEFAULTS = {"preset": "none", "barriers": dataclasses.asdict(config.Barriers()),
                    "route": dataclasses.asdict(config.Route()), "robots": []}
 #: The keys added later inside a section, at their defaults: left out of the section's text
-#: for the same reason (``barriers.speed_floor``, ERRATA E25).
-_LATER_SUBKEYS = {"barriers": {"speed_floor": 0.0}}
+#: for the same reason (``barriers.speed_floor``, ERRATA E25; ``route.switch_speed``, E23).
+_LATER_SUBKEYS = {"barriers": {"speed_floor": 0.0}, "route": {"switch_speed": 1.0}}
 
 
 def plan_sweep(

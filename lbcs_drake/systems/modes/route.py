@@ -22,6 +22,7 @@ import numpy as np
 from pydrake.systems.framework import EventStatus
 
 from lbcs_drake.model import route
+from lbcs_drake.model.kinematics import StateIndex
 from lbcs_drake.model.potentials import LbcsParameters
 from lbcs_drake.model.route import RouteSettings
 from lbcs_drake.systems.modes.base import (
@@ -145,10 +146,20 @@ class Route(SingleGroupMode):
     # ---- the events ----
 
     def _arrived_guard(self, context):
+        """d − radius; with ``switch_speed`` f < 1, max(d − radius, max_i (s_i/limit_i)² − f²):
+        negative once the platform is within the radius and every speed at most f × its
+        limit (ERRATA E23)."""
         x = self._state_port.Eval(context)
         k, _ = self._current(context)
         wx, wy = self._point(context, k)
-        return math.hypot(x[0] - wx, x[1] - wy) - self._settings.waypoint_radius
+        guard = math.hypot(x[0] - wx, x[1] - wy) - self._settings.waypoint_radius
+        fraction = self._settings.switch_speed
+        if fraction >= 1.0:
+            return guard
+        P = self._params
+        speed = max((x[3] / P.v_max) ** 2, (x[4] / P.varpi_max) ** 2,
+                    *((w / P.u_max) ** 2 for w in x[StateIndex(P.n).omega]))
+        return max(guard, speed - fraction * fraction)
 
     def _switch(self, context, state, kind: int, k: int, waypoints=None) -> None:
         """Makes waypoint ``k`` (of ``waypoints``, if a new plan) the one in force, records
