@@ -31,10 +31,32 @@ def test_field_config_reads_the_corridor_kind():
     ("{rod_radius: [2, 1]}", r"rod_radius: expected \[low, high\]"),
     ("{kind: corridor, fill: 1.5}", r"fill: must be in \[0, 1\)"),
     ("{kind: corridor, width: yes}", "width: expected a float"),
+    ("{start_clearance: -0.1}", "start_clearance: must be positive"),
 ])
 def test_field_config_names_what_is_wrong(text, match):
     with pytest.raises(ValueError, match=match):
         fields.field_config(text)
+
+
+def _start_clearance(scenario) -> float:
+    from lbcs_drake.model import potentials
+
+    P = potentials.LbcsParameters.from_scenario(scenario)
+    return float(potentials.evaluate(P.initial_state(scenario), P).clearance.min())
+
+
+def test_a_start_clearance_keeps_every_obstacle_that_far_from_the_start():
+    """Dense field 46 of seed 1 starts 0.01 ft from a rod; with ``start_clearance`` every
+    obstacle kept is at least that far from the robot's start pose, and 0 is the field as
+    before."""
+    base = config.load_scenario(name="scenario1")
+    dense = "{max_spheres: 8, max_rods: 20"
+    before = fields.draw(base, 1, 46, fields.field_config(dense + "}"))
+    assert _start_clearance(before) < 0.05
+    assert fields.draw(base, 1, 46, fields.field_config(dense + ", start_clearance: 0}")) == before
+    kept = fields.draw(base, 1, 46, fields.field_config(dense + ", start_clearance: 0.05}"))
+    assert _start_clearance(kept) >= 0.05
+    assert len(kept.spheres) + len(kept.rods) >= 1
 
 
 def test_a_random_field_follows_its_configuration():

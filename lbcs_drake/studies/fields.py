@@ -19,6 +19,7 @@ import numpy as np
 import yaml
 
 from lbcs_drake import config
+from lbcs_drake.model import potentials
 
 
 @dataclasses.dataclass
@@ -34,6 +35,14 @@ class FieldConfig:
     bar_height: tuple[float, float] = (0.5, 5.0)  # height of a horizontal rod [ft]
     post_probability: float = 0.5  # chance that a rod is a vertical post from the floor [-]
     attempts: int = 50  # candidates tried per obstacle before dropping it [-]
+    #: an obstacle is kept only if it is at least this far from every body of the robot at
+    #: its start; 0: any start inside D (a start touching an obstacle has an L(0) no run
+    #: can shed, ERRATA E19) [ft]
+    start_clearance: float = 0.0
+
+
+#: The keys of ``--field`` that may be 0.
+_MAY_BE_ZERO = ("fill", "start_clearance")
 
 
 def _round(values) -> list[float]:
@@ -82,6 +91,15 @@ def is_feasible(scenario: config.Scenario) -> bool:
     return True
 
 
+def _clear_of_start(scenario: config.Scenario, clearance: float) -> bool:
+    """Whether every obstacle is at least ``clearance`` from every body of the robot at its
+    start (always, for 0)."""
+    if clearance <= 0.0:
+        return True
+    P = potentials.LbcsParameters.from_scenario(scenario)
+    return bool(np.min(potentials.evaluate(P.initial_state(scenario), P).clearance) >= clearance)
+
+
 def draw_field(
     scenario: config.Scenario, seed: int, index: int, field_config: FieldConfig | None = None
 ) -> config.Scenario:
@@ -107,7 +125,7 @@ def draw_field(
                 candidate = dataclasses.replace(
                     field, **{kind: [*getattr(field, kind), make(rng, scenario, c)]}
                 )
-                if is_feasible(candidate):
+                if is_feasible(candidate) and _clear_of_start(candidate, c.start_clearance):
                     field = candidate
                     break
         if field.spheres or field.rods:
@@ -304,7 +322,8 @@ def field_config(text: str | dict | None) -> FieldConfig | CorridorConfig:
         elif isinstance(value, bool) or not isinstance(value, (int, float)) or (
                 isinstance(default, int) and not float(value).is_integer()):
             raise ValueError(f"--field {key}: expected a {type(default).__name__}, got {value!r}")
-        elif (value < 0 if isinstance(default, int) else value <= 0) and key != "fill":
+        elif value < 0 or (value == 0 and not isinstance(default, int)
+                           and key not in _MAY_BE_ZERO):
             raise ValueError(f"--field {key}: must be positive, got {value!r}")
         values[key] = type(default)(value)
     if "fill" in values and not 0.0 <= values["fill"] < 1.0:
