@@ -41,6 +41,11 @@ class EnergeticStartWarning(ScenarioWarning):
     succeed, slowly. Random fields do not reject it (``random_workspace.is_feasible``)."""
 
 
+class IgnoredOptionWarning(ScenarioWarning):
+    """An option the run will not act on (a team's escape, say): said once at the load, and
+    not a reason for a random field to reject its obstacles (``fields.is_feasible``)."""
+
+
 @dataclasses.dataclass
 class Robot:
     axle_distance: float = 5.0  # ℓ0, distance between the axles [ft]
@@ -919,12 +924,37 @@ def _warn_lbcs_only(s: Scenario) -> Iterator[tuple[str, str]]:
             yield path, f"applies to controller: lbcs only; ignored with controller: {s.controller}"
 
 
+def _warn_not_in_a_team(s: Scenario) -> Iterator[tuple[str, str]]:
+    """The options a team (``robots:``, ERRATA E24) does not act on yet: the escape (E16),
+    the route (E23), the damping boost (E20), the barrier ratchet (E13), the step rejection
+    (E21), and another controller than LbCS. A team honours the two-step switch per robot,
+    the barrier range and the speed floor (E22, E25) and the minimum step (E7)."""
+    if not s.robots:
+        return
+    sim = Simulation()
+    defaults = {
+        "controller": (s.controller, "lbcs"),
+        "escape.mode": (s.escape.mode, Escape().mode),
+        "route.mode": (s.route.mode, Route().mode),
+        "damping.boost": (s.damping.boost, Damping().boost),
+        "simulation.barrier_ratchet": (s.simulation.barrier_ratchet, sim.barrier_ratchet),
+        "simulation.reject_crossing_steps": (s.simulation.reject_crossing_steps,
+                                             sim.reject_crossing_steps),
+    }
+    for path, (value, default) in defaults.items():
+        if value != default:
+            yield path, "does not act in a team (robots:) yet; ignored"
+
+
+_warn_not_in_a_team.category = IgnoredOptionWarning
+
+
 # The checks `validate` runs, in order; append a function to add one. Each check may assume
 # that the checks before it passed (the domain checks need the right sizes and finite numbers).
 CHECKS: list[_Check] = [_check_sizes, _check_numbers, _check_choices, _check_start, _check_goal]
 # The checks whose problems are warnings (ScenarioWarning, or the check's ``category``), run
 # when every check passed.
-WARNINGS: list[_Check] = [_warn_reach, _warn_energy, _warn_lbcs_only]
+WARNINGS: list[_Check] = [_warn_reach, _warn_energy, _warn_lbcs_only, _warn_not_in_a_team]
 
 
 def validate(scenario: Scenario, where: str = "") -> None:

@@ -388,3 +388,20 @@ def test_the_minimum_step_is_never_forced_into_a_latched_switch():
     assert step(0.02, [near, xs[1]]) == 0.0
     assert step(0.03, xs) == 0.0  # the rates start afresh
     assert step(0.04, xs) == h
+
+
+def test_the_options_a_team_does_not_act_on_are_named_not_ignored_silently():
+    with pytest.warns(config.IgnoredOptionWarning) as caught:
+        config.load_scenario(TEAMS, "swap", "{escape: {mode: landmark}, damping: {boost: 5.0}}")
+    said = " ".join(str(w.message) for w in caught)
+    assert "escape.mode: does not act in a team" in said and "damping.boost" in said
+    with warnings.catch_warnings():  # what a team does act on is said nothing of
+        warnings.simplefilter("error", config.IgnoredOptionWarning)
+        config.load_scenario(TEAMS, "swap", "{barriers: {speed_floor: 1.0}, "
+                                            "simulation: {minimum_step_size: 0.002}}")
+    # a random team with such an option is still drawn (the warning says nothing of its field)
+    from lbcs_drake.studies import fields
+
+    base = config.load_scenario(None, "scenario1", "{escape: {mode: landmark}}")
+    team = fields.draw(base, 3, 0, fields.TeamFieldConfig())
+    assert len(team.robots) >= 2

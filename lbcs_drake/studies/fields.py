@@ -80,10 +80,12 @@ def _rod(rng, scenario, c: FieldConfig) -> config.Rod:
 def is_feasible(scenario: config.Scenario) -> bool:
     """Whether ``scenario`` passes every check of ``config.validate`` and raises no warning
     but :class:`config.EnergeticStartWarning` (a slow start is a field worth running, and the
-    fields of a seed stay those of the published studies)."""
+    fields of a seed stay those of the published studies) or
+    :class:`config.IgnoredOptionWarning` (nothing to do with the obstacles)."""
     with warnings.catch_warnings():
         warnings.simplefilter("error", config.ScenarioWarning)
         warnings.simplefilter("ignore", config.EnergeticStartWarning)
+        warnings.simplefilter("ignore", config.IgnoredOptionWarning)
         try:
             config.validate(scenario)
         except (config.ScenarioError, config.ScenarioWarning):
