@@ -37,19 +37,24 @@ ROOT = Path(__file__).resolve().parent.parent
 OUT = ROOT / "docs" / "sweeps" / "clutter"
 PAGE = ROOT / "docs" / "sweeps" / "clutter.md"
 
-KINDS = {  # name: (number of workspaces, the --field mapping)
-    "fields": (200, None),
-    "dense": (200, "{max_spheres: 8, max_rods: 20}"),
+KINDS = {  # name: (number of workspaces, the --field mapping); no start touching an obstacle
+    "fields": (200, "{start_clearance: 0.001}"),
+    "dense": (200, "{max_spheres: 8, max_rods: 20, start_clearance: 0.001}"),
     "corridor": (100, "{kind: corridor}"),
 }
 CONFIGS = {
     "cluttered": "{preset: cluttered}",
+    # the preset before its speed floor and switch speed (ERRATA E25, E23): recorded only
+    "before": ("{route: {mode: plan}, barriers: {range: 4.0}, escape: {mode: landmark,"
+               " max_escapes: 10}, damping: {boost: 10.0}, simulation: {minimum_step_size: 0.001,"
+               " reject_crossing_steps: true}, workspace: {bound_all_corners: true}}"),
     "today": ("{workspace: {bound_all_corners: true}, escape: {mode: landmark, max_escapes: 10},"
               " damping: {boost: 10.0}, simulation: {minimum_step_size: 0.001,"
               " reject_crossing_steps: true}}"),
 }
 TITLES = {"fields": "seed 1's 200 random fields", "dense": "200 dense fields",
           "corridor": "100 corridor maps", "cluttered": "`preset: cluttered`",
+          "before": "`preset: cluttered` before the speed floor and the switch speed",
           "today": "today's recommended options"}
 
 
@@ -70,6 +75,8 @@ def run(kind: str, configuration: str, workers: int | None, max_wall_time: float
 
 #: Sweeps already published with the same fields and options: read where this study has not
 #: run its own (the escape study's last configuration is "today's").
+#: The configurations whose sweeps are kept as recorded, not run again by default.
+RECORDED = ("before",)
 PUBLISHED = {("fields", "today"): ROOT / "docs" / "sweeps" / "escape200_rejection"}
 
 
@@ -200,7 +207,7 @@ def main(argv=None) -> None:
     parser.add_argument("--write_only", action="store_true")
     args = parser.parse_args(argv)
     if not args.write_only:
-        for configuration in args.configs or list(CONFIGS):
+        for configuration in args.configs or [c for c in CONFIGS if c not in RECORDED]:
             for kind in args.only or list(KINDS):
                 run(kind, configuration, args.workers, args.max_wall_time, args.count)
     write_page()

@@ -527,3 +527,26 @@ def test_yaml_errors_keep_pure_pyyamls_wording():
         config.load_scenario(PAPER, "scenario1", "{a: *x}")
     with pytest.raises(config.ScenarioError, match=r"\(line 1, column 10\): expected ',' or ']'"):
         config.load_scenario(PAPER, "scenario1", "{a: [1, 2}")
+
+
+def test_the_cluttered_preset_sets_its_keys_and_an_explicit_key_wins():
+    s = config.load_scenario(name="scenario1", text="{preset: cluttered}")
+    expected = config.PRESETS["cluttered"]
+    assert s.route.mode == "plan" and s.route.switch_speed == expected["route"]["switch_speed"]
+    assert s.barriers.range == expected["barriers"]["range"]
+    assert s.barriers.speed_floor == expected["barriers"]["speed_floor"] > 0.0
+    assert s.escape.mode == "landmark" and s.escape.max_escapes == 10
+    assert s.damping.boost == 10.0 and s.workspace.bound_all_corners
+    assert s.simulation.minimum_step_size == 0.001 and s.simulation.reject_crossing_steps
+    # the scenario's own key wins, and the rest of the section is still the preset's
+    mine = config.load_scenario(name="scenario1",
+                                text="{preset: cluttered, barriers: {speed_floor: 0.5}}")
+    assert mine.barriers.speed_floor == 0.5 and mine.barriers.range == s.barriers.range
+    # the paper's scenario is untouched without the preset
+    plain = config.load_scenario(name="scenario1")
+    assert plain.barriers.speed_floor == 0.0 and plain.route.switch_speed == 1.0
+
+
+def test_an_unknown_preset_is_named():
+    with pytest.raises(config.ScenarioError, match="preset: must be one of"):
+        config.load_scenario(name="scenario1", text="{preset: tidy}")
