@@ -380,3 +380,32 @@ def test_a_straight_way_with_room_is_the_pseudo_target_alone():
 def test_a_switch_speed_outside_0_1_is_refused(fraction):
     with pytest.raises(config.ScenarioError, match="route.switch_speed"):
         config.load_scenario(name="scenario1", text=f"{{route: {{switch_speed: {fraction}}}}}")
+
+
+def test_a_stall_on_a_route_is_diagnosed_with_the_waypoint_in_force():
+    """The stall is of the nominal L in force, whose e0 is the route's waypoint (E23): the
+    diagnosis, the summary's forces and stall.png read that L, not the pseudo-target's.
+    Dense field 12 of seed 1 stalls at the start of a leg, its heading across the leg."""
+    from lbcs_drake.run import diagnosis
+    from lbcs_drake.run.simulate import simulate
+    from lbcs_drake.studies import fields
+    from lbcs_drake.views import plotting
+
+    base = config.load_scenario(name="scenario1", text="{preset: cluttered}")
+    s = fields.draw(base, 1, 12, fields.field_config("{max_spheres: 8, max_rods: 20}"))
+    result = simulate(s, "dense 12", crosscheck=False)
+    summary = result.summary
+    assert summary["outcome"] == "stalled", summary["message"]
+    view = plotting.route_view(result)
+    waypoint = view.waypoints[view.current]
+    assert np.hypot(*(waypoint - np.asarray(s.goal.pseudo_target))) > 1.0  # not e0
+    P = LbcsParameters.from_scenario(s)
+    x, phase = result.state[-1], int(result.phase[-1])
+    in_force = diagnosis.diagnose(x, dataclasses.replace(P, pseudo_target=waypoint), phase)
+    of_e0 = diagnosis.diagnose(x, P, phase)
+    assert summary["stall_kind"] == in_force.kind == "nonholonomic"
+    assert of_e0.kind != in_force.kind  # the pseudo-target's L is not at rest there
+    recorded, expected = summary["stall_forces"]["total"], diagnosis.forces_dict(in_force.forces)
+    assert recorded.keys() == expected.keys()
+    for key, value in expected.items():
+        np.testing.assert_allclose(recorded[key], value, rtol=1e-9, atol=1e-9)

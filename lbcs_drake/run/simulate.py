@@ -193,7 +193,7 @@ def simulate(
     wall = _run(simulator, monitor, problem.run.duration, problem.unreachable)
     result = _collect(diagram, handles, simulator, problem.scenario, scenario_name)
     result.summary = _summarise(result, handles, simulator, monitor, wall)
-    _diagnose_stall(result, handles, monitor)
+    _diagnose_stall(result, handles, monitor, simulator)
     if mode != "off":
         _add_crosscheck(result, mode, problem)
     return result
@@ -258,10 +258,18 @@ def _restart(simulator, monitor: RunMonitor) -> None:
     simulator.Initialize(InitializeParams(suppress_initialization_events=True))
 
 
-def _diagnose_stall(result: SimulationResult, handles, monitor: RunMonitor) -> None:
-    """The summary's stall fields: the E16 diagnosis of LbCS's L, or a rest of the motion."""
-    if monitor.lyapunov_available and has_lbcs_interface(handles.controller):
-        diagnosis.summarise_stall(result, handles.params)  # stall_kind, _forces, _dominant (E16)
+def _diagnose_stall(result: SimulationResult, handles, monitor: RunMonitor, simulator) -> None:
+    """The summary's stall fields: the E16 diagnosis of LbCS's L, or a rest of the motion.
+
+    The diagnosis is of the nominal L in force at the end (a route's waypoint as e0, E23),
+    the L whose stall the run detected."""
+    controller = handles.controller
+    if monitor.lyapunov_available and has_lbcs_interface(controller):
+        params = handles.params
+        if hasattr(controller, "nominal_params"):
+            params = controller.nominal_params(
+                controller.GetMyContextFromRoot(simulator.get_context()))
+        diagnosis.summarise_stall(result, params)  # stall_kind, _forces, _dominant (E16)
     else:  # the E16 diagnosis is of LbCS's L; a stall without it is a rest of the motion
         result.summary.update(dict.fromkeys(diagnosis.STALL_FIELDS))
         if monitor.stall_at_rest:

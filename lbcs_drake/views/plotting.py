@@ -1259,16 +1259,18 @@ def plot_stall(result, families: int = 4, radius: float | None = None):
     from lbcs_drake.model.potentials import LbcsParameters
     from lbcs_drake.run import diagnosis
 
-    params = LbcsParameters.from_scenario(result.scenario)
     x = result.state[-1]
     phase = int(result.phase[-1])
+    route = route_view(result)
+    params = LbcsParameters.from_scenario(result.scenario)
+    if route is not None and route.found and phase == 1:  # the waypoint in force as e0 (E23)
+        params = dataclasses.replace(params, pseudo_target=route.waypoints[route.current].copy())
     found = diagnosis.diagnose(x, params, phase)
     shares = diagnosis.family_gradients(x, params, phase, law=True)
     total = found.forces.position
     position = shares.gradients[:, 0:2]
     order = np.argsort(-np.linalg.norm(position, axis=1))[:max(families, 0)]
 
-    route = route_view(result)
     named = [found.dominant, *(shares.names[k] for k in order)]
     labelled = labelled_obstacles(result, named=named + list(route.blocked_by if route else ()),
                                   apart=_label_box(params))
