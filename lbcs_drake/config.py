@@ -9,6 +9,7 @@ Angles are degrees in files and radians inside the controller; lengths are feet.
 import copy
 import copyreg
 import dataclasses
+import functools
 import math
 import re
 import typing
@@ -901,28 +902,34 @@ def _warn_energy(s: Scenario) -> Iterator[tuple[str, str]]:
 _warn_energy.category = EnergeticStartWarning
 
 
+def _changed(s: Scenario, paths) -> Iterator[str]:
+    """The dotted ``paths`` (``section.key`` or ``key``) whose values in ``s`` are not a
+    default scenario's."""
+    default = Scenario()
+    for path in paths:
+        names = path.split(".")
+        if functools.reduce(getattr, names, s) != functools.reduce(getattr, names, default):
+            yield path
+
+
+#: The options of the LbCS controller and its run (:func:`_warn_lbcs_only`).
+LBCS_ONLY = ("escape.mode", "damping.boost", "simulation.barrier_ratchet",
+             "simulation.minimum_step_size", "simulation.reject_crossing_steps",
+             "barriers.range", "barriers.speed_floor", "route.mode")
+#: The options a team does not act on yet (:func:`_warn_not_in_a_team`).
+NOT_IN_A_TEAM = ("controller", "escape.mode", "route.mode", "damping.boost",
+                 "simulation.barrier_ratchet", "simulation.reject_crossing_steps")
+
+
 def _warn_lbcs_only(s: Scenario) -> Iterator[tuple[str, str]]:
     """The options of the LbCS controller and its run, set for another controller: the
     escape (E16), the damping boost (E20), the barrier ratchet (E13), the minimum step (E7),
-    the step rejection (E21) and the barrier range (E22) act on LbCS's hybrid modes or its L,
-    which CBF-QP has not."""
+    the step rejection (E21), the barrier range (E22), the speed floor (E25) and the route
+    (E23) act on LbCS's hybrid modes or its L, which CBF-QP has not."""
     if s.controller == "lbcs":
         return
-    sim = Simulation()
-    defaults = {
-        "escape.mode": (s.escape.mode, Escape().mode),
-        "damping.boost": (s.damping.boost, Damping().boost),
-        "simulation.barrier_ratchet": (s.simulation.barrier_ratchet, sim.barrier_ratchet),
-        "simulation.minimum_step_size": (s.simulation.minimum_step_size, sim.minimum_step_size),
-        "simulation.reject_crossing_steps": (s.simulation.reject_crossing_steps,
-                                             sim.reject_crossing_steps),
-        "barriers.range": (s.barriers.range, Barriers().range),
-        "barriers.speed_floor": (s.barriers.speed_floor, Barriers().speed_floor),
-        "route.mode": (s.route.mode, Route().mode),
-    }
-    for path, (value, default) in defaults.items():
-        if value != default:
-            yield path, f"applies to controller: lbcs only; ignored with controller: {s.controller}"
+    for path in _changed(s, LBCS_ONLY):
+        yield path, f"applies to controller: lbcs only; ignored with controller: {s.controller}"
 
 
 def _warn_not_in_a_team(s: Scenario) -> Iterator[tuple[str, str]]:
@@ -932,19 +939,8 @@ def _warn_not_in_a_team(s: Scenario) -> Iterator[tuple[str, str]]:
     the barrier range and the speed floor (E22, E25) and the minimum step (E7)."""
     if not s.robots:
         return
-    sim = Simulation()
-    defaults = {
-        "controller": (s.controller, "lbcs"),
-        "escape.mode": (s.escape.mode, Escape().mode),
-        "route.mode": (s.route.mode, Route().mode),
-        "damping.boost": (s.damping.boost, Damping().boost),
-        "simulation.barrier_ratchet": (s.simulation.barrier_ratchet, sim.barrier_ratchet),
-        "simulation.reject_crossing_steps": (s.simulation.reject_crossing_steps,
-                                             sim.reject_crossing_steps),
-    }
-    for path, (value, default) in defaults.items():
-        if value != default:
-            yield path, "does not act in a team (robots:) yet; ignored"
+    for path in _changed(s, NOT_IN_A_TEAM):
+        yield path, "does not act in a team (robots:) yet; ignored"
 
 
 _warn_not_in_a_team.category = IgnoredOptionWarning
