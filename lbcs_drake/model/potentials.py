@@ -95,6 +95,11 @@ class LbcsParameters:
         return self.robot.n
 
     @property
+    def speed_limits(self) -> np.ndarray:
+        """(n+3,) the limits of v, ϖ and ω0..ωn: v_max, ϖ_max and u_max each [ft/s, rad/s]."""
+        return np.array([self.v_max, self.varpi_max] + [self.u_max] * (self.n + 1))
+
+    @property
     def num_obstacles(self) -> int:
         return len(self.sphere_radii) + len(self.rod_radii)
 
@@ -456,7 +461,21 @@ def _terms(x, P: LbcsParameters, phase: int) -> _Terms:
 
 def rest_speed_barriers(P: LbcsParameters) -> np.ndarray:
     """U (6) at rest, ½ (v_max², ϖ_max², u_max², …): each speed barrier's largest value."""
-    return 0.5 * np.array([P.v_max**2, P.varpi_max**2] + [P.u_max**2] * (P.n + 1))
+    return 0.5 * P.speed_limits**2
+
+
+class SpeedRatio:
+    """max(|v|/v_max, |ϖ|/ϖ_max, |ωi|/u_max) of a state (an array or a list of its floats):
+    the largest ratio of a speed to its limit, with the limits read once."""
+
+    def __init__(self, P: LbcsParameters):
+        self._omega = slice(6 + P.n, 7 + 2 * P.n)  # StateIndex(n).omega
+        self._v_max, self._varpi_max, self._u_max = (float(P.v_max), float(P.varpi_max),
+                                                     float(P.u_max))
+
+    def __call__(self, x) -> float:
+        return max(abs(x[3]) / self._v_max, abs(x[4]) / self._varpi_max,
+                   max(map(abs, x[self._omega])) / self._u_max)
 
 
 def speed_floor_term(U, P: LbcsParameters):

@@ -317,8 +317,8 @@ def _pair_gradient(robot: _Robot, cps, factors, weight):
 
 def _law_13(x, P: LbcsParameters, t, law_grad):
     """Law (13) from a gradient, with the robot's own denominators 1 + G α/U² (G + γ with a
-    speed floor, E25; the same
-    operations as ``potentials._law``, so a team of one matches it bit for bit)."""
+    speed floor, E25): the same operations as ``potentials._law``, so a team of one matches
+    it bit for bit."""
     idx = StateIndex(P.n)
     v, varpi, omega = x[3], x[4], x[idx.omega]
     denominators = 1.0 + speed_weight(t.G, P) * P.velocity_limits / t.U**2

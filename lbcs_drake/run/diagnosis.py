@@ -122,9 +122,10 @@ def _shares(t, x, P: potentials.LbcsParameters):
         P.arm_workspace * np.sum(1.0 / t.B),
         P.platform_workspace * np.sum(1.0 / t.H[: t.n_corners]),
     ]
-    shares = [attraction, restoring] + [G * A_f for A_f in avoidance]
-    if P.speed_floor > 0.0:  # ERRATA E25: the floor's term belongs to the speed limits
-        shares[2] = shares[2] + potentials.speed_floor_term(t.U, P)
+    weighted = [G * A_f for A_f in avoidance]
+    if P.speed_floor > 0.0:  # ERRATA E25: the floor's term belongs to the velocity limits
+        weighted[0] = weighted[0] + potentials.speed_floor_term(t.U, P)
+    shares = [attraction, restoring] + weighted
     # each share's derivative with respect to the end-effector weight h: G = ½ d² + ½ h E²,
     # so ∂(G·A_f)/∂h = ½ E² A_f; V3's k3 = 1 − h/c⁴ (ERRATA E2)
     half_E2 = 0.5 * t.E2

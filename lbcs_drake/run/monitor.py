@@ -116,10 +116,7 @@ class Extrema:
         self.min_workspace_margin = math.inf
         self.min_joint_margin = math.inf
         self.max_speed_ratio = 0.0
-        self._omega = StateIndex(params.n).omega
-        self._v_max, self._varpi_max, self._u_max = (float(params.v_max),
-                                                     float(params.varpi_max),
-                                                     float(params.u_max))
+        self._speed_ratio = potentials.SpeedRatio(params)
 
     def track(self, x, ev) -> None:
         """One step's end: ``x`` the state (a list of its floats, or an array), ``ev`` its
@@ -127,8 +124,7 @@ class Extrema:
         np.minimum(self.min_clearance, ev.clearance, out=self.min_clearance)
         self.min_workspace_margin = min(self.min_workspace_margin, ev.min_workspace_margin)
         self.min_joint_margin = min(self.min_joint_margin, ev.min_joint_margin)
-        ratio = max(abs(x[3]) / self._v_max, abs(x[4]) / self._varpi_max,
-                    max(map(abs, x[self._omega])) / self._u_max)
+        ratio = self._speed_ratio(x)
         if ratio > self.max_speed_ratio:
             self.max_speed_ratio = float(ratio)
 
@@ -299,8 +295,7 @@ class MinimumStep:
         team = isinstance(params, (list, tuple))
         self._omega = None if team else StateIndex(params.n).omega
         self._speed_limits = [limit for P in (params if team else [params])
-                              for limit in ([float(P.v_max), float(P.varpi_max)]
-                                            + [float(P.u_max)] * (P.n + 1))]
+                              for limit in P.speed_limits.tolist()]
         self._on = False
         self._integrator = None
         self._last_margins = None  # (t, barrier margins) at the last step

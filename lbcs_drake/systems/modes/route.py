@@ -22,8 +22,7 @@ import numpy as np
 from pydrake.systems.framework import EventStatus
 
 from lbcs_drake.model import route
-from lbcs_drake.model.kinematics import StateIndex
-from lbcs_drake.model.potentials import LbcsParameters
+from lbcs_drake.model.potentials import LbcsParameters, SpeedRatio
 from lbcs_drake.model.route import RouteSettings
 from lbcs_drake.systems.modes.base import (
     Law,
@@ -72,6 +71,7 @@ class Route(SingleGroupMode):
     def __init__(self, params: LbcsParameters, settings: RouteSettings, waypoints):
         self._params = params
         self._settings = settings
+        self._speed_ratio = SpeedRatio(params)
         self._waypoints = _fit(waypoints)
         if len(self._waypoints) == 0:
             raise ValueError("a route needs at least one waypoint (the pseudo-target)")
@@ -156,10 +156,7 @@ class Route(SingleGroupMode):
         fraction = self._settings.switch_speed
         if fraction >= 1.0:
             return guard
-        P = self._params
-        speed = max((x[3] / P.v_max) ** 2, (x[4] / P.varpi_max) ** 2,
-                    *((w / P.u_max) ** 2 for w in x[StateIndex(P.n).omega]))
-        return max(guard, speed - fraction * fraction)
+        return max(guard, self._speed_ratio(x) ** 2 - fraction * fraction)
 
     def _switch(self, context, state, kind: int, k: int, waypoints=None) -> None:
         """Makes waypoint ``k`` (of ``waypoints``, if a new plan) the one in force, records
