@@ -531,10 +531,8 @@ def test_yaml_errors_keep_pure_pyyamls_wording():
 
 def test_the_cluttered_preset_sets_its_keys_and_an_explicit_key_wins():
     s = config.load_scenario(name="scenario1", text="{preset: cluttered}")
-    expected = config.PRESETS["cluttered"]
-    assert s.route.mode == "plan" and s.route.switch_speed == expected["route"]["switch_speed"]
-    assert s.barriers.range == expected["barriers"]["range"]
-    assert s.barriers.speed_floor == expected["barriers"]["speed_floor"] > 0.0
+    assert s.route.mode == "plan" and s.route.switch_speed == 0.7
+    assert s.barriers.range == 4.0 and s.barriers.speed_floor == 1.0
     assert s.escape.mode == "landmark" and s.escape.max_escapes == 10
     assert s.damping.boost == 10.0 and s.workspace.bound_all_corners
     assert s.simulation.minimum_step_size == 0.001 and s.simulation.reject_crossing_steps
