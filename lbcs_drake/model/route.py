@@ -42,6 +42,10 @@ SLACK_CAP = COMFORT + 1.0
 
 
 ROUTE_MODES = ("none", "plan")
+#: How a route is planned: ``grid``, the platform centre's way on the floor plan (this
+#: module); ``poses``, the platform's poses, its length and heading included
+#: (:mod:`lbcs_drake.model.lattice`, ERRATA E26), on the grid route's verdict.
+PLANNERS = ("grid", "poses")  # config.ROUTE_PLANNERS
 
 
 @dataclasses.dataclass(frozen=True)
@@ -55,6 +59,8 @@ class RouteSettings:
     replans: int = 3  # plans again from where the robot stands, at most this often [-]
     check_period: float = 0.5  # period of the check for a group that gave up [s]
     switch_speed: float = 1.0  # the next waypoint waits for speeds ≤ this × their limits [-]
+    planner: str = "grid"  # grid: the centre's way; poses: the platform's poses (E26) [-]
+    replanner: str = "grid"  # the planner of the plans made again when the escape gives up [-]
 
     @property
     def enabled(self) -> bool:
@@ -105,6 +111,9 @@ class Route:
     blocked_by: tuple[str, ...] = ()
     reason: str = ""
     margin_kept: bool = True  # False: a way only for the platform without its margin ε
+    #: (K,) the radius within which each waypoint takes over [ft]; None: the settings' one
+    radii: np.ndarray | None = None
+    planner: str = "grid"  # which planner made the waypoints (PLANNERS)
 
     @property
     def found(self) -> bool:
@@ -234,7 +243,9 @@ def floor_plan(params, resolution: float = RESOLUTION) -> FloorPlan:
 
 
 def plan_route(params, start, goal, *, resolution: float = RESOLUTION,
-               max_leg: float = MAX_LEG, plan: FloorPlan | None = None) -> Route:
+               max_leg: float = MAX_LEG, plan: FloorPlan | None = None,
+               planner: str = "grid", heading: float = 0.0,
+               waypoint_radius: float = 2.0) -> Route:
     """The platform centre's route from ``start`` to ``goal`` (x, y) [ft] through free space.
 
     Args:
@@ -243,12 +254,35 @@ def plan_route(params, start, goal, *, resolution: float = RESOLUTION,
         resolution: the grid's cell size [ft].
         max_leg: the longest straight leg between two waypoints [ft].
         plan: a floor plan already built for these parameters (else built here).
+        planner: ``grid`` (the centre's way) or ``poses`` (the platform's poses, ERRATA E26:
+            planned where the grid finds a way, the grid's waypoints kept where the pose
+            search finds none).
+        heading: the platform's heading at the start (``poses``) [rad].
+        waypoint_radius: the radius of a waypoint passed straight on (``poses``) [ft].
 
     Returns:
         A :class:`Route`; without a route, ``blocked_by`` and ``reason`` say why.
     """
+    if planner not in PLANNERS:
+        raise ValueError(f"route planner must be one of {', '.join(PLANNERS)}, got {planner!r}")
     clock = time.perf_counter()
     plan = floor_plan(params, resolution) if plan is None else plan
+    way = _plan_centre(params, start, goal, resolution, max_leg, plan, clock)
+    if planner == "grid" or not way.found:
+        return way
+    from lbcs_drake.model import lattice
+
+    poses = lattice.plan_poses(params, start, heading, goal, max_leg=max_leg,
+                               waypoint_radius=waypoint_radius, plan=plan)
+    if not poses.found:
+        return way
+    return dataclasses.replace(way, waypoints=poses.waypoints, radii=poses.radii,
+                               margin_kept=way.margin_kept and poses.margin_kept,
+                               plan_time=time.perf_counter() - clock, planner="poses")
+
+
+def _plan_centre(params, start, goal, resolution, max_leg, plan, clock) -> Route:
+    """:func:`plan_route`'s grid search (``planner: grid``)."""
     start, goal = np.asarray(start, float)[:2], np.asarray(goal, float)[:2]
     margin = float(params.robot.safety_margin)
     # the goal: the platform rests there, and may give up its margin ε beside it (its safety
