@@ -25,6 +25,7 @@ from pydrake.systems.analysis import GetIntegrationSchemes, SimulatorConfig
 TWO_STEP_MODES = ("exact", "gain_scheduled", "latched")  # ERRATA E11
 ESCAPE_MODES = ("none", "landmark")  # ERRATA E16
 ROUTE_MODES = ("none", "plan")  # ERRATA E23
+ROUTE_PLANNERS = ("grid", "poses")  # ERRATA E23, E26
 DEFAULT_SCENARIO_FILE = Path(__file__).resolve().parent.parent / "scenarios" / "paper.yaml"
 DEFAULT_SCENARIO_NAME = "scenario1"
 
@@ -276,6 +277,12 @@ class Route:
     #: the next waypoint takes over only once every speed is at most this fraction of its
     #: limit, so a switch does not multiply the energy held in the speed barriers; 1: at once
     switch_speed: float = 1.0
+    #: grid: the platform centre's way on the floor plan; poses: a search over the platform's
+    #: poses (its length and heading), whose waypoints it turns at where it has room (E26)
+    planner: str = "grid"
+    #: the planner of the plans made again from where the robot stands when the escape gives
+    #: up (grid or poses)
+    replanner: str = "grid"
 
 
 #: The presets (``preset: NAME``): the keys each sets, under the scenario's own (a key given
@@ -854,6 +861,9 @@ def _check_choices(s: Scenario) -> Iterator[tuple[str, str]]:
         yield "two_step", f"must be one of {', '.join(TWO_STEP_MODES)}, got {s.two_step!r}"
     if s.route.mode not in ROUTE_MODES:
         yield "route.mode", f"must be one of {', '.join(ROUTE_MODES)}, got {s.route.mode!r}"
+    for key in ("planner", "replanner"):
+        if (planner := getattr(s.route, key)) not in ROUTE_PLANNERS:
+            yield f"route.{key}", f"must be one of {', '.join(ROUTE_PLANNERS)}, got {planner!r}"
     if s.escape.mode not in ESCAPE_MODES:
         yield "escape.mode", f"must be one of {', '.join(ESCAPE_MODES)}, got {s.escape.mode!r}"
     scheme, schemes = s.simulation.simulator_config.integration_scheme, GetIntegrationSchemes()

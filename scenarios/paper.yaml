@@ -115,6 +115,8 @@ scenario1:
     replans: 3                  # plans again when the escape gives up, at most this often
     check_period: 0.5           # period of the check for an escape that gave up [s]
     switch_speed: 1.0           # the next waypoint waits for every speed <= this x its limit; 1: at once
+    planner: grid               # grid: the platform centre's way; poses: its poses, heading and length (E26)
+    replanner: grid             # the planner of the plans made again when the escape gives up
 
 # Scenario 2 (section 7.2, Table 1, Figures 7-10): two links, a low bar of three rods.
 scenario2:
@@ -222,6 +224,8 @@ scenario2:
     replans: 3                  # plans again when the escape gives up, at most this often
     check_period: 0.5           # period of the check for an escape that gave up [s]
     switch_speed: 1.0           # the next waypoint waits for every speed <= this x its limit; 1: at once
+    planner: grid               # grid: the platform centre's way; poses: its poses, heading and length (E26)
+    replanner: grid             # the planner of the plans made again when the escape gives up
 
 # Scenario 3 (section 7.3, Table 2, Figures 11-13): four links, a sphere, a shelf.
 scenario3:
@@ -333,6 +337,8 @@ scenario3:
     replans: 3                  # plans again when the escape gives up, at most this often
     check_period: 0.5           # period of the check for an escape that gave up [s]
     switch_speed: 1.0           # the next waypoint waits for every speed <= this x its limit; 1: at once
+    planner: grid               # grid: the platform centre's way; poses: its poses, heading and length (E26)
+    replanner: grid             # the planner of the plans made again when the escape gives up
 
 # Scenario 3 with two gains changed: with Table 2's gains the platform stalls in front of
 # the sphere, a real local minimum of L (ERRATA E12). Identical to scenario3 otherwise.
@@ -443,6 +449,8 @@ scenario3_tuned:
     replans: 3                  # plans again when the escape gives up, at most this often
     check_period: 0.5           # period of the check for an escape that gave up [s]
     switch_speed: 1.0           # the next waypoint waits for every speed <= this x its limit; 1: at once
+    planner: grid               # grid: the platform centre's way; poses: its poses, heading and length (E26)
+    replanner: grid             # the planner of the plans made again when the escape gives up
 
 # Scenario 3 with Table 2's gains and the escape on: where law (13) alone stalls in front
 # of the sphere (ERRATA E12, E16), the escape manoeuvres round it. Identical to scenario3
@@ -556,3 +564,5 @@ scenario3_escape:
     replans: 3                  # plans again when the escape gives up, at most this often
     check_period: 0.5           # period of the check for an escape that gave up [s]
     switch_speed: 1.0           # the next waypoint waits for every speed <= this x its limit; 1: at once
+    planner: grid               # grid: the platform centre's way; poses: its poses, heading and length (E26)
+    replanner: grid             # the planner of the plans made again when the escape gives up

@@ -177,8 +177,10 @@ def _walled_scenario(duration=120.0):
         f"simulation: {{duration: {duration}}}}}"))
 
 
-def test_the_route_group_drives_the_platform_round_a_wall_in_a_plain_simulator():
-    """The route as Drake events only: a user's own Simulator, no monitor."""
+@pytest.mark.parametrize("planner", route.PLANNERS)
+def test_the_route_group_drives_the_platform_round_a_wall_in_a_plain_simulator(planner):
+    """The route as Drake events only: a user's own Simulator, no monitor; with the pose
+    planner (ERRATA E26) each waypoint takes over within its own radius."""
     from pydrake.systems.analysis import Simulator
 
     from lbcs_drake.systems.builders import build_diagram
@@ -186,13 +188,17 @@ def test_the_route_group_drives_the_platform_round_a_wall_in_a_plain_simulator()
 
     s = _walled_scenario()
     P = LbcsParameters.from_scenario(s)
-    plan = route.plan_route(P, s.start.position, s.goal.pseudo_target)
+    x0 = P.initial_state(s)
+    plan = route.plan_route(P, s.start.position, s.goal.pseudo_target, planner=planner,
+                            heading=x0[2])
     settings = route.RouteSettings(mode="plan", waypoint_radius=2.0)
-    controller = LbcsController(P, route=(settings, plan.waypoints))
+    radii = np.full(len(plan.waypoints), 2.0) if plan.radii is None else plan.radii
+    assert (planner == "poses") == (radii.min() < 2.0)  # some waypoints to turn at
+    controller = LbcsController(P, route=(settings, plan.waypoints, plan.radii))
     diagram, handles = build_diagram(s, controller=controller)
     simulator = Simulator(diagram)
     simulator.get_mutable_context().SetAccuracy(1e-6)
-    simulator.AdvanceTo(60.0)
+    simulator.AdvanceTo(60.0 if planner == "grid" else 120.0)
     root = simulator.get_context()
     context = controller.GetMyContextFromRoot(root)
     log = controller.summary_records(context)["route_log"]
@@ -204,8 +210,9 @@ def test_the_route_group_drives_the_platform_round_a_wall_in_a_plain_simulator()
         previous = plan.waypoints[r["waypoint"] - 1]
         distance = np.hypot(*(np.array([np.interp(r["time"], time, xy[:, 0]),
                                         np.interp(r["time"], time, xy[:, 1])]) - previous))
-        assert distance == pytest.approx(settings.waypoint_radius, abs=0.05)
-        assert r["lyapunov_after"] > r["lyapunov_before"]  # the next waypoint is farther
+        assert distance == pytest.approx(radii[r["waypoint"] - 1], abs=0.05)
+        if planner == "grid":  # the next waypoint is farther (a pose route's turns are near)
+            assert r["lyapunov_after"] > r["lyapunov_before"]
     # the goal: phase 2 (the latch at the pseudo-target) and the platform there, at rest
     assert controller.phase(context) == 2
     assert np.hypot(*(xy[-1] - P.pseudo_target)) < s.simulation.convergence_tolerance
@@ -220,9 +227,10 @@ def test_the_route_group_drives_the_platform_round_a_wall_in_a_plain_simulator()
         assert np.all(np.diff(L) <= 1e-9 * max(1.0, L.max())), k
 
 
-def _routed_run(switch_speed: float, until: float = 40.0):
+def _routed_run(switch_speed: float, until: float = 40.0, waypoints=None):
     """The walled scenario's route in a plain Simulator: (P, settings, plan, route_log, the
-    plant's state at each switch, from a second run stopped at the switch times)."""
+    plant's state at each switch, from a second run stopped at the switch times); the plan's
+    waypoints and radii replaced by ``waypoints(plan's waypoints)`` if given."""
     from pydrake.systems.analysis import Simulator
 
     from lbcs_drake.systems.builders import build_diagram
@@ -231,10 +239,13 @@ def _routed_run(switch_speed: float, until: float = 40.0):
     s = _walled_scenario()
     P = LbcsParameters.from_scenario(s)
     plan = route.plan_route(P, s.start.position, s.goal.pseudo_target)
+    if waypoints is not None:
+        points, radii = waypoints(plan.waypoints)
+        plan = dataclasses.replace(plan, waypoints=points, radii=radii)
     settings = route.RouteSettings(mode="plan", waypoint_radius=2.0, switch_speed=switch_speed)
 
     def simulator():
-        controller = LbcsController(P, route=(settings, plan.waypoints))
+        controller = LbcsController(P, route=(settings, plan.waypoints, plan.radii))
         diagram, handles = build_diagram(s, controller=controller)
         sim = Simulator(diagram)
         sim.get_mutable_context().SetAccuracy(1e-6)
@@ -278,6 +289,20 @@ def test_a_waypoint_waits_for_the_speeds_to_fall_to_the_switch_speed():
     for j in range(first):
         assert waiting[j]["time"] == pytest.approx(at_once[j]["time"], abs=1e-9)
     assert waiting[first]["time"] > at_once[first]["time"] + 0.01
+
+
+def test_a_waypoint_already_within_its_radius_at_a_switch_is_passed_over():
+    """A witness sees its guard fall only from above: a waypoint whose guard is already met
+    where the platform stands when it takes over would hold the platform there for good, so
+    the switch passes it over (ERRATA E26)."""
+    def doubled(waypoints):  # the second waypoint twice, the copy with a radius of 3 ft
+        radii = np.full(len(waypoints) + 1, 2.0)
+        radii[2] = 3.0
+        return np.insert(waypoints, 2, waypoints[1], axis=0), radii
+
+    _, _, plan, log, states = _routed_run(1.0, until=40.0, waypoints=doubled)
+    assert [r["waypoint"] for r in log][:2] == [1, 3]  # the copy (2) passed over
+    assert np.hypot(*(states[1][:2] - plan.waypoints[1])) == pytest.approx(2.0, abs=0.05)
 
 
 def test_simulate_drives_the_route_and_records_it():

@@ -85,10 +85,10 @@ class Problem:
 
     @property
     def route_waypoints(self):
-        """(settings, waypoints) of the route the controller drives, or None."""
+        """(settings, waypoints, radii) of the route the controller drives, or None."""
         if self.route_plan is None or not self.route_plan.found:
             return None
-        return self.route, self.route_plan.waypoints
+        return self.route, self.route_plan.waypoints, self.route_plan.radii
 
     @property
     def robot(self) -> RobotGeometry:
@@ -140,7 +140,9 @@ def resolve(scenario, *, params: LbcsParameters | None = None,
                                     simulation.convergence_tolerance, floor)
     if routed:  # planned once, before the run
         plan = plan_route(params, initial_state[:2], params.pseudo_target,
-                          resolution=route.resolution, max_leg=route.max_leg, plan=floor)
+                          resolution=route.resolution, max_leg=route.max_leg, plan=floor,
+                          planner=route.planner, heading=float(initial_state[2]),
+                          waypoint_radius=route.waypoint_radius)
         pose = pose_verdict(params, simulation.convergence_tolerance, floor)
     return Problem(
         scenario=scenario,

@@ -593,6 +593,8 @@ def _route_fields(handles, controller, controller_context, lbcs: bool) -> dict:
             "blocked_by": list(plan.blocked_by),
             "reason": plan.reason,
             "margin_kept": plan.margin_kept,
+            "planner": plan.planner,
+            "waypoint_radii": None if plan.radii is None else plan.radii.tolist(),
         },
         "route_log": records.get("route_log", []),
     }

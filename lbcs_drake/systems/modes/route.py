@@ -35,7 +35,7 @@ from lbcs_drake.systems.modes.base import (
 
 #: Elements of the route's discrete group: the current waypoint, how many there are, the
 #: plans made in the run (the first included), the record count; then the waypoints (x, y)
-#: from WAYPOINTS on, then the switch records.
+#: from WAYPOINTS on, the radius of each (ERRATA E26), then the switch records.
 CURRENT, COUNT, PLANS, RECORD_COUNT, WAYPOINTS = range(5)
 #: Room for this many waypoints in the context (a longer plan is thinned further).
 MAX_WAYPOINTS = 96
@@ -46,14 +46,15 @@ RECORD_FIELDS = ("time", "kind", "waypoint", "lyapunov_before", "lyapunov_after"
 SWITCH_KINDS = ("waypoint", "replan")
 
 
-def _fit(waypoints: np.ndarray) -> np.ndarray:
-    """At most :data:`MAX_WAYPOINTS` waypoints: evenly dropped from a longer plan, the last
-    (the pseudo-target) kept."""
+def _fit(waypoints: np.ndarray, radii: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """At most :data:`MAX_WAYPOINTS` waypoints and their radii: evenly dropped from a longer
+    plan, the last (the pseudo-target) kept."""
     waypoints = np.asarray(waypoints, dtype=float).reshape(-1, 2)
+    radii = np.asarray(radii, dtype=float).reshape(-1)
     if len(waypoints) <= MAX_WAYPOINTS:
-        return waypoints
+        return waypoints, radii
     keep = np.unique(np.linspace(0, len(waypoints) - 1, MAX_WAYPOINTS).round().astype(int))
-    return waypoints[keep]
+    return waypoints[keep], radii[keep]
 
 
 class Route(SingleGroupMode):
@@ -63,25 +64,35 @@ class Route(SingleGroupMode):
         params: the scheme's parameters (obstacles, workspace, the pseudo-target).
         settings: the route's settings (mode ``plan``).
         waypoints: (K, 2) the first plan's waypoints, the pseudo-target last.
+        radii: (K,) within this of each waypoint the next takes over [ft]; None: the
+            settings' ``waypoint_radius`` for all.
     """
 
     ANSWERS = ("route_log", "route_waypoints")
     RECORDS = ("route_log",)
 
-    def __init__(self, params: LbcsParameters, settings: RouteSettings, waypoints):
+    def __init__(self, params: LbcsParameters, settings: RouteSettings, waypoints, radii=None):
         self._params = params
         self._settings = settings
         self._speed_ratio = SpeedRatio(params)
-        self._waypoints = _fit(waypoints)
+        self._waypoints, self._radii = _fit(waypoints, self._radii_of(waypoints, radii))
         if len(self._waypoints) == 0:
             raise ValueError("a route needs at least one waypoint (the pseudo-target)")
 
+    def _radii_of(self, waypoints, radii) -> np.ndarray:
+        count = len(np.asarray(waypoints).reshape(-1, 2))
+        if radii is None:
+            return np.full(count, float(self._settings.waypoint_radius))
+        return np.asarray(radii, dtype=float)
+
     def declare(self, controller) -> None:
         super().declare(controller)
-        group = np.full(WAYPOINTS + 2 * MAX_WAYPOINTS + MAX_RECORDS * len(RECORD_FIELDS), np.nan)
+        self._radii_at = WAYPOINTS + 2 * MAX_WAYPOINTS
+        self._records_at = self._radii_at + MAX_WAYPOINTS
+        group = np.full(self._records_at + MAX_RECORDS * len(RECORD_FIELDS), np.nan)
         group[[CURRENT, COUNT, PLANS, RECORD_COUNT]] = 0.0, len(self._waypoints), 1.0, 0.0
         group[WAYPOINTS : WAYPOINTS + self._waypoints.size] = self._waypoints.ravel()
-        self._records_at = WAYPOINTS + 2 * MAX_WAYPOINTS
+        group[self._radii_at : self._radii_at + len(self._radii)] = self._radii
         self._index = controller.DeclareDiscreteState(group)
         self._witness = self._make_witness(
             "route: platform at its waypoint", self._arrived_guard, self._arrived)
@@ -128,6 +139,10 @@ class Route(SingleGroupMode):
         plans = value(context.get_discrete_state(self._index).GetAtIndex(PLANS))
         return plans < 1 + self._settings.replans
 
+    def _radius(self, context, k: int) -> float:
+        group = context.get_discrete_state(self._index)
+        return value(group.GetAtIndex(self._radii_at + k))
+
     def route_waypoints(self, context) -> list[list[float]]:
         """The waypoints of the route in force, the pseudo-target last."""
         _, count = self._current(context)
@@ -149,18 +164,22 @@ class Route(SingleGroupMode):
         """d − radius; with ``switch_speed`` f < 1, max(d − radius, max_i (s_i/limit_i)² − f²):
         negative once the platform is within the radius and every speed at most f × its
         limit (ERRATA E23)."""
-        x = self._state_port.Eval(context)
         k, _ = self._current(context)
-        wx, wy = self._point(context, k)
-        guard = math.hypot(x[0] - wx, x[1] - wy) - self._settings.waypoint_radius
+        return self._guard(self._state_port.Eval(context), self._point(context, k),
+                           self._radius(context, k))
+
+    def _guard(self, x, point, radius: float):
+        guard = math.hypot(x[0] - point[0], x[1] - point[1]) - radius
         fraction = self._settings.switch_speed
         if fraction >= 1.0:
             return guard
         return max(guard, self._speed_ratio(x) ** 2 - fraction * fraction)
 
-    def _switch(self, context, state, kind: int, k: int, waypoints=None) -> None:
-        """Makes waypoint ``k`` (of ``waypoints``, if a new plan) the one in force, records
-        the switch and tells the other groups."""
+    def _switch(self, context, state, kind: int, k: int, waypoints=None, radii=None) -> None:
+        """Makes waypoint ``k`` (of ``waypoints`` with their ``radii``, if a new plan) the one
+        in force, records the switch and tells the other groups. A waypoint whose guard is
+        already met where the platform stands is passed over (its witness would never see
+        the guard fall), as far as the last one."""
         controller = self._controller
         t = context.get_time()
         x = self._state_port.Eval(context)
@@ -170,13 +189,22 @@ class Route(SingleGroupMode):
             group.SetAtIndex(PLANS, group.GetAtIndex(PLANS) + 1.0)
             for i, v in enumerate(waypoints.ravel()):
                 group.SetAtIndex(WAYPOINTS + i, float(v))
-        group.SetAtIndex(CURRENT, float(k))
+            for i, v in enumerate(radii):
+                group.SetAtIndex(self._radii_at + i, float(v))
         count = int(group.GetAtIndex(COUNT))
+
+        def point(i):
+            return (float(group.GetAtIndex(WAYPOINTS + 2 * i)),
+                    float(group.GetAtIndex(WAYPOINTS + 2 * i + 1)))
+
+        while k < count - 1 and self._guard(
+                x, point(k), float(group.GetAtIndex(self._radii_at + k))) <= 0.0:
+            k += 1
+        group.SetAtIndex(CURRENT, float(k))
         before = float(controller.cached_evaluation(context).lyapunov)
         phase = controller.nominal_phase(context)
         last = k >= count - 1 or controller.phase(context) != 1
-        changes = () if last else (PseudoTarget((float(group.GetAtIndex(WAYPOINTS + 2 * k)),
-                                                 float(group.GetAtIndex(WAYPOINTS + 2 * k + 1)))),)
+        changes = () if last else (PseudoTarget(point(k)),)
         after = float(controller.evaluate_law(x, changes, phase).lyapunov)
         append_record(group, RECORD_COUNT, self._records_at, (t, kind, k, before, after))
         controller.announce_switch(self, context, state, t, after, x)
@@ -194,12 +222,15 @@ class Route(SingleGroupMode):
         if not controller.any_gave_up(context) or not self.recovers(context):
             return EventStatus.DidNothing()
         x = self._state_port.Eval(context)
+        settings = self._settings
         plan = route.plan_route(self._params, (value(x[0]), value(x[1])),
-                                self._params.pseudo_target, resolution=self._settings.resolution,
-                                max_leg=self._settings.max_leg)
+                                self._params.pseudo_target, resolution=settings.resolution,
+                                max_leg=settings.max_leg, planner=settings.replanner,
+                                heading=value(x[2]), waypoint_radius=settings.waypoint_radius)
         group = state.get_mutable_discrete_state(self._index)
         if not plan.found:  # no way from here: no more plans
             group.SetAtIndex(PLANS, 1.0 + self._settings.replans)
             return EventStatus.Succeeded()
-        self._switch(context, state, 1, 0, _fit(plan.waypoints))
+        self._switch(context, state, 1, 0, *_fit(plan.waypoints,
+                                                  self._radii_of(plan.waypoints, plan.radii)))
         return EventStatus.Succeeded()
