@@ -44,6 +44,12 @@ KINDS = {  # name: (number of workspaces, the --field mapping); no start touchin
 }
 CONFIGS = {
     "cluttered": "{preset: cluttered}",
+    # the preset before its plans made again over the platform's poses (ERRATA E26), and
+    # before a switch passed over a waypoint already within reach: recorded only
+    "floor": ("{route: {mode: plan, switch_speed: 0.7}, barriers: {range: 4.0, speed_floor: 1.0},"
+              " escape: {mode: landmark, max_escapes: 10}, damping: {boost: 10.0}, simulation:"
+              " {minimum_step_size: 0.001, reject_crossing_steps: true}, workspace:"
+              " {bound_all_corners: true}}"),
     # the preset before its speed floor and switch speed (ERRATA E25, E23): recorded only
     "before": ("{route: {mode: plan}, barriers: {range: 4.0}, escape: {mode: landmark,"
                " max_escapes: 10}, damping: {boost: 10.0}, simulation: {minimum_step_size: 0.001,"
@@ -54,6 +60,7 @@ CONFIGS = {
 }
 TITLES = {"fields": "seed 1's 200 random fields", "dense": "200 dense fields",
           "corridor": "100 corridor maps", "cluttered": "`preset: cluttered`",
+          "floor": "`preset: cluttered` before the pose planner",
           "before": "`preset: cluttered` before the speed floor and the switch speed",
           "today": "today's recommended options"}
 
@@ -76,7 +83,7 @@ def run(kind: str, configuration: str, workers: int | None, max_wall_time: float
 #: Sweeps already published with the same fields and options: read where this study has not
 #: run its own (the escape study's last configuration is "today's").
 #: The configurations whose sweeps are kept as recorded, not run again by default.
-RECORDED = ("before",)
+RECORDED = ("floor", "before")
 PUBLISHED = {("fields", "today"): ROOT / "docs" / "sweeps" / "escape200_rejection"}
 
 

@@ -288,13 +288,14 @@ class Route:
 #: The presets (``preset: NAME``): the keys each sets, under the scenario's own (a key given
 #: explicitly, in the file or in the text override, wins). ``cluttered`` is the configuration
 #: for a workspace of many obstacles: a planned route (E23) whose waypoints wait for speeds
-#: of at most 0.7 × their limits, obstacles that act near the robot (E22), speed barriers that
+#: of at most 0.7 × their limits and whose plans made again when the escape gives up are
+#: over the platform's poses (E26), obstacles that act near the robot (E22), speed barriers that
 #: do not fade (E25), the escape (E16), the damping boost (E20), the minimum step (E7), the
 #: step rejection (E21) and every platform corner bounded (E5).
 PRESETS = {
     "none": {},
     "cluttered": {
-        "route": {"mode": "plan", "switch_speed": 0.7},
+        "route": {"mode": "plan", "switch_speed": 0.7, "replanner": "poses"},
         "barriers": {"range": 4.0, "speed_floor": 1.0},
         "escape": {"mode": "landmark", "max_escapes": 10},
         "damping": {"boost": 10.0},
