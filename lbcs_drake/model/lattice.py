@@ -39,6 +39,14 @@ import numpy as np
 
 from lbcs_drake.model import route as grid
 
+try:  # this module is imported only where a pose route is asked for
+    import numba
+
+    _jit = numba.njit(cache=True)
+except ImportError:  # the same functions in Python
+    def _jit(function):
+        return function
+
 #: The lattice's cell [ft].
 RESOLUTION = 0.5
 #: The 16 headings: the directions of these grid steps (dx, dy), counter-clockwise from +x.
@@ -135,9 +143,9 @@ def free_poses(params, resolution: float = RESOLUTION,
     xs = np.arange(-eta[0], eta[0] + 0.5 * resolution, resolution)
     ys = np.arange(-eta[1], eta[1] + 0.5 * resolution, resolution)
     origin = np.array([xs[0], ys[0]])
-    free = _compiled("free")(origin, resolution, len(ys), len(xs),
-                             0.5 * params.robot.axle_distance, *box(params, margin=margin),
-                             segments, radii, eta)
+    free = _free_map(origin, resolution, len(ys), len(xs),
+                     0.5 * params.robot.axle_distance, *box(params, margin=margin),
+                     segments, radii, eta)
     return origin, free.astype(bool)
 
 
@@ -147,6 +155,7 @@ def _segments(prints):
     return segments, radii
 
 
+@_jit
 def _pose_clearance(centres, headings, half_length, half_width, segments, radii, eta):
     c, s = np.cos(headings), np.sin(headings)
     reach_x = np.abs(centres[:, 0]) + half_length * np.abs(c) + half_width * np.abs(s)
@@ -159,6 +168,7 @@ def _pose_clearance(centres, headings, half_length, half_width, segments, radii,
     return best
 
 
+@_jit
 def _segment_box(segment, centre, c, s, half_length, half_width):
     """Distance from the segment (ax, ay, bx, by) to the box centred at ``centre`` with
     heading (c, s) and these half-extents (0 where they meet)."""
@@ -176,10 +186,12 @@ def _segment_box(segment, centre, c, s, half_length, half_width):
     return best
 
 
+@_jit
 def _point_box(x, y, half_length, half_width):
     return math.hypot(max(abs(x) - half_length, 0.0), max(abs(y) - half_width, 0.0))
 
 
+@_jit
 def _point_segment(x, y, px, py, qx, qy):
     dx, dy = qx - px, qy - py
     dd = dx * dx + dy * dy
@@ -187,6 +199,7 @@ def _point_segment(x, y, px, py, qx, qy):
     return math.hypot(x - px - t * dx, y - py - t * dy)
 
 
+@_jit
 def _meets(px, py, qx, qy, half_length, half_width):
     """Whether the segment p–q meets the box [−L, L] × [−W, W] (Liang–Barsky)."""
     dx, dy = qx - px, qy - py
@@ -207,6 +220,7 @@ def _meets(px, py, qx, qy, half_length, half_width):
     return True
 
 
+@_jit
 def _free_map(origin, resolution, rows, cols, half_axle, half_length, half_width,
               segments, radii, eta):
     """free[h, row, col]: whether the box is clear with the axle at that cell and heading h;
@@ -229,10 +243,10 @@ def _free_map(origin, resolution, rows, cols, half_axle, half_length, half_width
             hi_x = max(seg[0], seg[2]) + grow - half_axle * c
             lo_y = min(seg[1], seg[3]) - grow - half_axle * s
             hi_y = max(seg[1], seg[3]) + grow - half_axle * s
-            c0 = max(0, int(math.floor((lo_x - origin[0]) / resolution)))
-            c1 = min(cols - 1, int(math.ceil((hi_x - origin[0]) / resolution)))
-            r0 = max(0, int(math.floor((lo_y - origin[1]) / resolution)))
-            r1 = min(rows - 1, int(math.ceil((hi_y - origin[1]) / resolution)))
+            c0 = max(0, math.floor((lo_x - origin[0]) / resolution))
+            c1 = min(cols - 1, math.ceil((hi_x - origin[0]) / resolution))
+            r0 = max(0, math.floor((lo_y - origin[1]) / resolution))
+            r1 = min(rows - 1, math.ceil((hi_y - origin[1]) / resolution))
             centre = np.empty(2)
             for row in range(r0, r1 + 1):
                 for col in range(c0, c1 + 1):
@@ -245,6 +259,7 @@ def _free_map(origin, resolution, rows, cols, half_axle, half_length, half_width
     return free
 
 
+@_jit
 def _search(free, weight, goal, rows, cols, dxs, dys, lengths, resolution,
             reverse_cost, turn_cost, source):
     """Dijkstra over the poses (h, row, col), flattened; stops at the first goal pose.
@@ -287,26 +302,6 @@ def _search(free, weight, goal, rows, cols, dxs, dys, lengths, resolution,
                 move[j] = min(kind, TURN)
                 heapq.heappush(heap, (nd, j))
     return -1, parent, move
-
-
-_COMPILED = {}
-
-
-def _compiled(name):
-    """The numba-compiled function (cached on disk), or the Python one without numba."""
-    if name not in _COMPILED:
-        functions = {"free": _free_map, "search": _search, "clearance": _pose_clearance}
-        try:
-            import numba
-        except ImportError:
-            _COMPILED.update(functions)
-        else:
-            jit = numba.njit(cache=True)
-            global _segment_box, _point_box, _point_segment, _meets
-            _meets, _point_box, _point_segment = jit(_meets), jit(_point_box), jit(_point_segment)
-            _segment_box = jit(_segment_box)
-            _COMPILED.update({key: jit(f) for key, f in functions.items()})
-    return _COMPILED[name]
 
 
 def plan_poses(params, start, heading: float, goal, *, resolution: float = RESOLUTION,
@@ -361,12 +356,11 @@ def plan_poses(params, start, heading: float, goal, *, resolution: float = RESOL
     dxs = np.array([dx for dx, _ in STEPS], np.int64)
     dys = np.array([dy for _, dy in STEPS], np.int64)
     lengths = np.hypot(dxs, dys).astype(float)
-    search = _compiled("search")
     for margin_kept, free in ((True, tight | ends), (False, loose | ends)):
         free = free.astype(np.uint8).ravel()
         free[source] = 1
         reached = free.astype(bool) & goal_poses.ravel()
-        found, parent, move = search(free, weight.ravel(), reached.astype(np.uint8), rows, cols,
+        found, parent, move = _search(free, weight.ravel(), reached.astype(np.uint8), rows, cols,
                                      dxs, dys, lengths, resolution, REVERSE_COST, TURN_COST,
                                      source)
         if found >= 0:
@@ -384,7 +378,7 @@ def plan_poses(params, start, heading: float, goal, *, resolution: float = RESOL
     path = PosePath(centres.reshape(-1, 2)[states].copy(), ANGLES[h].copy(), move[states].copy())
     path.centres[0], path.centres[-1] = start, goal
     path.headings[0] = heading
-    box_at = (lambda points, angles: _compiled("clearance")(
+    box_at = (lambda points, angles: _pose_clearance(
         points, angles, *box(params, loose=not margin_kept), segments, radii, eta))
     waypoints, radii_out = _waypoints(path, max_leg, waypoint_radius, box_at,
                                       ends_near=(start, goal, robot.half_length))
@@ -402,8 +396,7 @@ def _sample(plan: grid.FloorPlan, points) -> np.ndarray:
 
 def _line_angle(a: float, b: float) -> float:
     """The angle between two directions as lines (a direction and its reverse alike) [rad]."""
-    d = abs((a - b + math.pi / 2) % math.pi - math.pi / 2)
-    return d
+    return abs((a - b + math.pi / 2) % math.pi - math.pi / 2)
 
 
 def _waypoints(path: PosePath, max_leg, radius, box_at, ends_near):
@@ -411,7 +404,7 @@ def _waypoints(path: PosePath, max_leg, radius, box_at, ends_near):
     start, goal, half = ends_near
     centres, headings, moves = path.centres, path.headings, path.moves
     last = len(centres) - 1
-    out, kinds = [], []  # kinds: the move that leaves each waypoint (for its radius)
+    out = []  # the path's indices of the waypoints
     i = 0
     while i < last:
         j = _farthest_leg(path, i, max_leg, box_at, start, goal, half)
