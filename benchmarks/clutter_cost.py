@@ -9,7 +9,8 @@ whose barrier range lets the kernel skip the posts out of range, ERRATA E22; the
 the paper's L) it times ``Diagram.CalcTimeDerivatives`` at states along a straight drive from
 the start, each state fresh (no memo hit), fastest of five rounds, interleaved so that the
 machine's load falls on every diagram alike. It also times the route's plan in each map
-(``lbcs_drake.model.route.plan_route``, once compiled) and prints one line per figure.
+(``lbcs_drake.model.route.plan_route``, once compiled), on the grid and over the platform's
+poses (``planner: poses``, ERRATA E26), and prints one line per figure.
 """
 
 from __future__ import annotations
@@ -89,12 +90,16 @@ def main(argv=None) -> None:
     for name, value in best.items():
         print(f"{name:48s} {value:8.1f} µs per derivative ({value / reference:4.2f} × scenario 1)")
     for i, m in enumerate(maps):
-        params = resolve(m).params
-        route.plan_route(params, m.start.position, m.goal.pseudo_target)  # compiled once
-        plan = route.plan_route(params, m.start.position, m.goal.pseudo_target)
-        print(f"corridor {i}: route planned in {plan.plan_time:.3f} s, {len(plan.waypoints)} "
-              f"waypoints, {plan.length:.1f} ft (straight line "
-              f"{np.linalg.norm(np.subtract(m.goal.pseudo_target, m.start.position)):.1f} ft)")
+        problem = resolve(m)
+        params, heading = problem.params, float(problem.initial_state[2])
+        for planner in route.PLANNERS:
+            for _ in range(2):  # the first call compiles
+                way = route.plan_route(params, m.start.position, m.goal.pseudo_target,
+                                       planner=planner, heading=heading)
+            print(f"corridor {i}: route planned ({planner}) in {way.plan_time:.3f} s, "
+                  f"{len(way.waypoints)} waypoints, {way.length:.1f} ft (straight line "
+                  f"{np.linalg.norm(np.subtract(m.goal.pseudo_target, m.start.position)):.1f}"
+                  " ft)")
 
 
 if __name__ == "__main__":
