@@ -9,7 +9,7 @@ whose barrier range lets the kernel skip the posts out of range, ERRATA E22; the
 the paper's L) it times ``Diagram.CalcTimeDerivatives`` at states along a straight drive from
 the start, each state fresh (no memo hit), fastest of five rounds, interleaved so that the
 machine's load falls on every diagram alike. It also times the route's plan in each map
-(``lbcs_drake.model.route.plan_route``, once compiled), on the grid and over the platform's
+(``lbcs_drake.model.problem.plan_way``, once compiled), on the grid and over the platform's
 poses (``planner: poses``, ERRATA E26), and prints one line per figure.
 """
 
@@ -23,7 +23,7 @@ import numpy as np
 
 from lbcs_drake import config
 from lbcs_drake.model import route
-from lbcs_drake.model.problem import resolve
+from lbcs_drake.model.problem import plan_way, resolve
 from lbcs_drake.studies import fields
 from lbcs_drake.systems.builders import build_diagram
 
@@ -92,10 +92,10 @@ def main(argv=None) -> None:
     for i, m in enumerate(maps):
         problem = resolve(m)
         params, heading = problem.params, float(problem.initial_state[2])
+        settings = route.RouteSettings.from_config(m.route)
         for planner in route.PLANNERS:
             for _ in range(2):  # the first call compiles
-                way = route.plan_route(params, m.start.position, m.goal.pseudo_target,
-                                       planner=planner, heading=heading)
+                way = plan_way(params, m.start.position, heading, settings, planner)
             print(f"corridor {i}: route planned ({planner}) in {way.plan_time:.3f} s, "
                   f"{len(way.waypoints)} waypoints, {way.length:.1f} ft (straight line "
                   f"{np.linalg.norm(np.subtract(m.goal.pseudo_target, m.start.position)):.1f}"

@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 
 from lbcs_drake import config
-from lbcs_drake.model import lattice, route
+from lbcs_drake.model import lattice, problem, route
 from lbcs_drake.model.potentials import LbcsParameters
 
 
@@ -167,19 +167,31 @@ def test_a_start_inside_the_margin_is_taken_as_it_stands():
     assert plan.found and plan.margin_kept
 
 
-def test_plan_route_with_poses_keeps_the_grid_verdict_and_replaces_its_waypoints():
+def test_a_pose_route_keeps_the_grid_verdict_and_replaces_its_waypoints():
     walled = _params(rods=[_post(0.0, y) for y in np.arange(-19.5, 20.0, 1.0)])
-    closed = route.plan_route(walled, (-10, 0), (10, 0), planner="poses")
+    closed = lattice.plan_pose_route(walled, (-10, 0), 0.0, (10, 0))
     assert not closed.found and closed.blocked_by  # no way: the grid's verdict, named
     params = _params(rods=[_post(0.0, y) for y in np.arange(-19.5, 12.0, 1.0)])
     grid = route.plan_route(params, (-10, -10), (10, -10))
-    poses = route.plan_route(params, (-10, -10), (10, -10), planner="poses", heading=0.0)
+    poses = lattice.plan_pose_route(params, (-10, -10), 0.0, (10, -10))
     assert grid.planner == "grid" and grid.radii is None
     assert poses.planner == "poses" and len(poses.radii) == len(poses.waypoints)
     assert poses.length == grid.length and poses.blocked_by == ()
     assert np.allclose(poses.waypoints[-1], (10, -10))
-    with pytest.raises(ValueError, match="planner"):
-        route.plan_route(params, (-10, -10), (10, -10), planner="lattice")
+
+
+def test_plan_way_chooses_the_planner_and_refuses_an_unknown_one():
+    s = config.load_scenario(name="scenario1", text=(
+        "{rods: [" + ", ".join(f"{{start: [0.0, {y}, 0.0], end: [0.0, {y}, 6.0], radius: 0.5}}"
+                               for y in np.arange(-19.5, 12.0, 1.0)) + "]}"))
+    params = LbcsParameters.from_scenario(s)
+    settings = route.RouteSettings(mode="plan")
+    start = np.asarray(s.start.position, float)
+    for planner in route.PLANNERS:
+        way = problem.plan_way(params, start, 0.0, settings, planner)
+        assert way.found and way.planner == planner
+    with pytest.raises(ValueError, match="planner must be one of grid, poses"):
+        problem.plan_way(params, start, 0.0, settings, "lattice")
 
 
 @pytest.mark.parametrize("key", ["planner", "replanner"])

@@ -14,6 +14,7 @@ from lbcs_drake import config
 from lbcs_drake.model import route
 from lbcs_drake.model.kinematics import StateIndex
 from lbcs_drake.model.potentials import LbcsParameters
+from lbcs_drake.model.problem import plan_way
 
 
 def _params(spheres=(), rods=(), **workspace) -> LbcsParameters:
@@ -189,9 +190,8 @@ def test_the_route_group_drives_the_platform_round_a_wall_in_a_plain_simulator(p
     s = _walled_scenario()
     P = LbcsParameters.from_scenario(s)
     x0 = P.initial_state(s)
-    plan = route.plan_route(P, s.start.position, s.goal.pseudo_target, planner=planner,
-                            heading=x0[2])
     settings = route.RouteSettings(mode="plan", waypoint_radius=2.0)
+    plan = plan_way(P, x0[:2], x0[2], settings, planner)
     radii = np.full(len(plan.waypoints), 2.0) if plan.radii is None else plan.radii
     assert (planner == "poses") == (radii.min() < 2.0)  # some waypoints to turn at
     controller = LbcsController(P, route=(settings, plan.waypoints, plan.radii))

@@ -304,6 +304,38 @@ def _search(free, weight, goal, rows, cols, dxs, dys, lengths, resolution,
     return -1, parent, move
 
 
+def plan_pose_route(params, start, heading: float, goal, *,
+                    resolution: float = grid.RESOLUTION, max_leg: float = grid.MAX_LEG,
+                    waypoint_radius: float = 2.0,
+                    plan: grid.FloorPlan | None = None) -> grid.Route:
+    """The route over the platform's poses (``route: {planner: poses}``): the grid route's
+    verdict and length (:func:`lbcs_drake.model.route.plan_route`), with the waypoints and
+    radii of :func:`plan_poses` where the pose search finds a way (else the grid's).
+
+    Args:
+        params: the scheme's parameters.
+        start, goal: (x, y) of the platform centre [ft].
+        heading: the platform's heading at the start [rad].
+        resolution: the grid route's cell [ft].
+        max_leg: the longest straight leg [ft].
+        waypoint_radius: the radius of a waypoint passed straight on [ft].
+        plan: the grid route's floor plan, else built here.
+    """
+    clock = time.perf_counter()
+    plan = grid.floor_plan(params, resolution) if plan is None else plan
+    way = grid.plan_route(params, start, goal, resolution=resolution, max_leg=max_leg,
+                          plan=plan)
+    if not way.found:
+        return way
+    poses = plan_poses(params, start, heading, goal, max_leg=max_leg,
+                       waypoint_radius=waypoint_radius, plan=plan)
+    if not poses.found:
+        return way
+    return dataclasses.replace(way, waypoints=poses.waypoints, radii=poses.radii,
+                               margin_kept=way.margin_kept and poses.margin_kept,
+                               plan_time=time.perf_counter() - clock, planner="poses")
+
+
 def plan_poses(params, start, heading: float, goal, *, resolution: float = RESOLUTION,
                max_leg: float = grid.MAX_LEG, waypoint_radius: float = 2.0,
                plan: grid.FloorPlan | None = None) -> LatticePlan:

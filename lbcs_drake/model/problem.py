@@ -25,7 +25,7 @@ from lbcs_drake.model.escape import EscapeSettings
 from lbcs_drake.model.goal import AutoChoice, GoalPose, choose_pseudo_target, pose_verdict
 from lbcs_drake.model.kinematics import RobotGeometry
 from lbcs_drake.model.potentials import LbcsParameters
-from lbcs_drake.model.route import Route, RouteSettings, floor_plan, plan_route
+from lbcs_drake.model.route import PLANNERS, Route, RouteSettings, floor_plan, plan_route
 
 
 @dataclasses.dataclass(frozen=True)
@@ -105,6 +105,23 @@ class Problem:
         return self.params.n
 
 
+def plan_way(params: LbcsParameters, start, heading: float, settings: RouteSettings,
+             planner: str, *, plan=None) -> Route:
+    """The platform's route from ``start`` (x, y) [ft], facing ``heading`` [rad], to the
+    pseudo-target, by ``planner``: ``grid`` (:func:`lbcs_drake.model.route.plan_route`) or
+    ``poses`` (:func:`lbcs_drake.model.lattice.plan_pose_route`, ERRATA E26), with the
+    settings' cell, longest leg and waypoint radius; ``plan``: the floor plan, if built."""
+    if planner not in PLANNERS:
+        raise ValueError(f"route planner must be one of {', '.join(PLANNERS)}, got {planner!r}")
+    options = {"resolution": settings.resolution, "max_leg": settings.max_leg, "plan": plan}
+    if planner == "grid":
+        return plan_route(params, start, params.pseudo_target, **options)
+    from lbcs_drake.model import lattice  # numba at import: only for a pose route
+
+    return lattice.plan_pose_route(params, start, heading, params.pseudo_target,
+                                   waypoint_radius=settings.waypoint_radius, **options)
+
+
 def resolve(scenario, *, params: LbcsParameters | None = None,
             fixed_phase: int | None = None) -> Problem:
     """The scenario's :class:`Problem`; a Problem is returned as it is.
@@ -139,10 +156,8 @@ def resolve(scenario, *, params: LbcsParameters | None = None,
         auto = choose_pseudo_target(params, initial_state[:2],
                                     simulation.convergence_tolerance, floor)
     if routed:  # planned once, before the run
-        plan = plan_route(params, initial_state[:2], params.pseudo_target,
-                          resolution=route.resolution, max_leg=route.max_leg, plan=floor,
-                          planner=route.planner, heading=float(initial_state[2]),
-                          waypoint_radius=route.waypoint_radius)
+        plan = plan_way(params, initial_state[:2], float(initial_state[2]), route,
+                        route.planner, plan=floor)
         pose = pose_verdict(params, simulation.convergence_tolerance, floor)
     return Problem(
         scenario=scenario,

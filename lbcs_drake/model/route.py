@@ -44,7 +44,8 @@ SLACK_CAP = COMFORT + 1.0
 ROUTE_MODES = ("none", "plan")
 #: How a route is planned: ``grid``, the platform centre's way on the floor plan (this
 #: module); ``poses``, the platform's poses, its length and heading included
-#: (:mod:`lbcs_drake.model.lattice`, ERRATA E26), on the grid route's verdict.
+#: (:mod:`lbcs_drake.model.lattice`, ERRATA E26), on the grid route's verdict;
+#: :func:`lbcs_drake.model.problem.plan_way` chooses.
 PLANNERS = ("grid", "poses")  # config.ROUTE_PLANNERS
 
 
@@ -243,9 +244,7 @@ def floor_plan(params, resolution: float = RESOLUTION) -> FloorPlan:
 
 
 def plan_route(params, start, goal, *, resolution: float = RESOLUTION,
-               max_leg: float = MAX_LEG, plan: FloorPlan | None = None,
-               planner: str = "grid", heading: float = 0.0,
-               waypoint_radius: float = 2.0) -> Route:
+               max_leg: float = MAX_LEG, plan: FloorPlan | None = None) -> Route:
     """The platform centre's route from ``start`` to ``goal`` (x, y) [ft] through free space.
 
     Args:
@@ -254,31 +253,14 @@ def plan_route(params, start, goal, *, resolution: float = RESOLUTION,
         resolution: the grid's cell size [ft].
         max_leg: the longest straight leg between two waypoints [ft].
         plan: a floor plan already built for these parameters (else built here).
-        planner: ``grid`` (the centre's way) or ``poses`` (the platform's poses, ERRATA E26:
-            planned where the grid finds a way, the grid's waypoints kept where the pose
-            search finds none).
-        heading: the platform's heading at the start (``poses``) [rad].
-        waypoint_radius: the radius of a waypoint passed straight on (``poses``) [ft].
 
     Returns:
-        A :class:`Route`; without a route, ``blocked_by`` and ``reason`` say why.
+        A :class:`Route`; without a route, ``blocked_by`` and ``reason`` say why. The route
+        over the platform's poses is :func:`lbcs_drake.model.lattice.plan_pose_route`.
     """
-    if planner not in PLANNERS:
-        raise ValueError(f"route planner must be one of {', '.join(PLANNERS)}, got {planner!r}")
     clock = time.perf_counter()
     plan = floor_plan(params, resolution) if plan is None else plan
-    way = _plan_centre(params, start, goal, resolution, max_leg, plan, clock)
-    if planner == "grid" or not way.found:
-        return way
-    from lbcs_drake.model import lattice
-
-    poses = lattice.plan_poses(params, start, heading, goal, max_leg=max_leg,
-                               waypoint_radius=waypoint_radius, plan=plan)
-    if not poses.found:
-        return way
-    return dataclasses.replace(way, waypoints=poses.waypoints, radii=poses.radii,
-                               margin_kept=way.margin_kept and poses.margin_kept,
-                               plan_time=time.perf_counter() - clock, planner="poses")
+    return _plan_centre(params, start, goal, resolution, max_leg, plan, clock)
 
 
 def _plan_centre(params, start, goal, resolution, max_leg, plan, clock) -> Route:

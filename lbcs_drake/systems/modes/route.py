@@ -21,8 +21,8 @@ import math
 import numpy as np
 from pydrake.systems.framework import EventStatus
 
-from lbcs_drake.model import route
 from lbcs_drake.model.potentials import LbcsParameters, SpeedRatio
+from lbcs_drake.model.problem import plan_way
 from lbcs_drake.model.route import RouteSettings
 from lbcs_drake.systems.modes.base import (
     Law,
@@ -222,11 +222,8 @@ class Route(SingleGroupMode):
         if not controller.any_gave_up(context) or not self.recovers(context):
             return EventStatus.DidNothing()
         x = self._state_port.Eval(context)
-        settings = self._settings
-        plan = route.plan_route(self._params, (value(x[0]), value(x[1])),
-                                self._params.pseudo_target, resolution=settings.resolution,
-                                max_leg=settings.max_leg, planner=settings.replanner,
-                                heading=value(x[2]), waypoint_radius=settings.waypoint_radius)
+        plan = plan_way(self._params, (value(x[0]), value(x[1])), value(x[2]),
+                        self._settings, self._settings.replanner)
         group = state.get_mutable_discrete_state(self._index)
         if not plan.found:  # no way from here: no more plans
             group.SetAtIndex(PLANS, 1.0 + self._settings.replans)
