@@ -12,11 +12,13 @@ platform about that point when v = 0, so a turn in place keeps the cell and chan
 heading by one step; a move goes one step forward or back along the heading. A pose is free
 when the platform's safety box — half-length ℓ0/2 + ε, with w/2 + ε beside its centre line
 (the grid route's clearance) — keeps off every footprint and inside the walls; within the
-platform's half-length of the start and of the goal the box may give up its margin (to
-:data:`~lbcs_drake.model.route.NARROW_SLACK`), as the grid route's ends may. A Dijkstra search
+platform's half-length of the start the box may shrink to what the platform has where it
+stands (:func:`start_margin`), and of the goal give up its margin to
+:data:`~lbcs_drake.model.route.NARROW_SLACK`, as the grid route's ends may. A Dijkstra search
 (compiled with numba) costs a move its length, a reverse move :data:`REVERSE_COST` times
 that and a turn step :data:`TURN_COST`, each times the grid route's weight near the
-footprints, and stops at the first pose whose centre is at the goal.
+footprints, and stops at the first pose whose centre is within :data:`GOAL_TOLERANCE` of the
+goal.
 
 *The waypoints.* Law (13) drives the centre straight at a waypoint, so the path becomes
 straight legs along which the heading stays within :data:`ALIGN` of the leg and the box keeps
