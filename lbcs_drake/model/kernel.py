@@ -549,12 +549,10 @@ def _kernel(x, phase, mode, geom, lengths, limits, theta0, e0, ea, eta, bound_al
          + 0.5 * kappa * k3 * sum_dth2 + G * A)
     speed_g = G
     if floor > 0.0:  # ERRATA E25: γ α Σ (1/U − 1/U(rest)), and the barriers weigh G + γ
-        rest = np.empty(n + 3)
-        rest[0], rest[1] = 0.5 * v_max * v_max, 0.5 * varpi_max * varpi_max
-        rest[2:] = 0.5 * u_max * u_max
         F = 0.0
-        for i in range(n + 3):
-            F += 1.0 / U[i] - 1.0 / rest[i]
+        for i in range(n + 3):  # U(rest) = ½ limit², with no array per evaluation
+            limit = v_max if i == 0 else (varpi_max if i == 1 else u_max)
+            F += 1.0 / U[i] - 1.0 / (0.5 * limit * limit)
         L += floor * alpha * F
         speed_g = G + floor
 
