@@ -97,51 +97,47 @@ class LatticePlan:
         return self.path is not None
 
 
-def box(params, *, loose: bool = False, margin: float | None = None) -> tuple[float, float]:
-    """The platform's box for the lattice: (half-length, half-width) [ft], with its margin
-    ε fore, aft and beside (``loose``: :data:`~lbcs_drake.model.route.NARROW_SLACK`; or
-    ``margin``)."""
+def box(params, *, margin: float | None = None) -> tuple[float, float]:
+    """The platform's box for the lattice: (half-length, half-width) [ft], with ``margin``
+    fore, aft and beside (default its safety margin ε)."""
     robot = params.robot
-    if margin is None:
-        margin = grid.NARROW_SLACK if loose else float(robot.safety_margin)
+    margin = float(robot.safety_margin) if margin is None else margin
     return 0.5 * robot.axle_distance + margin, robot.half_width + margin
 
 
-def start_margin(params, start, heading) -> float:
+def start_margin(params, start, heading, *, prints=None) -> float:
     """The margin of the box near the start: :data:`~lbcs_drake.model.route.NARROW_SLACK`,
-    or less where the platform stands closer than that to a footprint or a wall [ft]."""
+    or less where the platform stands closer than that to a footprint or a wall [ft]
+    (``prints``: the footprints, if found already)."""
     margin = grid.NARROW_SLACK
     smallest = -0.5 * min(params.robot.axle_distance, params.robot.axle_length)
     while margin > smallest:
-        clearance = float(pose_clearance(params, start, heading, margin=margin)[0])
+        clearance = float(pose_clearance(params, start, heading, margin=margin,
+                                         prints=prints)[0])
         if clearance >= 0.0:
             break
         margin = max(smallest, margin + clearance - 0.02)
     return margin
 
 
-def pose_clearance(params, centres, headings, *, loose: bool = False,
-                   margin: float | None = None) -> np.ndarray:
-    """The distance of the box at each pose (centre (K, 2), heading (K,)) to the nearest
-    footprint or wall [ft]: negative where it overlaps one (the walls: by how far a corner is
-    out)."""
-    half_length, half_width = box(params, loose=loose, margin=margin)
+def pose_clearance(params, centres, headings, *, margin: float | None = None,
+                   prints=None) -> np.ndarray:
+    """The distance of the box (:func:`box`, with ``margin``) at each pose (centre (K, 2),
+    heading (K,)) to the nearest footprint or wall [ft]: negative where it overlaps one (the
+    walls: by how far a corner is out). ``prints``: the footprints, if found already."""
     centres = np.atleast_2d(np.asarray(centres, float))
     headings = np.atleast_1d(np.asarray(headings, float))
-    prints = grid.footprints(params)
-    segments, radii = _segments(prints)
-    eta = np.asarray(params.eta[:2], float)
-    return _pose_clearance(centres, headings, half_length, half_width, segments, radii, eta)
+    return _pose_clearance(centres, headings, *box(params, margin=margin),
+                           *_obstacles(params, prints))
 
 
-def free_poses(params, resolution: float = RESOLUTION,
-               margin: float | None = None) -> tuple[np.ndarray, np.ndarray]:
+def free_poses(params, resolution: float = RESOLUTION, margin: float | None = None, *,
+               prints=None) -> tuple[np.ndarray, np.ndarray]:
     """The lattice over the workspace's floor: (the (x, y) of cell (0, 0) [ft], and
     free[h, row, col]: whether the box (:func:`box`, with ``margin``) keeps off every
     footprint and inside the walls with the rear axle's midpoint at the cell and heading
-    ``ANGLES[h]``)."""
-    eta = np.asarray(params.eta[:2], float)
-    segments, radii = _segments(grid.footprints(params))
+    ``ANGLES[h]``). ``prints``: the footprints, if found already."""
+    segments, radii, eta = _obstacles(params, prints)
     xs = np.arange(-eta[0], eta[0] + 0.5 * resolution, resolution)
     ys = np.arange(-eta[1], eta[1] + 0.5 * resolution, resolution)
     origin = np.array([xs[0], ys[0]])
@@ -151,10 +147,13 @@ def free_poses(params, resolution: float = RESOLUTION,
     return origin, free.astype(bool)
 
 
-def _segments(prints):
+def _obstacles(params, prints=None):
+    """(segments (F, 4), radii (F,), the walls' half-extents (2,)) of the footprints
+    (``prints``, else found here) for the compiled functions."""
+    prints = grid.footprints(params) if prints is None else prints
     segments = np.array([[*f.a, *f.b] for f in prints], float).reshape(-1, 4)
     radii = np.array([f.radius for f in prints], float)
-    return segments, radii
+    return segments, radii, np.asarray(params.eta[:2], float)
 
 
 @_jit
@@ -363,11 +362,11 @@ def plan_poses(params, start, heading: float, goal, *, resolution: float = RESOL
     half_axle = 0.5 * robot.axle_distance
     start, goal = np.asarray(start, float)[:2], np.asarray(goal, float)[:2]
     heading = float(heading)
-    segments, radii = _segments(grid.footprints(params))
-    eta = np.asarray(params.eta[:2], float)
-    origin, tight = free_poses(params, resolution)
-    _, loose = free_poses(params, resolution, margin=grid.NARROW_SLACK)
-    _, begin = free_poses(params, resolution, margin=start_margin(params, start, heading))
+    prints = plan.prints
+    origin, tight = free_poses(params, resolution, prints=prints)
+    _, loose = free_poses(params, resolution, margin=grid.NARROW_SLACK, prints=prints)
+    _, begin = free_poses(params, resolution, prints=prints,
+                          margin=start_margin(params, start, heading, prints=prints))
     _, rows, cols = tight.shape
     # every pose's centre, and its distance to the start and to the goal
     col_grid, row_grid = np.meshgrid(np.arange(cols), np.arange(rows))
@@ -380,7 +379,7 @@ def plan_poses(params, start, heading: float, goal, *, resolution: float = RESOL
     # (where it rests) the narrow slack
     ends = ((to_start <= robot.half_length) & begin) | ((to_goal <= robot.half_length) & loose)
     weight = 1.0 + grid.PROXIMITY_COST * np.clip(
-        1.0 - _sample(plan, centres) / grid.COMFORT, 0.0, 1.0)
+        1.0 - plan.slack[plan.cells(centres)] / grid.COMFORT, 0.0, 1.0)
     goal_poses = to_goal <= GOAL_TOLERANCE
     h0 = int(np.argmin(np.abs(np.angle(np.exp(1j * (ANGLES - heading))))))
     source_axle = start - half_axle * np.array([math.cos(heading), math.sin(heading)])
@@ -402,30 +401,20 @@ def plan_poses(params, start, heading: float, goal, *, resolution: float = RESOL
     else:
         return LatticePlan(None, np.zeros((0, 2)), np.zeros(0), False,
                            time.perf_counter() - clock)
-    states = []
-    k = found
-    while k >= 0:
-        states.append(k)
-        k = parent[k]
-    states = np.array(states[::-1])
+    states = np.array(grid.parent_chain(parent, found))
     h = states // (rows * cols)
     path = PosePath(centres.reshape(-1, 2)[states].copy(), ANGLES[h].copy(), move[states].copy())
     path.centres[0], path.centres[-1] = start, goal
     path.headings[0] = heading
-    box_at = (lambda points, angles: _pose_clearance(
-        points, angles, *box(params, loose=not margin_kept), segments, radii, eta))
+    along = box(params, margin=None if margin_kept else grid.NARROW_SLACK)  # the search's box
+    obstacles = _obstacles(params, prints)
+
+    def box_at(points, angles):
+        return _pose_clearance(points, angles, *along, *obstacles)
+
     waypoints, radii_out = _waypoints(path, max_leg, waypoint_radius, box_at,
                                       ends_near=(start, goal, robot.half_length))
     return LatticePlan(path, waypoints, radii_out, margin_kept, time.perf_counter() - clock)
-
-
-def _sample(plan: grid.FloorPlan, points) -> np.ndarray:
-    """The floor plan's slack at the cells nearest to points (..., 2)."""
-    col = np.clip(np.round((points[..., 0] - plan.origin[0]) / plan.resolution).astype(int),
-                  0, plan.slack.shape[1] - 1)
-    row = np.clip(np.round((points[..., 1] - plan.origin[1]) / plan.resolution).astype(int),
-                  0, plan.slack.shape[0] - 1)
-    return plan.slack[row, col]
 
 
 def _line_angle(a: float, b: float) -> float:

@@ -178,12 +178,19 @@ class FloorPlan:
     eta: tuple[float, float]  # (η1, η2): the walls' half-extents [ft]
     need: float  # w/2 + ε: what the slack is measured beyond [ft]
 
+    def cells(self, points) -> tuple[np.ndarray, np.ndarray]:
+        """The (rows, columns) of the cells whose centres are nearest to points (..., 2),
+        clipped to the grid."""
+        points = np.asarray(points, float)
+        rows, cols = self.slack.shape
+        col = np.round((points[..., 0] - self.origin[0]) / self.resolution).astype(int)
+        row = np.round((points[..., 1] - self.origin[1]) / self.resolution).astype(int)
+        return np.clip(row, 0, rows - 1), np.clip(col, 0, cols - 1)
+
     def cell(self, xy) -> tuple[int, int]:
         """The (row, column) of the cell whose centre is nearest to xy, clipped to the grid."""
-        col = round((xy[0] - self.origin[0]) / self.resolution)
-        row = round((xy[1] - self.origin[1]) / self.resolution)
-        rows, cols = self.slack.shape
-        return min(max(row, 0), rows - 1), min(max(col, 0), cols - 1)
+        row, col = self.cells(xy)
+        return int(row), int(col)
 
     def centre(self, row, col) -> np.ndarray:
         return self.origin + self.resolution * np.array([col, row], dtype=float)
@@ -353,13 +360,19 @@ def _blocking(plan: FloorPlan, from_start: np.ndarray, from_goal: np.ndarray,
     return tuple(("the walls" if k < 0 else plan.prints[k].name) for k in ids)
 
 
-def _path(parent, target, cols) -> list[tuple[int, int]]:
-    cells = []
-    k = target
+def parent_chain(parent, target) -> list[int]:
+    """The nodes of a search's path to ``target``, from its source, by the search's parent
+    links (−1 at the source)."""
+    nodes = []
+    k = int(target)
     while k >= 0:
-        cells.append(divmod(int(k), cols))
-        k = parent[k]
-    return cells[::-1]
+        nodes.append(k)
+        k = int(parent[k])
+    return nodes[::-1]
+
+
+def _path(parent, target, cols) -> list[tuple[int, int]]:
+    return [divmod(k, cols) for k in parent_chain(parent, target)]
 
 
 def _segment_free(plan: FloorPlan, p, q, floor) -> bool:
