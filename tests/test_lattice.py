@@ -180,6 +180,20 @@ def test_a_pose_route_keeps_the_grid_verdict_and_replaces_its_waypoints():
     assert np.allclose(poses.waypoints[-1], (10, -10))
 
 
+def test_a_straight_way_with_room_stays_the_pseudo_target_alone_over_poses():
+    """Where the grid's route is the pseudo-target alone (the straight line keeps w/2 + ε
+    beside the platform), the pose route is that route: law (13) needs no waypoint there,
+    though the pose search would find a path of its own."""
+    params = _params(rods=[_post(0.0, 15.0)])  # far off the straight line
+    start, goal = (-15.0, 10.0), (10.0, -10.0)
+    grid = route.plan_route(params, start, goal)
+    assert np.array_equal(grid.waypoints, [goal])
+    way = lattice.plan_pose_route(params, start, 0.0, goal)
+    assert np.array_equal(way.waypoints, grid.waypoints) and way.length == grid.length
+    assert way.planner == "grid" and way.radii is None
+    assert lattice.plan_poses(params, start, 0.0, goal).found  # a pose path there is
+
+
 def test_plan_way_chooses_the_planner_and_refuses_an_unknown_one():
     s = config.load_scenario(name="scenario1", text=(
         "{rods: [" + ", ".join(f"{{start: [0.0, {y}, 0.0], end: [0.0, {y}, 6.0], radius: 0.5}}"

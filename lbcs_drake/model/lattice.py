@@ -311,7 +311,9 @@ def plan_pose_route(params, start, heading: float, goal, *,
                     plan: grid.FloorPlan | None = None) -> grid.Route:
     """The route over the platform's poses (``route: {planner: poses}``): the grid route's
     verdict and length (:func:`lbcs_drake.model.route.plan_route`), with the waypoints and
-    radii of :func:`plan_poses` where the pose search finds a way (else the grid's).
+    radii of :func:`plan_poses` where the pose search finds a way (else the grid's). Where
+    the grid's route is the pseudo-target alone (a straight way with room, on which law (13)
+    needs no waypoint) it stands as it is.
 
     Args:
         params: the scheme's parameters.
@@ -326,7 +328,7 @@ def plan_pose_route(params, start, heading: float, goal, *,
     plan = grid.floor_plan(params, resolution) if plan is None else plan
     way = grid.plan_route(params, start, goal, resolution=resolution, max_leg=max_leg,
                           plan=plan)
-    if not way.found:
+    if not way.found or len(way.waypoints) == 1:  # no way, or a straight way with room
         return way
     poses = plan_poses(params, start, heading, goal, max_leg=max_leg,
                        waypoint_radius=waypoint_radius, plan=plan)
