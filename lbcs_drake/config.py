@@ -287,15 +287,17 @@ class Route:
 
 #: The presets (``preset: NAME``): the keys each sets, under the scenario's own (a key given
 #: explicitly, in the file or in the text override, wins). ``cluttered`` is the configuration
-#: for a workspace of many obstacles: a planned route (E23) whose waypoints wait for speeds
-#: of at most 0.7 × their limits and whose plans made again when the escape gives up are
-#: over the platform's poses (E26), obstacles that act near the robot (E22), speed barriers that
-#: do not fade (E25), the escape (E16), the damping boost (E20), the minimum step (E7), the
-#: step rejection (E21) and every platform corner bounded (E5).
+#: for a workspace of many obstacles: a planned route (E23) over the platform's poses, its
+#: legs at most 4 ft, its plans made again when the escape gives up over poses too (E26), its
+#: waypoints waiting for speeds of at most 0.7 × their limits (E23), obstacles that act near
+#: the robot (E22), speed barriers that do not fade (E25), the escape (E16), the damping boost
+#: (E20), the minimum step (E7), the step rejection (E21) and every platform corner bounded
+#: (E5).
 PRESETS = {
     "none": {},
     "cluttered": {
-        "route": {"mode": "plan", "switch_speed": 0.7, "replanner": "poses"},
+        "route": {"mode": "plan", "switch_speed": 0.7, "planner": "poses", "replanner": "poses",
+                  "max_leg": 4.0},
         "barriers": {"range": 4.0, "speed_floor": 1.0},
         "escape": {"mode": "landmark", "max_escapes": 10},
         "damping": {"boost": 10.0},

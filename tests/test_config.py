@@ -532,7 +532,8 @@ def test_yaml_errors_keep_pure_pyyamls_wording():
 def test_the_cluttered_preset_sets_its_keys_and_an_explicit_key_wins():
     s = config.load_scenario(name="scenario1", text="{preset: cluttered}")
     assert s.route.mode == "plan" and s.route.switch_speed == 0.7
-    assert s.route.planner == "grid" and s.route.replanner == "poses"
+    assert s.route.planner == "poses" and s.route.replanner == "poses"
+    assert s.route.max_leg == 4.0
     assert s.barriers.range == 4.0 and s.barriers.speed_floor == 1.0
     assert s.escape.mode == "landmark" and s.escape.max_escapes == 10
     assert s.damping.boost == 10.0 and s.workspace.bound_all_corners
@@ -544,7 +545,8 @@ def test_the_cluttered_preset_sets_its_keys_and_an_explicit_key_wins():
     # the paper's scenario is untouched without the preset
     plain = config.load_scenario(name="scenario1")
     assert plain.barriers.speed_floor == 0.0 and plain.route.switch_speed == 1.0
-    assert plain.route.replanner == "grid"
+    assert plain.route.planner == plain.route.replanner == "grid"
+    assert plain.route.max_leg == 8.0  # route.MAX_LEG
 
 
 def test_an_unknown_preset_is_named():

@@ -410,7 +410,7 @@ def test_a_switch_speed_outside_0_1_is_refused(fraction):
 def test_a_stall_on_a_route_is_diagnosed_with_the_waypoint_in_force():
     """The stall is of the nominal L in force, whose e0 is the route's waypoint (E23): the
     diagnosis, the summary's forces and stall.png read that L, not the pseudo-target's.
-    Dense field 12 of seed 1 stalls at the start of a leg, its heading across the leg."""
+    Dense field 12 of seed 1 stalls short of one of its route's waypoints."""
     from lbcs_drake.run import diagnosis
     from lbcs_drake.run.simulate import simulate
     from lbcs_drake.studies import fields
