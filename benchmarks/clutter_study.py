@@ -44,6 +44,12 @@ KINDS = {  # name: (number of workspaces, the --field mapping); no start touchin
 }
 CONFIGS = {
     "cluttered": "{preset: cluttered}",
+    # the preset before its first plan over the platform's poses with legs of at most 4 ft
+    # (ERRATA E26): the grid's first plan, plans made again over poses; recorded only
+    "replans": ("{route: {mode: plan, switch_speed: 0.7, replanner: poses}, barriers: {range: 4.0,"
+                " speed_floor: 1.0}, escape: {mode: landmark, max_escapes: 10}, damping: {boost:"
+                " 10.0}, simulation: {minimum_step_size: 0.001, reject_crossing_steps: true},"
+                " workspace: {bound_all_corners: true}}"),
     # the preset before its plans made again over the platform's poses (ERRATA E26), and
     # before a switch passed over a waypoint already within reach: recorded only
     "floor": ("{route: {mode: plan, switch_speed: 0.7}, barriers: {range: 4.0, speed_floor: 1.0},"
@@ -60,6 +66,7 @@ CONFIGS = {
 }
 TITLES = {"fields": "seed 1's 200 random fields", "dense": "200 dense fields",
           "corridor": "100 corridor maps", "cluttered": "`preset: cluttered`",
+          "replans": "`preset: cluttered` before its first plan over poses",
           "floor": "`preset: cluttered` before the pose planner",
           "before": "`preset: cluttered` before the speed floor and the switch speed",
           "today": "today's recommended options"}
@@ -83,7 +90,7 @@ def run(kind: str, configuration: str, workers: int | None, max_wall_time: float
 #: Sweeps already published with the same fields and options: read where this study has not
 #: run its own (the escape study's last configuration is "today's").
 #: The configurations whose sweeps are kept as recorded, not run again by default.
-RECORDED = ("floor", "before")
+RECORDED = ("replans", "floor", "before")
 PUBLISHED = {("fields", "today"): ROOT / "docs" / "sweeps" / "escape200_rejection"}
 
 
