@@ -367,8 +367,9 @@ def plan_poses(params, start, heading: float, goal, *, resolution: float = RESOL
     prints = plan.prints
     origin, tight = free_poses(params, resolution, prints=prints)
     _, loose = free_poses(params, resolution, margin=grid.NARROW_SLACK, prints=prints)
-    _, begin = free_poses(params, resolution, prints=prints,
-                          margin=start_margin(params, start, heading, prints=prints))
+    at_start = start_margin(params, start, heading, prints=prints)
+    begin = loose if at_start == grid.NARROW_SLACK else free_poses(  # the same map, once
+        params, resolution, margin=at_start, prints=prints)[1]
     _, rows, cols = tight.shape
     # every pose's centre, and its distance to the start and to the goal
     col_grid, row_grid = np.meshgrid(np.arange(cols), np.arange(rows))
