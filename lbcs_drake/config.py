@@ -22,10 +22,11 @@ import yaml
 from pydrake.common.yaml import yaml_dump_typed, yaml_load_data, yaml_load_typed
 from pydrake.systems.analysis import GetIntegrationSchemes, SimulatorConfig
 
+from lbcs_drake.model.route import PLANNERS as ROUTE_PLANNERS  # ERRATA E23, E26
+
 TWO_STEP_MODES = ("exact", "gain_scheduled", "latched")  # ERRATA E11
 ESCAPE_MODES = ("none", "landmark")  # ERRATA E16
 ROUTE_MODES = ("none", "plan")  # ERRATA E23
-ROUTE_PLANNERS = ("grid", "poses")  # ERRATA E23, E26
 DEFAULT_SCENARIO_FILE = Path(__file__).resolve().parent.parent / "scenarios" / "paper.yaml"
 DEFAULT_SCENARIO_NAME = "scenario1"
 

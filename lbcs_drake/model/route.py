@@ -46,7 +46,7 @@ ROUTE_MODES = ("none", "plan")
 #: module); ``poses``, the platform's poses, its length and heading included
 #: (:mod:`lbcs_drake.model.lattice`, ERRATA E26), on the grid route's verdict;
 #: :func:`lbcs_drake.model.problem.plan_way` chooses.
-PLANNERS = ("grid", "poses")  # config.ROUTE_PLANNERS
+PLANNERS = ("grid", "poses")  # also config.ROUTE_PLANNERS
 
 
 @dataclasses.dataclass(frozen=True)
