@@ -434,3 +434,57 @@ def test_a_stall_on_a_route_is_diagnosed_with_the_waypoint_in_force():
     assert recorded.keys() == expected.keys()
     for key, value in expected.items():
         np.testing.assert_allclose(recorded[key], value, rtol=1e-9, atol=1e-9)
+
+
+def _enclosing_scenario(text: str = ""):
+    """Scenario 1 with a short post inside the platform's outline at its start (ERRATA E27):
+    the start (−15, 10) facing +x, the outline ±3.5 × ±2.15 ft round it."""
+    return config.load_scenario(name="scenario1", text=(
+        "{rods: [{start: [-15.5, 9.4, 0.0], end: [-15.5, 9.4, 2.0], radius: 0.4}]"
+        + (f", {text}" if text else "") + "}"))
+
+
+def test_a_post_inside_the_platform_outline_is_a_verdict_that_no_face_ever_passes_it():
+    """The verdict's premise against the scheme itself: law (13) without a route, pulled
+    towards the goal 31 ft away, keeps the post inside the outline (its faces never pass it)
+    and the platform's centre within the outline's half-diagonal of it."""
+    from lbcs_drake.run.simulate import simulate
+
+    s = _enclosing_scenario("simulation: {duration: 15.0}")
+    P = LbcsParameters.from_scenario(s)
+    x0 = P.initial_state(s)
+    verdict = route.enclosure(P, x0[:2], float(x0[2]), P.pseudo_target)
+    assert verdict is not None and verdict.blocked_by == ("rod 1",)
+    reach = math.hypot(P.robot.half_length, P.robot.half_width)
+    assert f"within {reach:.2f} ft of it" in verdict.reason
+    for planner in route.PLANNERS:  # either planner gives the verdict first
+        way = plan_way(P, x0[:2], float(x0[2]), route.RouteSettings(mode="plan"), planner)
+        assert not way.found and way.reason == verdict.reason
+    result = simulate(s, "enclosed", crosscheck=False)
+    post = np.array([-15.5, 9.4])
+    moved = 0.0
+    for x in result.state:
+        h, n = np.array([math.cos(x[2]), math.sin(x[2])]), np.array([-math.sin(x[2]),
+                                                                     math.cos(x[2])])
+        local = post - x[:2]
+        assert abs(local @ h) < P.robot.half_length and abs(local @ n) < P.robot.half_width
+        moved = max(moved, float(np.hypot(*(x[:2] - x0[:2]))))
+        assert float(np.hypot(*local)) < reach
+    assert moved > 0.1  # the platform did move, pulled at the post from inside
+    assert result.summary["min_clearance"] > 0.0
+
+
+def test_a_post_inside_the_outline_ends_the_run_unreachable_at_t_0_unless_the_goal_is_near():
+    from lbcs_drake.run.simulate import simulate
+
+    s = _enclosing_scenario("route: {mode: plan}")
+    summary = simulate(s, "enclosed").summary
+    assert summary["outcome"] == "unreachable" and summary["final_time"] == 0.0
+    assert summary["message"].startswith("rod 1 stands inside the platform's outline")
+    assert summary["route"]["blocked_by"] == ["rod 1"]
+    P = LbcsParameters.from_scenario(s)
+    x0 = P.initial_state(s)
+    near = dataclasses.replace(P, pseudo_target=np.array([-13.0, 10.5]))  # 2.9 ft from it
+    assert route.enclosure(near, x0[:2], float(x0[2]), near.pseudo_target) is None
+    outside = _params(rods=[_post(-19.0, 9.4, radius=0.3)])  # behind the rear face
+    assert route.enclosure(outside, x0[:2], float(x0[2]), outside.pseudo_target) is None

@@ -25,7 +25,14 @@ from lbcs_drake.model.escape import EscapeSettings
 from lbcs_drake.model.goal import AutoChoice, GoalPose, choose_pseudo_target, pose_verdict
 from lbcs_drake.model.kinematics import RobotGeometry
 from lbcs_drake.model.potentials import LbcsParameters
-from lbcs_drake.model.route import PLANNERS, Route, RouteSettings, floor_plan, plan_route
+from lbcs_drake.model.route import (
+    PLANNERS,
+    Route,
+    RouteSettings,
+    enclosure,
+    floor_plan,
+    plan_route,
+)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -110,9 +117,15 @@ def plan_way(params: LbcsParameters, start, heading: float, settings: RouteSetti
     """The platform's route from ``start`` (x, y) [ft], facing ``heading`` [rad], to the
     pseudo-target, by ``planner``: ``grid`` (:func:`lbcs_drake.model.route.plan_route`) or
     ``poses`` (:func:`lbcs_drake.model.lattice.plan_pose_route`, ERRATA E26), with the
-    settings' cell, longest leg and waypoint radius; ``plan``: the floor plan, if built."""
+    settings' cell, longest leg and waypoint radius; ``plan``: the floor plan, if built. A
+    start that stands round an obstacle it cannot leave has no route (ERRATA E27,
+    :func:`lbcs_drake.model.route.enclosure`)."""
     if planner not in PLANNERS:
         raise ValueError(f"route planner must be one of {', '.join(PLANNERS)}, got {planner!r}")
+    enclosed = enclosure(params, start, heading, params.pseudo_target,
+                         prints=None if plan is None else plan.prints)
+    if enclosed is not None:  # an obstacle inside the platform's outline (ERRATA E27)
+        return enclosed
     options = {"resolution": settings.resolution, "max_leg": settings.max_leg, "plan": plan}
     if planner == "grid":
         return plan_route(params, start, params.pseudo_target, **options)

@@ -270,6 +270,44 @@ def plan_route(params, start, goal, *, resolution: float = RESOLUTION,
     return _plan_centre(params, start, goal, resolution, max_leg, plan, clock)
 
 
+def enclosure(params, start, heading: float, goal, *, prints=None) -> Route | None:
+    """The verdict of an obstacle that stands inside the platform's outline at its start
+    (ERRATA E27), or None when there is none or the goal is within the platform's reach of it.
+
+    The platform meets obstacles with its four side faces (section 5.2), so D admits a pose
+    with a post or a low sphere *inside* the outline, clear of every face: a run whose start
+    stands round a footprint (its axis inside the rectangle of half-extents ℓ/2, w/2). No face
+    can pass that axis without touching it, so the centre stays within the rectangle's
+    half-diagonal of it for good; a goal farther than that is unreachable.
+
+    Args:
+        params: the scheme's parameters.
+        start, goal: (x, y) of the platform centre [ft].
+        heading: the platform's heading at the start [rad].
+        prints: the footprints, if found already.
+    """
+    clock = time.perf_counter()
+    robot = params.robot
+    start, goal = np.asarray(start, float)[:2], np.asarray(goal, float)[:2]
+    c, s = math.cos(heading), math.sin(heading)
+    reach = math.hypot(robot.half_length, robot.half_width)
+    for footprint in footprints(params) if prints is None else prints:
+        a, b = np.asarray(footprint.a, float), np.asarray(footprint.b, float)
+        local = [((p - start) @ (c, s), (p - start) @ (-s, c)) for p in (a, 0.5 * (a + b), b)]
+        if not any(abs(u) < robot.half_length and abs(v) < robot.half_width for u, v in local):
+            continue
+        ab = b - a
+        t = 0.0 if not ab.any() else float(np.clip((goal - a) @ ab / (ab @ ab), 0.0, 1.0))
+        away = float(np.hypot(*(goal - a - t * ab)))
+        if away > reach:
+            return _no_route(clock, (footprint.name,), (
+                f"{footprint.name} stands inside the platform's outline at its start, clear "
+                f"of the side faces that avoid it (section 5.2): no face can pass it, so the "
+                f"centre stays within {reach:.2f} ft of it, and the goal {_xy(goal)} is "
+                f"{away:.2f} ft from it"))
+    return None
+
+
 def _plan_centre(params, start, goal, resolution, max_leg, plan, clock) -> Route:
     """:func:`plan_route`'s grid search (``planner: grid``)."""
     start, goal = np.asarray(start, float)[:2], np.asarray(goal, float)[:2]
