@@ -216,6 +216,9 @@ class Escape:
     arrival_radius: float = 0.5  # within this of the landmark an escape ends [ft]
     max_duration: float = 20.0  # the longest escape [s]
     max_escapes: int = 5  # escapes per run at most (finite switching) [-]
+    #: a parking landmark keeps ``margin`` from every barrier, or as much as the platform
+    #: keeps where it stalled if that is less (a niche that never had the margin) [-]
+    park_in_niche: bool = False
 
 
 @dataclasses.dataclass
@@ -291,7 +294,7 @@ class Route:
 #: for a workspace of many obstacles: a planned route (E23) over the platform's poses, its
 #: legs at most 4 ft, its plans made again when the escape gives up over poses too (E26), its
 #: waypoints waiting for speeds of at most 0.7 × their limits (E23), obstacles that act near
-#: the robot (E22), speed barriers that do not fade (E25), the escape (E16), the damping boost
+#: the robot (E22), speed barriers that do not fade (E25), the escape (E16) parking in niches, the damping boost
 #: (E20), the minimum step (E7), the step rejection (E21) and every platform corner bounded
 #: (E5).
 PRESETS = {
@@ -300,7 +303,7 @@ PRESETS = {
         "route": {"mode": "plan", "switch_speed": 0.7, "planner": "poses", "replanner": "poses",
                   "max_leg": 4.0},
         "barriers": {"range": 4.0, "speed_floor": 1.0},
-        "escape": {"mode": "landmark", "max_escapes": 10},
+        "escape": {"mode": "landmark", "max_escapes": 10, "park_in_niche": True},
         "damping": {"boost": 10.0},
         "simulation": {"minimum_step_size": 0.001, "reject_crossing_steps": True},
         "workspace": {"bound_all_corners": True},

@@ -391,6 +391,40 @@ def test_parking_landmark_is_behind_the_pseudo_target_on_the_heading_line():
     assert escape.choose_parking(x, params, 2, settings)[0] is None
 
 
+def test_a_parking_in_a_niche_keeps_the_room_the_platform_has_where_it_stalled():
+    """A low rod along the heading line keeps the platform 0.4 ft from it, less than the
+    escape's margin of 0.5 ft, wherever it parks on that line: the landmark keeps no less
+    than the stall's own clearance (the shift towards the rod would keep 0.3, 0.2 or 0.1 ft),
+    and no parking is refused for want of room the platform never had (``park_in_niche``)."""
+    rod = "{start: [0.0, -12.65, 0.5], end: [20.0, -12.65, 0.5], radius: 0.2}"
+    scenario = config.load_scenario(PAPER, "scenario1", f"{{spheres: [], rods: [{rod}]}}")
+    params = potentials.LbcsParameters.from_scenario(scenario)
+    settings = escape.EscapeSettings(mode="landmark", park_in_niche=True)
+    e0 = np.asarray(params.pseudo_target, dtype=float)
+    x = params.initial_state(scenario)
+    x[2] = 0.0
+    x[:2] = e0 + np.array([-0.05, 0.1])  # b = −0.1 ft: beside e0, away from the rod
+    here = potentials.evaluate(x, params, 2)
+    assert float(here.clearance[0]) == pytest.approx(0.4, abs=1e-9)
+    assert float(here.clearance[0]) < settings.margin
+    for attempt in range(len(escape.PARK_SHIFT)):
+        landmark, landmark_L = escape.choose_parking(x, params, 2, settings, attempt)
+        assert landmark is not None
+        y = x.copy()
+        y[:2] = landmark
+        y[3:5] = 0.0
+        y[6 + params.n:] = 0.0
+        ev = potentials.evaluate(y, params, 2)
+        assert ev.in_domain and float(ev.clearance[0]) >= float(here.clearance[0]) - 1e-12
+        assert landmark[1] == pytest.approx(e0[1] + 0.1)  # the shift away from the rod
+        assert (e0 - landmark) @ [1.0, 0.0] == pytest.approx(
+            escape.PARK_BACK[0] * settings.distance)
+        assert ev.lyapunov == pytest.approx(landmark_L, rel=1e-9)
+    # without park_in_niche (the default) the margin is the escape's own: no parking here
+    fixed = escape.EscapeSettings(mode="landmark")
+    assert escape.choose_parking(x, params, 2, fixed)[0] is None
+
+
 def test_an_unbounded_corner_is_named_as_such_in_a_violation():
     """ERRATA E5: with bound_all_corners false, L (12) has H terms for the two right corners
     only; the message of a left corner's violation says L has no barrier for it."""

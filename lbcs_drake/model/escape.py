@@ -96,6 +96,7 @@ class EscapeSettings:
     arrival_radius: float = 0.5  # [ft]
     max_duration: float = 20.0  # [s]
     max_escapes: int = 5
+    park_in_niche: bool = False  # a parking keeps no more room than the stall's, if less
 
     @property
     def enabled(self) -> bool:
@@ -260,9 +261,10 @@ def choose_parking(x, params: LbcsParameters, phase: int, settings: EscapeSettin
     :func:`choose_landmark` finds nothing. A car reaches such a point by backing up and coming
     in straight: the parking landmark is p_k = e0 − D h + s b n (h, n the heading and its
     normal, b = (e0 − p)·n the sideways error, D from :data:`PARK_BACK`, s from
-    :data:`PARK_SHIFT` from the ``attempt``-th on), the first that keeps ``margin`` from every barrier with a straight
-    path inside D. The escape LbCS reverses there; the nominal law then approaches e0 along the
-    heading. This accepts a rise of the nominal L, bounded by L at the landmark (at most
+    :data:`PARK_SHIFT` from the ``attempt``-th on), the first that keeps ``margin`` from every
+    barrier — or, with ``park_in_niche``, where the platform stalled with less than that, as
+    much as it keeps there — with a straight path inside D. The escape LbCS reverses there; the nominal law then
+    approaches e0 along the heading. This accepts a rise of the nominal L, bounded by L at the landmark (at most
     ½ (D + |e0 − p|)² above the stall's attraction, plus the barriers at the landmark), and
     recorded (switch kind ``park``); the cap ``max_escapes`` counts it.
 
@@ -279,6 +281,9 @@ def choose_parking(x, params: LbcsParameters, phase: int, settings: EscapeSettin
     b = float(error @ n)
     evaluate = _Evaluator(params, phase)
     rest = _at_rest(x, params.n)
+    margin = settings.margin
+    if settings.park_in_niche:  # no more room than the platform keeps where it stalled
+        margin = min(margin, max(0.0, min(evaluate(rest)[2:])))
     k = attempt % len(PARK_SHIFT)
     shifts = PARK_SHIFT[k:] + PARK_SHIFT[:k]
     for back in PARK_BACK:
@@ -287,7 +292,7 @@ def choose_parking(x, params: LbcsParameters, phase: int, settings: EscapeSettin
             y = rest.copy()
             y[0:2] = point
             L, inside, clearance, workspace = evaluate(y)
-            if not (inside and clearance >= settings.margin and workspace >= settings.margin
+            if not (inside and clearance >= margin and workspace >= margin
                     and math.isfinite(L)):
                 continue
             if _path_clear(evaluate, rest, point):
