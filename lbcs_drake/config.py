@@ -294,9 +294,9 @@ class Route:
 #: for a workspace of many obstacles: a planned route (E23) over the platform's poses, its
 #: legs at most 4 ft, its plans made again when the escape gives up over poses too (E26), its
 #: waypoints waiting for speeds of at most 0.7 × their limits (E23), obstacles that act near
-#: the robot (E22), speed barriers that do not fade (E25), the escape (E16) parking in niches, the damping boost
-#: (E20), the minimum step (E7), the step rejection (E21) and every platform corner bounded
-#: (E5).
+#: the robot (E22), speed barriers that do not fade (E25), the escape (E16), parking in
+#: niches too, the damping boost (E20), the minimum step (E7), the step rejection (E21) and
+#: every platform corner bounded (E5).
 PRESETS = {
     "none": {},
     "cluttered": {

@@ -262,9 +262,10 @@ def choose_parking(x, params: LbcsParameters, phase: int, settings: EscapeSettin
     in straight: the parking landmark is p_k = e0 − D h + s b n (h, n the heading and its
     normal, b = (e0 − p)·n the sideways error, D from :data:`PARK_BACK`, s from
     :data:`PARK_SHIFT` from the ``attempt``-th on), the first that keeps ``margin`` from every
-    barrier — or, with ``park_in_niche``, where the platform stalled with less than that, as
-    much as it keeps there — with a straight path inside D. The escape LbCS reverses there; the nominal law then
-    approaches e0 along the heading. This accepts a rise of the nominal L, bounded by L at the landmark (at most
+    barrier with a straight path inside D; with ``park_in_niche``, where none does and the
+    platform stalled with less than ``margin``, the first that keeps as much as it keeps
+    there. The escape LbCS reverses there; the nominal law then approaches e0 along the
+    heading. This accepts a rise of the nominal L, bounded by L at the landmark (at most
     ½ (D + |e0 − p|)² above the stall's attraction, plus the barriers at the landmark), and
     recorded (switch kind ``park``); the cap ``max_escapes`` counts it.
 
@@ -281,22 +282,25 @@ def choose_parking(x, params: LbcsParameters, phase: int, settings: EscapeSettin
     b = float(error @ n)
     evaluate = _Evaluator(params, phase)
     rest = _at_rest(x, params.n)
-    margin = settings.margin
-    if settings.park_in_niche:  # no more room than the platform keeps where it stalled
-        margin = min(margin, max(0.0, min(evaluate(rest)[2:])))
+    margins = [settings.margin]
+    if settings.park_in_niche:  # then no more room than the platform keeps where it stalled
+        niche = max(0.0, min(evaluate(rest)[2:]))
+        if niche < settings.margin:
+            margins.append(niche)
     k = attempt % len(PARK_SHIFT)
     shifts = PARK_SHIFT[k:] + PARK_SHIFT[:k]
-    for back in PARK_BACK:
-        for shift in shifts:
-            point = e0 - back * settings.distance * h + shift * b * n
-            y = rest.copy()
-            y[0:2] = point
-            L, inside, clearance, workspace = evaluate(y)
-            if not (inside and clearance >= margin and workspace >= margin
-                    and math.isfinite(L)):
-                continue
-            if _path_clear(evaluate, rest, point):
-                return point, L
+    for margin in margins:
+        for back in PARK_BACK:
+            for shift in shifts:
+                point = e0 - back * settings.distance * h + shift * b * n
+                y = rest.copy()
+                y[0:2] = point
+                L, inside, clearance, workspace = evaluate(y)
+                if not (inside and clearance >= margin and workspace >= margin
+                        and math.isfinite(L)):
+                    continue
+                if _path_clear(evaluate, rest, point):
+                    return point, L
     return None, math.nan
 
 
