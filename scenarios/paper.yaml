@@ -99,6 +99,7 @@ scenario1:
     arrival_radius: 0.5         # within this of the landmark the escape ends [ft]
     max_duration: 20.0          # the longest escape [s]
     max_escapes: 5              # escapes per run at most
+    park_in_niche: false        # parking may keep only the stall's own room
   damping:                      # the damping boost for energetic starts (ERRATA E20)
     boost: 1.0                  # factor on δ while L is energetic; 1: off
     enter_drain_time: 10.0      # boost when L / D_max exceeds this [s]
@@ -208,6 +209,7 @@ scenario2:
     arrival_radius: 0.5
     max_duration: 20.0
     max_escapes: 5
+    park_in_niche: false
   damping:
     boost: 1.0
     enter_drain_time: 10.0
@@ -321,6 +323,7 @@ scenario3:
     arrival_radius: 0.5
     max_duration: 20.0
     max_escapes: 5
+    park_in_niche: false
   damping:
     boost: 1.0
     enter_drain_time: 10.0
@@ -433,6 +436,7 @@ scenario3_tuned:
     arrival_radius: 0.5
     max_duration: 20.0
     max_escapes: 5
+    park_in_niche: false
   damping:
     boost: 1.0
     enter_drain_time: 10.0
@@ -548,6 +552,7 @@ scenario3_escape:
     arrival_radius: 0.5
     max_duration: 20.0
     max_escapes: 5
+    park_in_niche: false
   damping:
     boost: 1.0
     enter_drain_time: 10.0
