@@ -208,15 +208,20 @@ def _slack(points, prints, eta, need):
     best = np.minimum.reduce([eta[0] - x, eta[0] + x, eta[1] - y, eta[1] + y])
     nearest = np.full(len(points), -1)
     for i, f in enumerate(prints):
-        a, b = np.asarray(f.a), np.asarray(f.b)
-        d = b - a
-        dd = float(d @ d)
-        t = np.zeros(len(points)) if dd == 0.0 else np.clip(((points - a) @ d) / dd, 0.0, 1.0)
-        dist = np.hypot(*(points - (a + t[:, None] * d)).T) - f.radius
+        dist = _to_axis(points, f) - f.radius
         closer = dist < best
         best = np.where(closer, dist, best)
         nearest = np.where(closer, i, nearest)
     return best - need, nearest
+
+
+def _to_axis(points, footprint: Footprint) -> np.ndarray:
+    """The distance of points (K, 2) to a footprint's axis, the segment a–b [ft]."""
+    a, b = np.asarray(footprint.a), np.asarray(footprint.b)
+    d = b - a
+    dd = float(d @ d)
+    t = np.zeros(len(points)) if dd == 0.0 else np.clip(((points - a) @ d) / dd, 0.0, 1.0)
+    return np.hypot(*(points - (a + t[:, None] * d)).T)
 
 
 def floor_plan(params, resolution: float = RESOLUTION) -> FloorPlan:
@@ -296,9 +301,7 @@ def enclosure(params, start, heading: float, goal, *, prints=None) -> Route | No
         local = [((p - start) @ (c, s), (p - start) @ (-s, c)) for p in (a, 0.5 * (a + b), b)]
         if not any(abs(u) < robot.half_length and abs(v) < robot.half_width for u, v in local):
             continue
-        ab = b - a
-        t = 0.0 if not ab.any() else float(np.clip((goal - a) @ ab / (ab @ ab), 0.0, 1.0))
-        away = float(np.hypot(*(goal - a - t * ab)))
+        away = float(_to_axis(goal[None, :], footprint)[0])
         if away > reach:
             return _no_route(clock, (footprint.name,), (
                 f"{footprint.name} stands inside the platform's outline at its start, clear "
