@@ -289,18 +289,15 @@ def choose_parking(x, params: LbcsParameters, phase: int, settings: EscapeSettin
             margins.append(niche)
     k = attempt % len(PARK_SHIFT)
     shifts = PARK_SHIFT[k:] + PARK_SHIFT[:k]
-    for margin in margins:
-        for back in PARK_BACK:
-            for shift in shifts:
-                point = e0 - back * settings.distance * h + shift * b * n
-                y = rest.copy()
-                y[0:2] = point
-                L, inside, clearance, workspace = evaluate(y)
-                if not (inside and clearance >= margin and workspace >= margin
-                        and math.isfinite(L)):
-                    continue
-                if _path_clear(evaluate, rest, point):
-                    return point, L
+    for margin, back, shift in itertools.product(margins, PARK_BACK, shifts):
+        point = e0 - back * settings.distance * h + shift * b * n
+        y = rest.copy()
+        y[0:2] = point
+        L, inside, clearance, workspace = evaluate(y)
+        if not (inside and clearance >= margin and workspace >= margin and math.isfinite(L)):
+            continue
+        if _path_clear(evaluate, rest, point):
+            return point, L
     return None, math.nan
 
 
