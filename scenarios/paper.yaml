@@ -118,6 +118,7 @@ scenario1:
     switch_speed: 1.0           # the next waypoint waits for every speed <= this x its limit; 1: at once
     planner: grid               # grid: the platform centre's way; poses: its poses, heading and length (E26)
     replanner: grid             # the planner of the plans made again when the escape gives up
+    anchor_margin: false        # a way with the margin keeps it for the arm's anchor too (E28)
 
 # Scenario 2 (section 7.2, Table 1, Figures 7-10): two links, a low bar of three rods.
 scenario2:
@@ -228,6 +229,7 @@ scenario2:
     switch_speed: 1.0           # the next waypoint waits for every speed <= this x its limit; 1: at once
     planner: grid               # grid: the platform centre's way; poses: its poses, heading and length (E26)
     replanner: grid             # the planner of the plans made again when the escape gives up
+    anchor_margin: false        # a way with the margin keeps it for the arm's anchor too (E28)
 
 # Scenario 3 (section 7.3, Table 2, Figures 11-13): four links, a sphere, a shelf.
 scenario3:
@@ -342,6 +344,7 @@ scenario3:
     switch_speed: 1.0           # the next waypoint waits for every speed <= this x its limit; 1: at once
     planner: grid               # grid: the platform centre's way; poses: its poses, heading and length (E26)
     replanner: grid             # the planner of the plans made again when the escape gives up
+    anchor_margin: false        # a way with the margin keeps it for the arm's anchor too (E28)
 
 # Scenario 3 with two gains changed: with Table 2's gains the platform stalls in front of
 # the sphere, a real local minimum of L (ERRATA E12). Identical to scenario3 otherwise.
@@ -455,6 +458,7 @@ scenario3_tuned:
     switch_speed: 1.0           # the next waypoint waits for every speed <= this x its limit; 1: at once
     planner: grid               # grid: the platform centre's way; poses: its poses, heading and length (E26)
     replanner: grid             # the planner of the plans made again when the escape gives up
+    anchor_margin: false        # a way with the margin keeps it for the arm's anchor too (E28)
 
 # Scenario 3 with Table 2's gains and the escape on: where law (13) alone stalls in front
 # of the sphere (ERRATA E12, E16), the escape manoeuvres round it. Identical to scenario3
@@ -571,3 +575,4 @@ scenario3_escape:
     switch_speed: 1.0           # the next waypoint waits for every speed <= this x its limit; 1: at once
     planner: grid               # grid: the platform centre's way; poses: its poses, heading and length (E26)
     replanner: grid             # the planner of the plans made again when the escape gives up
+    anchor_margin: false        # a way with the margin keeps it for the arm's anchor too (E28)

@@ -67,6 +67,71 @@ def test_footprints_of_spheres_and_rods_match_their_cross_sections():
     assert prints["rod 3"].b == pytest.approx((0, 8 + a + 0.2))
 
 
+def test_anchor_footprints_are_where_the_anchor_keeps_its_margin_from_a_low_obstacle():
+    """ERRATA E28: an obstacle wholly above the box but within ε of the anchor height a leaves
+    an anchor footprint whose edge is where the anchor (the centre at height a) is ε from the
+    obstacle: checked by the closed-form 3D distance, not the footprint's formula."""
+    params = _params(
+        spheres=[((5, 0, 2.0), 0.8),  # 1 ft above a, radius 0.8: 0.2 ft above the box
+                 ((-5, 0, 2.0), 1.5)],  # reaches below a: the box's own footprint
+        rods=[((0, -5, 1.7), (4, -5, 1.7), 0.36),  # bottom 0.34 ft above a: within ε = 1
+              ((0, 5, 2.5), (4, 5, 2.5), 0.36),  # bottom 1.14 ft above a: none
+              ((0, 8, 1.2), (4, 8, 1.2), 0.36)],  # reaches below a: the box's own
+    )
+    a, margin = params.robot.base_height, params.robot.safety_margin
+    assert margin == pytest.approx(1.0)  # scenario 1's ε
+    uppers = {f.name: f for f in route.anchor_footprints(params)}
+    assert sorted(uppers) == ["rod 1", "sphere 1"]
+    assert not set(uppers) & {f.name for f in route.footprints(params) if f.name != "sphere 1"}
+    for name, centre, radius in (("sphere 1", np.array([5.0, 0.0, 2.0]), 0.8),):
+        edge = np.array([centre[0] + uppers[name].radius, centre[1], a])
+        assert np.linalg.norm(edge - centre) - radius == pytest.approx(margin, abs=1e-12)
+    p, q = np.array([0.0, -5.0, 1.7]), np.array([4.0, -5.0, 1.7])
+    for s in (0.0, 0.3, 1.0):  # the edge beside the bar, anywhere along it
+        point = p + s * (q - p)
+        edge = point + np.array([0.0, uppers["rod 1"].radius, a - 1.7])
+        assert np.linalg.norm(edge - point) - 0.36 == pytest.approx(margin, abs=1e-12)
+
+
+def _low_bar(anchor_margin: bool):
+    """A bar 0.34 ft above the anchor height across the straight way from the start, with room
+    for the platform beneath it (the floor plan leaves it out) and round its ends."""
+    params = _params(rods=[((-2.0, -6.0, 1.7), (-2.0, 14.0, 1.7), 0.36)])
+    plan = route.floor_plan(params, anchor=anchor_margin)
+    return params, plan
+
+
+@pytest.mark.parametrize("planner", route.PLANNERS)
+def test_with_the_anchor_margin_a_way_keeps_the_anchor_off_a_bar_just_above_the_platform(
+        planner):
+    start, goal = (-15.0, 10.0), (10.0, -10.0)
+    params, plain = _low_bar(False)
+    settings = route.RouteSettings(mode="plan", planner=planner, max_leg=4.0)
+    before = plan_way(params, start, 0.0, settings, planner, plan=plain)
+    assert before.found and np.array_equal(before.waypoints, [[10.0, -10.0]])  # beneath it
+    _, anchored = _low_bar(True)
+    after = plan_way(params, start, 0.0, dataclasses.replace(settings, anchor_margin=True),
+                     planner, plan=anchored)
+    assert after.found and after.margin_kept and len(after.waypoints) > 1
+    legs = np.vstack([start, after.waypoints])
+    points = np.vstack([a + np.linspace(0, 1, 60)[:, None] * (b - a)
+                        for a, b in itertools.pairwise(legs)])
+    half = params.robot.half_length
+    far = ((np.hypot(*(points - start).T) > half) & (np.hypot(*(points - goal).T) > half))
+    keep = math.sqrt((0.36 + params.robot.safety_margin) ** 2 - 0.7**2)  # beside its axis
+    off_axis = np.hypot(points[far, 0] + 2.0,  # from the axis x = −2, −6 ≤ y ≤ 14
+                        np.maximum(np.abs(points[far, 1] - 4.0) - 10.0, 0.0))
+    assert np.all(off_axis >= keep - 1e-9)
+    crossing = start[1] + (goal[1] - start[1]) * (-2.0 - start[0]) / (goal[0] - start[0])
+    assert -6.0 < crossing < 14.0  # the straight way passed beneath the bar
+    # the verdicts stand: the anchor footprints bind only a way that keeps the margin
+    assert route.plan_route(params, start, goal, plan=anchored).found
+    # built inside from the settings when no plan is passed
+    assert np.array_equal(
+        plan_way(params, start, 0.0, dataclasses.replace(settings, anchor_margin=True),
+                 planner).waypoints, after.waypoints)
+
+
 def test_a_route_through_a_gap_in_a_wall_of_posts_keeps_its_clearance():
     # a wall of posts across the workspace at x = 0 with one gap near y = 12
     posts = [_post(0.0, y) for y in np.arange(-19.5, 20.0, 1.0) if abs(y - 12.0) > 3.5]

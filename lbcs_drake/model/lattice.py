@@ -381,8 +381,10 @@ def plan_poses(params, start, heading: float, goal, *, resolution: float = RESOL
     # near the start the box may keep as little as where the platform stands, near the goal
     # (where it rests) the narrow slack
     ends = ((to_start <= robot.half_length) & begin) | ((to_goal <= robot.half_length) & loose)
+    if plan.anchor_prints:  # with the margin, the arm's anchor keeps it too (ERRATA E28)
+        tight = tight & (plan.anchor_at(centres.reshape(-1, 2)) >= 0.0).reshape(tight.shape)
     weight = 1.0 + grid.PROXIMITY_COST * np.clip(
-        1.0 - plan.slack[plan.cells(centres)] / grid.COMFORT, 0.0, 1.0)
+        1.0 - plan.comfort[plan.cells(centres)] / grid.COMFORT, 0.0, 1.0)
     goal_poses = to_goal <= GOAL_TOLERANCE
     h0 = int(np.argmin(np.abs(np.angle(np.exp(1j * (ANGLES - heading))))))
     source_axle = start - half_axle * np.array([math.cos(heading), math.sin(heading)])
@@ -413,7 +415,10 @@ def plan_poses(params, start, heading: float, goal, *, resolution: float = RESOL
     obstacles = _obstacles(params, prints)
 
     def box_at(points, angles):
-        return _pose_clearance(points, angles, *along, *obstacles)
+        clearance = _pose_clearance(points, angles, *along, *obstacles)
+        if margin_kept and plan.anchor_prints:  # the anchor's margin, as the search kept it
+            clearance = np.minimum(clearance, plan.anchor_at(points))
+        return clearance
 
     waypoints, radii_out = _waypoints(path, max_leg, waypoint_radius, box_at,
                                       ends_near=(start, goal, robot.half_length))

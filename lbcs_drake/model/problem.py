@@ -122,8 +122,9 @@ def plan_way(params: LbcsParameters, start, heading: float, settings: RouteSetti
     :func:`lbcs_drake.model.route.enclosure`)."""
     if planner not in PLANNERS:
         raise ValueError(f"route planner must be one of {', '.join(PLANNERS)}, got {planner!r}")
-    enclosed = enclosure(params, start, heading, params.pseudo_target,
-                         prints=None if plan is None else plan.prints)
+    if plan is None:
+        plan = floor_plan(params, settings.resolution, anchor=settings.anchor_margin)
+    enclosed = enclosure(params, start, heading, params.pseudo_target, prints=plan.prints)
     if enclosed is not None:  # an obstacle inside the platform's outline (ERRATA E27)
         return enclosed
     options = {"resolution": settings.resolution, "max_leg": settings.max_leg, "plan": plan}
@@ -164,7 +165,8 @@ def resolve(scenario, *, params: LbcsParameters | None = None,
     plan = pose = auto = None
     routed = route.enabled and controller == "lbcs"
     chosen = bool(getattr(scenario.goal, "pseudo_target_auto", None))
-    floor = floor_plan(params, route.resolution) if routed or chosen else None
+    floor = (floor_plan(params, route.resolution, anchor=route.anchor_margin)
+             if routed or chosen else None)
     if chosen:  # chosen again as the loader chose it (deterministic), for the summary
         auto = choose_pseudo_target(params, initial_state[:2],
                                     simulation.convergence_tolerance, floor)

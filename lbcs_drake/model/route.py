@@ -62,6 +62,7 @@ class RouteSettings:
     switch_speed: float = 1.0  # the next waypoint waits for speeds ≤ this × their limits [-]
     planner: str = "grid"  # grid: the centre's way; poses: the platform's poses (E26) [-]
     replanner: str = "grid"  # the planner of the plans made again when the escape gives up [-]
+    anchor_margin: bool = False  # the margin kept for the arm's anchor too (ERRATA E28) [-]
 
     @property
     def enabled(self) -> bool:
@@ -146,6 +147,34 @@ def footprints(params, *, height: float | None = None) -> list[Footprint]:
     return out
 
 
+def anchor_footprints(params) -> list[Footprint]:
+    """The footprints of the obstacles wholly above the platform's box that come within ε of
+    the arm's anchor, the centre at height a (ERRATA E28): the floor plan leaves them out, but
+    a centre beneath one leaves the anchor, and the link that rises from it, less than ε from
+    it. Each is the disc (a sphere) or capsule (the part of a rod below a + r + ε) whose
+    radius is how far from its axis the anchor keeps ε: √((r + ε)² − h²), h the height of
+    the obstacle's centre (a rod's lowest point) above a."""
+    a, margin = float(params.robot.base_height), float(params.robot.safety_margin)
+    out = []
+    for k, (c, r) in enumerate(zip(params.sphere_centers, params.sphere_radii)):
+        above = float(c[2]) - a
+        if r <= above < r + margin:
+            radius = math.sqrt((r + margin) ** 2 - above * above)
+            out.append(Footprint(f"sphere {k + 1}", (c[0], c[1]), (c[0], c[1]), radius))
+    for k, (p, q, r) in enumerate(zip(params.rod_starts, params.rod_ends, params.rod_radii)):
+        p, q, r = np.asarray(p, float), np.asarray(q, float), float(r)
+        if _below(p, q, a + r) is not None:
+            continue  # a footprint of the box's own
+        part = _below(p, q, a + r + margin)
+        if part is None:
+            continue
+        above = min(float(p[2]), float(q[2])) - a
+        (ax, ay), (bx, by) = part
+        out.append(Footprint(f"rod {k + 1}", (ax, ay), (bx, by),
+                             math.sqrt((r + margin) ** 2 - above * above)))
+    return out
+
+
 def _below(p, q, top: float):
     """The floor projection of the part of segment p–q with z ≤ top, or None."""
     if p[2] > q[2]:
@@ -177,6 +206,11 @@ class FloorPlan:
     prints: tuple[Footprint, ...]
     eta: tuple[float, float]  # (η1, η2): the walls' half-extents [ft]
     need: float  # w/2 + ε: what the slack is measured beyond [ft]
+    #: with ``route.anchor_margin`` (ERRATA E28): the footprints the arm's anchor keeps ε
+    #: from (:func:`anchor_footprints`), and every cell's distance beyond them (capped at
+    #: :data:`SLACK_CAP`); else none
+    anchor_prints: tuple[Footprint, ...] = ()
+    anchor: np.ndarray | None = None
 
     def cells(self, points) -> tuple[np.ndarray, np.ndarray]:
         """The (rows, columns) of the cells whose centres are nearest to points (..., 2),
@@ -199,6 +233,18 @@ class FloorPlan:
         """The exact slack at points (K, 2) [ft] (not the grid's)."""
         points = np.atleast_2d(np.asarray(points, float))
         return _slack(points, self.prints, self.eta, self.need)[0]
+
+    def anchor_at(self, points) -> np.ndarray:
+        """The exact distance of the arm's anchor at points (K, 2) beyond the anchor
+        footprints [ft]: negative where it keeps less than ε from one; inf without any."""
+        points = np.atleast_2d(np.asarray(points, float))
+        return _slack(points, self.anchor_prints, (np.inf, np.inf), 0.0)[0]
+
+    @property
+    def comfort(self) -> np.ndarray:
+        """The slack the route's cost near obstacles is measured by: the slack, and with
+        anchor footprints the anchor's distance beyond them where that is less."""
+        return self.slack if self.anchor is None else np.minimum(self.slack, self.anchor)
 
 
 def _slack(points, prints, eta, need):
@@ -224,11 +270,12 @@ def _to_axis(points, footprint: Footprint) -> np.ndarray:
     return np.hypot(*(points - (a + t[:, None] * d)).T)
 
 
-def floor_plan(params, resolution: float = RESOLUTION) -> FloorPlan:
+def floor_plan(params, resolution: float = RESOLUTION, *, anchor: bool = False) -> FloorPlan:
     """The grid of the workspace's floor and the slack of every cell (see :class:`FloorPlan`),
     capped at :data:`SLACK_CAP`: each footprint is measured in the window of cells it can
     bring below the cap, so the cost grows with the obstacles' area, not their number times
-    the floor's."""
+    the floor's. ``anchor``: the anchor footprints' grid too (``route.anchor_margin``,
+    ERRATA E28)."""
     eta = (float(params.eta[0]), float(params.eta[1]))
     need = needed_clearance(params)
     prints = tuple(footprints(params))
@@ -236,7 +283,21 @@ def floor_plan(params, resolution: float = RESOLUTION) -> FloorPlan:
     ys = np.arange(-eta[1], eta[1] + 0.5 * resolution, resolution)
     gx, gy = np.meshgrid(xs, ys)
     walls = np.minimum.reduce([eta[0] - gx, eta[0] + gx, eta[1] - gy, eta[1] + gy])
-    slack = np.minimum(walls - need, SLACK_CAP)
+    slack, nearest = _measure(prints, (gx, gy), np.minimum(walls - need, SLACK_CAP), need)
+    if not anchor:
+        return FloorPlan(np.array([xs[0], ys[0]]), resolution, slack, nearest, prints, eta, need)
+    uppers = tuple(anchor_footprints(params))
+    beyond, _ = _measure(uppers, (gx, gy), np.full(slack.shape, SLACK_CAP), 0.0)
+    return FloorPlan(np.array([xs[0], ys[0]]), resolution, slack, nearest, prints, eta, need,
+                     uppers, beyond)
+
+
+def _measure(prints, grid, slack, need):
+    """(slack, nearest): ``slack`` (changed in place) lowered to each footprint's distance
+    beyond ``need`` where that is less, in the window of cells it can bring below
+    :data:`SLACK_CAP`, and the index of the footprint that sets it (−1: none)."""
+    gx, gy = grid
+    xs, ys = gx[0], gy[:, 0]
     nearest = np.full(slack.shape, -1)
     for i, f in enumerate(prints):
         reach = f.radius + need + SLACK_CAP
@@ -252,7 +313,7 @@ def floor_plan(params, resolution: float = RESOLUTION) -> FloorPlan:
         closer = d < slack[r0:r1, c0:c1]
         slack[r0:r1, c0:c1] = np.where(closer, d, slack[r0:r1, c0:c1])
         nearest[r0:r1, c0:c1] = np.where(closer, i, nearest[r0:r1, c0:c1])
-    return FloorPlan(np.array([xs[0], ys[0]]), resolution, slack, nearest, prints, eta, need)
+    return slack, nearest
 
 
 def plan_route(params, start, goal, *, resolution: float = RESOLUTION,
@@ -322,7 +383,9 @@ def _plan_centre(params, start, goal, resolution, max_leg, plan, clock) -> Route
         name = nearest_name(plan, goal)
         return _no_route(clock, (name,), f"the platform has no room at its goal "
                          f"({_xy(goal)}): {name} is {-slack - margin:.2f} ft too close")
-    if _segment_free(plan, start, goal, lambda points: np.zeros(len(points))):
+    half = params.robot.half_length
+    ends_near = (start, goal, half)  # where the anchor, like the box, may keep less
+    if _segment_free(plan, start, goal, lambda points: np.zeros(len(points)), ends_near):
         # the straight way keeps w/2 + ε beside the platform: the pseudo-target alone
         length = float(np.hypot(*(goal - start)))
         return Route(goal[None, :].copy(), length, float(min(plan.slack_at(
@@ -336,11 +399,14 @@ def _plan_centre(params, start, goal, resolution, max_leg, plan, clock) -> Route
     start_floor = min(0.0, float(plan.slack_at(start)[0]))
     ends = (near[0] & (plan.slack >= start_floor)) | (near[1] & (plan.slack >= -margin))
     s, g = plan.cell(start), plan.cell(goal)
-    weight = 1.0 + PROXIMITY_COST * np.clip(1.0 - plan.slack / COMFORT, 0.0, 1.0)
+    weight = 1.0 + PROXIMITY_COST * np.clip(1.0 - plan.comfort / COMFORT, 0.0, 1.0)
     target = g[0] * plan.slack.shape[1] + g[1]
-    # with the margin beside the platform if there is such a way, else with NARROW_SLACK
+    # with the margin beside the platform (and the anchor's, E28) if there is such a way,
+    # else with NARROW_SLACK
     for floor in (0.0, NARROW_SLACK - margin):
         free = (plan.slack >= floor) | ends
+        if floor == 0.0 and plan.anchor is not None:
+            free = ((plan.slack >= floor) & (plan.anchor >= 0.0)) | ends
         free[s] = free[g] = True
         distance, parent = _dijkstra(free, weight, s[0] * free.shape[1] + s[1])
         if math.isfinite(distance.ravel()[target]):
@@ -355,7 +421,6 @@ def _plan_centre(params, start, goal, resolution, max_leg, plan, clock) -> Route
     cells = _path(parent, target, free.shape[1])
     points = np.array([plan.centre(r, c) for r, c in cells])
     points[0], points[-1] = start, goal
-    half = params.robot.half_length
 
     def leg_floor(samples):  # the slack a leg keeps: relaxed as the search was at the ends
         at_start = np.hypot(*(samples - start).T) <= half
@@ -363,7 +428,7 @@ def _plan_centre(params, start, goal, resolution, max_leg, plan, clock) -> Route
         return np.where(at_start, min(floor, start_floor),
                         np.where(at_goal, min(floor, -margin), floor))
 
-    waypoints = _thin(plan, points, max_leg, leg_floor)
+    waypoints = _thin(plan, points, max_leg, leg_floor, ends_near if floor == 0.0 else None)
     length = float(np.sum(np.hypot(*np.diff(points, axis=0).T)))
     clearance = float(np.min(plan.slack[tuple(np.array(cells).T)]))
     return Route(waypoints, length, clearance, time.perf_counter() - clock,
@@ -416,24 +481,40 @@ def _path(parent, target, cols) -> list[tuple[int, int]]:
     return [divmod(k, cols) for k in parent_chain(parent, target)]
 
 
-def _segment_free(plan: FloorPlan, p, q, floor) -> bool:
+def _segment_free(plan: FloorPlan, p, q, floor, ends_near=None) -> bool:
     """Whether the straight leg p–q keeps a slack of at least ``floor(points)`` (sampled at
-    a tenth of a cell)."""
+    a tenth of a cell); with ``ends_near`` = (start, goal, half-length), the arm's anchor its
+    margin too (:func:`anchor_clear`)."""
     count = max(2, math.ceil(np.hypot(*(q - p)) / (0.1 * plan.resolution)) + 1)
     points = p + np.linspace(0.0, 1.0, count)[:, None] * (q - p)
+    if ends_near is not None and not anchor_clear(plan, points, *ends_near):
+        return False
     return bool(np.all(plan.slack_at(points) >= floor(points)))
 
 
-def _thin(plan: FloorPlan, points, max_leg: float, floor) -> np.ndarray:
+def anchor_clear(plan: FloorPlan, points, start, goal, half: float) -> bool:
+    """Whether the arm's anchor keeps ε from every anchor footprint (ERRATA E28) at the points
+    (K, 2) farther than ``half`` from the start and the goal, where the box may keep less
+    too; True without anchor footprints."""
+    if plan.anchor is None or not plan.anchor_prints:
+        return True
+    points = np.atleast_2d(np.asarray(points, float))
+    near = (np.hypot(*(points - start).T) <= half) | (np.hypot(*(points - goal).T) <= half)
+    return bool(np.all((plan.anchor_at(points) >= 0.0) | near))
+
+
+def _thin(plan: FloorPlan, points, max_leg: float, floor, ends_near=None) -> np.ndarray:
     """Waypoints along the path: from each one, the farthest path point reachable in a
     straight leg of at most ``max_leg`` whose slack is at least ``floor`` (a function of
-    the points, as :func:`plan_route` relaxes it at the ends); the goal last."""
+    the points, as :func:`plan_route` relaxes it at the ends), and with ``ends_near`` whose
+    anchor keeps its margin (:func:`_segment_free`); the goal last."""
     out, i = [], 0
     last = len(points) - 1
     while i < last:
         j = last
         while j > i + 1 and (np.hypot(*(points[j] - points[i])) > max_leg
-                             or not _segment_free(plan, points[i], points[j], floor)):
+                             or not _segment_free(plan, points[i], points[j], floor,
+                                                  ends_near)):
             j -= 1
         out.append(points[j])
         i = j
