@@ -124,6 +124,14 @@ def test_with_the_anchor_margin_a_way_keeps_the_anchor_off_a_bar_just_above_the_
     assert np.all(off_axis >= keep - 1e-9)
     crossing = start[1] + (goal[1] - start[1]) * (-2.0 - start[0]) / (goal[0] - start[0])
     assert -6.0 < crossing < 14.0  # the straight way passed beneath the bar
+    if planner == "poses":  # the pose search's own map keeps off them, without the cost too
+        from lbcs_drake.model import lattice
+
+        bare = dataclasses.replace(anchored, anchor=None)  # the footprints, not their cost
+        path = lattice.plan_poses(params, start, 0.0, goal, max_leg=4.0, plan=bare).path
+        away = ((np.hypot(*(path.centres - start).T) > half)
+                & (np.hypot(*(path.centres - goal).T) > half))
+        assert np.min(anchored.anchor_at(path.centres[away])) >= 0.0
     # the verdicts stand: the anchor footprints bind only a way that keeps the margin
     assert route.plan_route(params, start, goal, plan=anchored).found
     # built inside from the settings when no plan is passed
