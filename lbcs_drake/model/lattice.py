@@ -484,7 +484,7 @@ def _farthest_leg(path: PosePath, i, max_leg, box_at, start, goal, half):
             continue
         count = max(2, math.ceil(length / 0.25) + 1)
         points = centres[i] + np.linspace(0.0, 1.0, count)[:, None] * (centres[j] - centres[i])
-        near = ((np.hypot(*(points - start).T) <= half) | (np.hypot(*(points - goal).T) <= half))
+        near = grid.near_ends(points, start, goal, half)
         clearance = box_at(points, np.full(count, line))
         if np.all((clearance >= 0.0) | near):
             best = j

@@ -404,9 +404,10 @@ def _plan_centre(params, start, goal, resolution, max_leg, plan, clock) -> Route
     # with the margin beside the platform (and the anchor's, E28) if there is such a way,
     # else with NARROW_SLACK
     for floor in (0.0, NARROW_SLACK - margin):
-        free = (plan.slack >= floor) | ends
+        kept = plan.slack >= floor
         if floor == 0.0 and plan.anchor is not None:
-            free = ((plan.slack >= floor) & (plan.anchor >= 0.0)) | ends
+            kept &= plan.anchor >= 0.0
+        free = kept | ends
         free[s] = free[g] = True
         distance, parent = _dijkstra(free, weight, s[0] * free.shape[1] + s[1])
         if math.isfinite(distance.ravel()[target]):
@@ -496,11 +497,16 @@ def anchor_clear(plan: FloorPlan, points, start, goal, half: float) -> bool:
     """Whether the arm's anchor keeps ε from every anchor footprint (ERRATA E28) at the points
     (K, 2) farther than ``half`` from the start and the goal, where the box may keep less
     too; True without anchor footprints."""
-    if plan.anchor is None or not plan.anchor_prints:
+    if not plan.anchor_prints:
         return True
     points = np.atleast_2d(np.asarray(points, float))
-    near = (np.hypot(*(points - start).T) <= half) | (np.hypot(*(points - goal).T) <= half)
-    return bool(np.all((plan.anchor_at(points) >= 0.0) | near))
+    return bool(np.all((plan.anchor_at(points) >= 0.0) | near_ends(points, start, goal, half)))
+
+
+def near_ends(points, start, goal, half: float) -> np.ndarray:
+    """Which of the points (K, 2) are within ``half`` of the start or of the goal: where the
+    box, and the anchor, may keep less than the margin."""
+    return (np.hypot(*(points - start).T) <= half) | (np.hypot(*(points - goal).T) <= half)
 
 
 def _thin(plan: FloorPlan, points, max_leg: float, floor, ends_near=None) -> np.ndarray:
