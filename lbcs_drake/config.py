@@ -219,6 +219,10 @@ class Escape:
     #: a parking landmark keeps ``margin`` from every barrier, or as much as the platform
     #: keeps where it stalled if that is less (a niche that never had the margin) [-]
     park_in_niche: bool = False
+    #: at most this many escapes in one leg of a route (from a waypoint reached or a new plan
+    #: to the next) while the route can still plan again: the next stall gives up, and the
+    #: route plans again from there (ERRATA E29); 0: no limit [-]
+    max_per_leg: int = 0
 
 
 @dataclasses.dataclass
@@ -299,7 +303,7 @@ class Route:
 #: way kept off obstacles just above the platform for the arm's anchor (E28), its
 #: waypoints waiting for speeds of at most 0.7 × their limits (E23), obstacles that act near
 #: the robot (E22), speed barriers that do not fade (E25), the escape (E16), parking in
-#: niches too, the damping boost (E20), the minimum step (E7), the step rejection (E21) and
+#: niches too, at most 3 escapes per leg of the route (E29), the damping boost (E20), the minimum step (E7), the step rejection (E21) and
 #: every platform corner bounded (E5).
 PRESETS = {
     "none": {},
@@ -307,7 +311,8 @@ PRESETS = {
         "route": {"mode": "plan", "switch_speed": 0.7, "planner": "poses", "replanner": "poses",
                   "max_leg": 4.0, "anchor_margin": True},
         "barriers": {"range": 4.0, "speed_floor": 1.0},
-        "escape": {"mode": "landmark", "max_escapes": 10, "park_in_niche": True},
+        "escape": {"mode": "landmark", "max_escapes": 10, "park_in_niche": True,
+                   "max_per_leg": 3},
         "damping": {"boost": 10.0},
         "simulation": {"minimum_step_size": 0.001, "reject_crossing_steps": True},
         "workspace": {"bound_all_corners": True},
@@ -860,6 +865,8 @@ def _check_numbers(s: Scenario) -> Iterator[tuple[str, str]]:
         yield "route.replans", f"must be at least 0, got {s.route.replans}"
     if s.escape.max_escapes < 1:
         yield "escape.max_escapes", f"must be positive, got {s.escape.max_escapes}"
+    if s.escape.max_per_leg < 0:
+        yield "escape.max_per_leg", f"must be at least 0 (0: no limit), got {s.escape.max_per_leg}"
     if s.damping.boost < 1.0:
         yield "damping.boost", f"must be at least 1 (1: off), got {s.damping.boost}"
     if not s.damping.leave_drain_time < s.damping.enter_drain_time:

@@ -100,6 +100,7 @@ scenario1:
     max_duration: 20.0          # the longest escape [s]
     max_escapes: 5              # escapes per run at most
     park_in_niche: false        # parking may keep only the stall's own room
+    max_per_leg: 0              # escapes per leg of a route while it can plan again; 0: no limit
   damping:                      # the damping boost for energetic starts (ERRATA E20)
     boost: 1.0                  # factor on δ while L is energetic; 1: off
     enter_drain_time: 10.0      # boost when L / D_max exceeds this [s]
@@ -211,6 +212,7 @@ scenario2:
     max_duration: 20.0
     max_escapes: 5
     park_in_niche: false
+    max_per_leg: 0
   damping:
     boost: 1.0
     enter_drain_time: 10.0
@@ -326,6 +328,7 @@ scenario3:
     max_duration: 20.0
     max_escapes: 5
     park_in_niche: false
+    max_per_leg: 0
   damping:
     boost: 1.0
     enter_drain_time: 10.0
@@ -440,6 +443,7 @@ scenario3_tuned:
     max_duration: 20.0
     max_escapes: 5
     park_in_niche: false
+    max_per_leg: 0
   damping:
     boost: 1.0
     enter_drain_time: 10.0
@@ -557,6 +561,7 @@ scenario3_escape:
     max_duration: 20.0
     max_escapes: 5
     park_in_niche: false
+    max_per_leg: 0
   damping:
     boost: 1.0
     enter_drain_time: 10.0

@@ -536,7 +536,7 @@ def test_the_cluttered_preset_sets_its_keys_and_an_explicit_key_wins():
     assert s.route.max_leg == 4.0
     assert s.barriers.range == 4.0 and s.barriers.speed_floor == 1.0
     assert s.escape.mode == "landmark" and s.escape.max_escapes == 10
-    assert s.escape.park_in_niche
+    assert s.escape.park_in_niche and s.escape.max_per_leg == 3
     assert s.damping.boost == 10.0 and s.workspace.bound_all_corners
     assert s.simulation.minimum_step_size == 0.001 and s.simulation.reject_crossing_steps
     # the scenario's own key wins, and the rest of the section is still the preset's
@@ -548,7 +548,7 @@ def test_the_cluttered_preset_sets_its_keys_and_an_explicit_key_wins():
     assert plain.barriers.speed_floor == 0.0 and plain.route.switch_speed == 1.0
     assert plain.route.planner == plain.route.replanner == "grid"
     assert plain.route.max_leg == 8.0  # route.MAX_LEG
-    assert not plain.escape.park_in_niche
+    assert not plain.escape.park_in_niche and plain.escape.max_per_leg == 0
 
 
 def test_an_unknown_preset_is_named():

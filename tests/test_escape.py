@@ -565,3 +565,88 @@ def test_a_stall_escaped_twice_in_vain_is_not_escaped_again():
     assert escape.MAX_FAILED_REVISITS == 2
     assert escape.REFUSED_REVISITED in escape.FINAL_REFUSALS
     assert escape.REFUSED_UNRESOLVED not in escape.FINAL_REFUSALS  # a moving platform: later
+
+
+# ---- the escapes of a leg of the route (ERRATA E29) -----------------------------------------
+
+
+def _leg_run(per_leg: int, replans: int, duration: float = 90.0) -> dict:
+    """Field 2 with escapes too short to leave its stall (landmarks 0.5 ft away, 0.5 s each)
+    and a route of the pseudo-target alone (law (13) as without a route, which stalls there),
+    planned again at most ``replans`` times, in a plain Simulator: the records of the route
+    and of the escape at ``duration``."""
+    from lbcs_drake.model.route import RouteSettings
+
+    scenario = _field(f"{{mode: landmark, max_escapes: 5, distance: 0.5, max_duration: 0.5, "
+                      f"max_per_leg: {per_leg}}}")
+    params = potentials.LbcsParameters.from_scenario(scenario)
+    controller = LbcsController(
+        params, escape_settings=escape.EscapeSettings.from_config(scenario.escape),
+        route=(RouteSettings(mode="plan", replans=replans), np.array([params.pseudo_target])))
+    diagram, _ = build_diagram(scenario, controller=controller)
+    simulator = Simulator(diagram)
+    simulator.get_mutable_context().SetAccuracy(1e-6)
+    simulator.AdvanceTo(duration)
+    context = controller.GetMyContextFromRoot(simulator.get_context())
+    return controller.summary_records(context)
+
+
+def _times(log, *kinds) -> list[float]:
+    return [r["time"] for r in log if r["kind"] in kinds]
+
+
+def test_a_leg_whose_escapes_are_spent_is_planned_again_while_plans_are_left():
+    """With ``max_per_leg: 1`` a second stall in one leg is refused and the route plans again
+    from there, while plans are left; without the limit a leg has more; with no plan to make
+    the limit changes nothing."""
+    limited, free = _leg_run(1, 2), _leg_run(0, 2)
+    replans = _times(limited["route_log"], "replan")
+    starts = _times(limited["escape_log"], "start", "park")
+    assert len(replans) == 2, (replans, starts)
+    # one escape in each of the first two legs; after the last plan the limit is off
+    bounds = [0.0, *replans, math.inf]
+    per_leg = [sum(a <= t < b for t in starts) for a, b in zip(bounds, bounds[1:])]
+    assert per_leg[:2] == [1, 1] and per_leg[2] >= 2, per_leg
+    # each plan made again comes at a stall after its leg's one escape (a check period on)
+    for start, replan in zip(starts, replans):
+        assert replan > start + 0.5
+    # without the limit a leg has two escapes before its plan is made again (two failed
+    # escapes from one stall give up, E16)
+    free_bounds = [0.0, *_times(free["route_log"], "replan"), math.inf]
+    free_starts = _times(free["escape_log"], "start", "park")
+    free_per_leg = [sum(a <= t < b for t in free_starts)
+                    for a, b in zip(free_bounds, free_bounds[1:])]
+    assert len(free_bounds) == 4 and max(free_per_leg[:2]) >= 2, free_per_leg
+    assert free["escape_log"][:2] == limited["escape_log"][:2]  # the same first escape
+    # no plan to make again: the limit never refuses, the run is the run without it
+    once, plain = _leg_run(1, 0), _leg_run(0, 0)
+    assert once["escape_log"] == plain["escape_log"] and once["route_log"] == plain["route_log"]
+    assert len(plain["escape_log"]) >= 4
+
+
+def test_a_leg_limit_gives_up_only_while_a_route_can_plan_again():
+    """A leg's spent escapes are a final refusal while the route can plan again; once it
+    cannot (its plans made, or no way found) they are not, and the next stall is escaped."""
+    from lbcs_drake.model.route import RouteSettings
+    from lbcs_drake.systems.modes.escape import REFUSAL
+
+    params = _field_start()[0]
+    verdicts = {}
+    for replans in (0, 2):
+        controller = LbcsController(
+            params, escape_settings=escape.EscapeSettings(mode="landmark", max_per_leg=1),
+            route=(RouteSettings(mode="plan", replans=replans), np.array([params.pseudo_target])))
+        context = controller.CreateDefaultContext()
+        (group,) = [g for g in controller.mode_groups if isinstance(g, Escape)]
+        book = context.get_discrete_state(group.book_index).CopyToVector()
+        for refusal in (escape.REFUSED_LEG, escape.REFUSED_CAP):
+            book[REFUSAL] = refusal
+            context.SetDiscreteState(group.book_index, book)
+            verdicts[replans, refusal] = (group.gave_up(context), controller.can_recover(context))
+    assert verdicts[2, escape.REFUSED_LEG] == (True, True)
+    assert verdicts[0, escape.REFUSED_LEG] == (False, False)
+    assert verdicts[0, escape.REFUSED_CAP] == (True, False)  # the cap gives up regardless
+    assert escape.REFUSED_LEG in escape.FINAL_REFUSALS
+    assert escape.REFUSALS[escape.REFUSED_LEG] == "the escapes of this leg of the route were spent"
+    with pytest.raises(config.ScenarioError, match="escape.max_per_leg: must be at least 0"):
+        config.load_scenario(text="{escape: {max_per_leg: -1}}")

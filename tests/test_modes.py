@@ -56,9 +56,9 @@ def test_every_group_declares_its_discrete_state_in_order():
     assert [type(g) for g in controller.mode_groups] == [
         Latch, Escape, modes.DampingBoost, modes.BarrierRatchet]
     # the layouts the modules document: (phase, switch time, L before, L after); the escape's
-    # mode (7) and bookkeeping (8 + room for 2 records of 6 fields per escape); the boost's
+    # mode (7) and bookkeeping (9 + room for 2 records of 6 fields per escape); the boost's
     # (3 + room for 2 records of 3 fields per boost); one ratchet mark per barrier family
-    sizes = [4, 7, 8 + 2 * 3 * 6, 3 + 2 * damping.MAX_BOOSTS * 3, 6]
+    sizes = [4, 7, 9 + 2 * 3 * 6, 3 + 2 * damping.MAX_BOOSTS * 3, 6]
     assert context.num_discrete_state_groups() == len(sizes)
     assert [context.get_discrete_state(i).size() for i in range(5)] == sizes
     latch, escape, boost, ratchet = controller.mode_groups

@@ -72,12 +72,15 @@ REFUSALS = (
     "no feasible landmark",
     "the escape cap was reached",
     "two escapes from a stall at this L already failed",
+    "the escapes of this leg of the route were spent",
 )
-REFUSED_CRITICAL, REFUSED_UNRESOLVED, REFUSED_NO_LANDMARK, REFUSED_CAP, REFUSED_REVISITED = (
-    1, 2, 3, 4, 5)
+(REFUSED_CRITICAL, REFUSED_UNRESOLVED, REFUSED_NO_LANDMARK, REFUSED_CAP, REFUSED_REVISITED,
+ REFUSED_LEG) = (1, 2, 3, 4, 5, 6)
 #: The refusals of a stall with the platform held that the escape cannot leave: the run ends
-#: there (the platform still moving is looked at again).
-FINAL_REFUSALS = (REFUSED_CRITICAL, REFUSED_NO_LANDMARK, REFUSED_CAP, REFUSED_REVISITED)
+#: there (the platform still moving is looked at again), unless a route plans again (ERRATA
+#: E23; for :data:`REFUSED_LEG`, only then, E29).
+FINAL_REFUSALS = (REFUSED_CRITICAL, REFUSED_NO_LANDMARK, REFUSED_CAP, REFUSED_REVISITED,
+                  REFUSED_LEG)
 #: A stall whose L is within this fraction of the L* of :data:`MAX_FAILED_REVISITS` failed
 #: escapes is the same stall come back: the robot is boxed in, and it is not escaped again.
 REVISIT_FRACTION = 0.005
@@ -97,6 +100,7 @@ class EscapeSettings:
     max_duration: float = 20.0  # [s]
     max_escapes: int = 5
     park_in_niche: bool = False  # a parking keeps no more room than the stall's, if less
+    max_per_leg: int = 0  # escapes per leg while a route can plan again; 0: no limit (E29)
 
     @property
     def enabled(self) -> bool:

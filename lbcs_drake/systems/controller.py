@@ -161,6 +161,11 @@ class _ModeGroupHost:
         can still recover (:meth:`escape_gave_up` is the run's verdict)."""
         return any(group.gave_up(context) for group in self._groups)
 
+    def can_recover(self, context) -> bool:
+        """Whether a mode group can still change the law when another gives up (a route that
+        can be planned again, ERRATA E23)."""
+        return any(group.recovers(context) for group in self._groups)
+
     def _calc_segment(self, context, abstract_value):
         held = self._fixed_phase is not None or self._phase_group is not None
         segment, gave_up, recovers = 0.0, False, False
@@ -196,6 +201,13 @@ class _ModeGroupHost:
         for group in self._groups:
             if group is not source:
                 group.on_switch(context, state, time, lyapunov, x)
+
+    def announce_leg(self, source: ModeGroup, context, state) -> None:
+        """Group ``source`` (a route) began a new leg, in an update of ``state``: every other
+        group hears it (:meth:`ModeGroup.on_leg`)."""
+        for group in self._groups:
+            if group is not source:
+                group.on_leg(context, state)
 
     def announce_return(self, source: ModeGroup, context, state) -> None:
         """Group ``source`` stopped replacing the L in force, in an update of ``state``:

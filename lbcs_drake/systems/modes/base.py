@@ -162,6 +162,10 @@ class ModeGroup:
         """Another group switched the L in force at ``time``, to ``lyapunov`` at state x, by
         an update of ``state`` (of this instant)."""
 
+    def on_leg(self, context, state) -> None:
+        """A route began a new leg (a waypoint reached or a new plan, ERRATA E23), by an
+        update of ``state``; it also announced the switch (:meth:`on_switch`)."""
+
     def on_return(self, context, state) -> None:
         """Another group stopped replacing the L in force, by an update of ``state``."""
 

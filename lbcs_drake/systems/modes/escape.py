@@ -29,9 +29,10 @@ from lbcs_drake.systems.modes.base import (
 #: Elements of the escape's mode group (what the evaluation depends on).
 ESCAPING, LANDMARK_X, LANDMARK_Y, LYAPUNOV_STAR, ESCAPE_START, RETURN_LEVEL, ARRIVAL = range(7)
 #: Elements of the escape's bookkeeping group, then the switch records from RECORDS on. Its
-#: segment counts the escape's own switches (starts and returns).
-MARK_TIME, MARK_LYAPUNOV, ESCAPE_COUNT, SEGMENT, REFUSAL, RECORD_COUNT, MARK_X, MARK_Y, RECORDS = (
-    range(9))
+#: segment counts the escape's own switches (starts and returns); LEG_START is the escape
+#: count when the route's leg in force began (ERRATA E29).
+(MARK_TIME, MARK_LYAPUNOV, ESCAPE_COUNT, SEGMENT, REFUSAL, RECORD_COUNT, MARK_X, MARK_Y,
+ LEG_START, RECORDS) = range(10)
 #: Fields of one switch record.
 RECORD_FIELDS = ("time", "kind", "lyapunov_before", "lyapunov_after", "landmark_x",
                  "landmark_y")
@@ -74,7 +75,7 @@ class Escape(ModeGroup):
         cap = int(self._settings.max_escapes)
         self._mode_index = controller.DeclareDiscreteState(np.array([0.0] + [np.nan] * 6))
         book = record_group(RECORDS, 2 * cap, len(RECORD_FIELDS))
-        book[[ESCAPE_COUNT, SEGMENT, REFUSAL, RECORD_COUNT]] = 0.0
+        book[[ESCAPE_COUNT, SEGMENT, REFUSAL, RECORD_COUNT, LEG_START]] = 0.0
         self._book_index = controller.DeclareDiscreteState(book)
         controller.DeclarePeriodicUnrestrictedUpdateEvent(
             self._settings.check_period, 0.0, self._check_progress
@@ -126,8 +127,12 @@ class Escape(ModeGroup):
         return value(context.get_discrete_state(self._book_index).GetAtIndex(SEGMENT))
 
     def gave_up(self, context) -> bool:
-        refusal = context.get_discrete_state(self._book_index).GetAtIndex(REFUSAL)
-        return int(value(refusal)) in escape.FINAL_REFUSALS
+        """A final refusal; a leg's spent escapes only while a route can plan again (then the
+        next stall is escaped, E29)."""
+        refusal = int(value(context.get_discrete_state(self._book_index).GetAtIndex(REFUSAL)))
+        if refusal == escape.REFUSED_LEG:
+            return self._controller.can_recover(context)
+        return refusal in escape.FINAL_REFUSALS
 
     def on_switch(self, context, state, time, lyapunov, x) -> None:
         """A new progress mark; a final refusal was about the L before the switch, so the
@@ -136,6 +141,11 @@ class Escape(ModeGroup):
         self._set_mark(book, time, lyapunov, x)
         if int(value(book.GetAtIndex(REFUSAL))) in escape.FINAL_REFUSALS:
             book.SetAtIndex(REFUSAL, 0.0)
+
+    def on_leg(self, context, state) -> None:
+        """A new leg of the route: its escapes are counted from here (ERRATA E29)."""
+        book = state.get_mutable_discrete_state(self._book_index)
+        book.SetAtIndex(LEG_START, book.GetAtIndex(ESCAPE_COUNT))
 
     def _nominal_params(self, context) -> LbcsParameters:
         """The scheme's parameters with the pseudo-target of the nominal L in force (a
@@ -230,6 +240,8 @@ class Escape(ModeGroup):
                 refusal = escape.REFUSED_CRITICAL
             elif not escape.platform_held(x, mark_xy, params):
                 refusal = escape.REFUSED_UNRESOLVED
+        if not refusal and self._leg_spent(book) and controller.can_recover(context):
+            refusal = escape.REFUSED_LEG  # the route plans again from here instead (E29)
         landmark, kind = None, "start"
         log = self.escape_log(context) if not refusal else []
         if not refusal and escape.failed_escapes_from(log, L) >= escape.MAX_FAILED_REVISITS:
@@ -249,6 +261,11 @@ class Escape(ModeGroup):
         if landmark is not None:
             self._start_escape(context, state, x, L, landmark, landmark_L, kind)
         return EventStatus.Succeeded()
+
+    def _leg_spent(self, book) -> bool:
+        """Whether this leg's escapes (``max_per_leg``, 0: no limit) have all been made."""
+        budget = int(self._settings.max_per_leg)
+        return budget > 0 and book.GetAtIndex(ESCAPE_COUNT) - book.GetAtIndex(LEG_START) >= budget
 
     def _start_escape(self, context, state, x, lyapunov_star, landmark, landmark_L,
                       kind="start"):

@@ -208,6 +208,7 @@ class Route(SingleGroupMode):
         after = float(controller.evaluate_law(x, changes, phase).lyapunov)
         append_record(group, RECORD_COUNT, self._records_at, (t, kind, k, before, after))
         controller.announce_switch(self, context, state, t, after, x)
+        controller.announce_leg(self, context, state)
 
     def _arrived(self, context, event, state):
         k, _ = self._current(context)
