@@ -303,8 +303,8 @@ class Route:
 #: way kept off obstacles just above the platform for the arm's anchor (E28), its
 #: waypoints waiting for speeds of at most 0.7 × their limits (E23), obstacles that act near
 #: the robot (E22), speed barriers that do not fade (E25), the escape (E16), parking in
-#: niches too, at most 3 escapes per leg of the route (E29), the damping boost (E20), the minimum step (E7), the step rejection (E21) and
-#: every platform corner bounded (E5).
+#: niches too, at most 3 escapes per leg of the route (E29), the damping boost (E20), the
+#: minimum step (E7), the step rejection (E21) and every platform corner bounded (E5).
 PRESETS = {
     "none": {},
     "cluttered": {
