@@ -570,19 +570,25 @@ def test_a_stall_escaped_twice_in_vain_is_not_escaped_again():
 # ---- the escapes of a leg of the route (ERRATA E29) -----------------------------------------
 
 
-def _leg_run(per_leg: int, replans: int, duration: float = 90.0) -> dict:
-    """Field 2 with escapes too short to leave its stall (landmarks 0.5 ft away, 0.5 s each)
-    and a route of the pseudo-target alone (law (13) as without a route, which stalls there),
-    planned again at most ``replans`` times, in a plain Simulator: the records of the route
-    and of the escape at ``duration``."""
+def _leg_controller(params, escape_settings, replans: int) -> LbcsController:
+    """A controller with the escape and a route of the pseudo-target alone (law (13) as
+    without a route), planned again at most ``replans`` times."""
     from lbcs_drake.model.route import RouteSettings
 
+    return LbcsController(
+        params, escape_settings=escape_settings,
+        route=(RouteSettings(mode="plan", replans=replans), np.array([params.pseudo_target])))
+
+
+def _leg_run(per_leg: int, replans: int, duration: float = 90.0) -> dict:
+    """Field 2, where law (13) stalls, with escapes too short to leave the stall (landmarks
+    0.5 ft away, 0.5 s each) and :func:`_leg_controller`, in a plain Simulator: the records
+    of the route and of the escape at ``duration``."""
     scenario = _field(f"{{mode: landmark, max_escapes: 5, distance: 0.5, max_duration: 0.5, "
                       f"max_per_leg: {per_leg}}}")
     params = potentials.LbcsParameters.from_scenario(scenario)
-    controller = LbcsController(
-        params, escape_settings=escape.EscapeSettings.from_config(scenario.escape),
-        route=(RouteSettings(mode="plan", replans=replans), np.array([params.pseudo_target])))
+    controller = _leg_controller(
+        params, escape.EscapeSettings.from_config(scenario.escape), replans)
     diagram, _ = build_diagram(scenario, controller=controller)
     simulator = Simulator(diagram)
     simulator.get_mutable_context().SetAccuracy(1e-6)
@@ -595,28 +601,31 @@ def _times(log, *kinds) -> list[float]:
     return [r["time"] for r in log if r["kind"] in kinds]
 
 
+def _per_leg(records) -> tuple[list[float], list[float], list[int]]:
+    """(the times of the plans made again, of the escape starts, the starts in each leg
+    between those plans) from a run's records."""
+    replans = _times(records["route_log"], "replan")
+    starts = _times(records["escape_log"], "start", "park")
+    bounds = [0.0, *replans, math.inf]
+    return replans, starts, [sum(a <= t < b for t in starts) for a, b in zip(bounds, bounds[1:])]
+
+
 def test_a_leg_whose_escapes_are_spent_is_planned_again_while_plans_are_left():
     """With ``max_per_leg: 1`` a second stall in one leg is refused and the route plans again
     from there, while plans are left; without the limit a leg has more; with no plan to make
     the limit changes nothing."""
     limited, free = _leg_run(1, 2), _leg_run(0, 2)
-    replans = _times(limited["route_log"], "replan")
-    starts = _times(limited["escape_log"], "start", "park")
+    replans, starts, per_leg = _per_leg(limited)
     assert len(replans) == 2, (replans, starts)
     # one escape in each of the first two legs; after the last plan the limit is off
-    bounds = [0.0, *replans, math.inf]
-    per_leg = [sum(a <= t < b for t in starts) for a, b in zip(bounds, bounds[1:])]
     assert per_leg[:2] == [1, 1] and per_leg[2] >= 2, per_leg
     # each plan made again comes at a stall after its leg's one escape (a check period on)
     for start, replan in zip(starts, replans):
         assert replan > start + 0.5
     # without the limit a leg has two escapes before its plan is made again (two failed
     # escapes from one stall give up, E16)
-    free_bounds = [0.0, *_times(free["route_log"], "replan"), math.inf]
-    free_starts = _times(free["escape_log"], "start", "park")
-    free_per_leg = [sum(a <= t < b for t in free_starts)
-                    for a, b in zip(free_bounds, free_bounds[1:])]
-    assert len(free_bounds) == 4 and max(free_per_leg[:2]) >= 2, free_per_leg
+    free_replans, _, free_per_leg = _per_leg(free)
+    assert len(free_replans) == 2 and max(free_per_leg[:2]) >= 2, free_per_leg
     assert free["escape_log"][:2] == limited["escape_log"][:2]  # the same first escape
     # no plan to make again: the limit never refuses, the run is the run without it
     once, plain = _leg_run(1, 0), _leg_run(0, 0)
@@ -627,15 +636,13 @@ def test_a_leg_whose_escapes_are_spent_is_planned_again_while_plans_are_left():
 def test_a_leg_limit_gives_up_only_while_a_route_can_plan_again():
     """A leg's spent escapes are a final refusal while the route can plan again; once it
     cannot (its plans made, or no way found) they are not, and the next stall is escaped."""
-    from lbcs_drake.model.route import RouteSettings
     from lbcs_drake.systems.modes.escape import REFUSAL
 
     params = _field_start()[0]
     verdicts = {}
     for replans in (0, 2):
-        controller = LbcsController(
-            params, escape_settings=escape.EscapeSettings(mode="landmark", max_per_leg=1),
-            route=(RouteSettings(mode="plan", replans=replans), np.array([params.pseudo_target])))
+        controller = _leg_controller(
+            params, escape.EscapeSettings(mode="landmark", max_per_leg=1), replans)
         context = controller.CreateDefaultContext()
         (group,) = [g for g in controller.mode_groups if isinstance(g, Escape)]
         book = context.get_discrete_state(group.book_index).CopyToVector()

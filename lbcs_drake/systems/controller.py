@@ -168,13 +168,9 @@ class _ModeGroupHost:
 
     def _calc_segment(self, context, abstract_value):
         held = self._fixed_phase is not None or self._phase_group is not None
-        segment, gave_up, recovers = 0.0, False, False
-        for group in self._groups:
-            segment += group.switches(context)
-            gave_up = gave_up or group.gave_up(context)
-            recovers = recovers or group.recovers(context)
+        segment = sum(group.switches(context) for group in self._groups)
         abstract_value.set_value((self.phase(context) if held else None, segment,
-                                  gave_up and not recovers))
+                                  self.any_gave_up(context) and not self.can_recover(context)))
 
     def escape_status(self, context) -> dict:
         """The escape's counts and why the last stall was not escaped ("" if it was)."""
