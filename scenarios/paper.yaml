@@ -120,6 +120,7 @@ scenario1:
     planner: grid               # grid: the platform centre's way; poses: its poses, heading and length (E26)
     replanner: grid             # the planner of the plans made again when the escape gives up
     anchor_margin: false        # a way with the margin keeps it for the arm's anchor too (E28)
+    replan_legs: false          # a plan made again is cut into legs even where its way is straight (E30)
 
 # Scenario 2 (section 7.2, Table 1, Figures 7-10): two links, a low bar of three rods.
 scenario2:
@@ -232,6 +233,7 @@ scenario2:
     planner: grid               # grid: the platform centre's way; poses: its poses, heading and length (E26)
     replanner: grid             # the planner of the plans made again when the escape gives up
     anchor_margin: false        # a way with the margin keeps it for the arm's anchor too (E28)
+    replan_legs: false          # a plan made again is cut into legs even where its way is straight (E30)
 
 # Scenario 3 (section 7.3, Table 2, Figures 11-13): four links, a sphere, a shelf.
 scenario3:
@@ -348,6 +350,7 @@ scenario3:
     planner: grid               # grid: the platform centre's way; poses: its poses, heading and length (E26)
     replanner: grid             # the planner of the plans made again when the escape gives up
     anchor_margin: false        # a way with the margin keeps it for the arm's anchor too (E28)
+    replan_legs: false          # a plan made again is cut into legs even where its way is straight (E30)
 
 # Scenario 3 with two gains changed: with Table 2's gains the platform stalls in front of
 # the sphere, a real local minimum of L (ERRATA E12). Identical to scenario3 otherwise.
@@ -463,6 +466,7 @@ scenario3_tuned:
     planner: grid               # grid: the platform centre's way; poses: its poses, heading and length (E26)
     replanner: grid             # the planner of the plans made again when the escape gives up
     anchor_margin: false        # a way with the margin keeps it for the arm's anchor too (E28)
+    replan_legs: false          # a plan made again is cut into legs even where its way is straight (E30)
 
 # Scenario 3 with Table 2's gains and the escape on: where law (13) alone stalls in front
 # of the sphere (ERRATA E12, E16), the escape manoeuvres round it. Identical to scenario3
@@ -581,3 +585,4 @@ scenario3_escape:
     planner: grid               # grid: the platform centre's way; poses: its poses, heading and length (E26)
     replanner: grid             # the planner of the plans made again when the escape gives up
     anchor_margin: false        # a way with the margin keeps it for the arm's anchor too (E28)
+    replan_legs: false          # a plan made again is cut into legs even where its way is straight (E30)

@@ -570,31 +570,34 @@ def test_a_stall_escaped_twice_in_vain_is_not_escaped_again():
 # ---- the escapes of a leg of the route (ERRATA E29) -----------------------------------------
 
 
-def _leg_controller(params, escape_settings, replans: int) -> LbcsController:
+def _leg_controller(params, escape_settings, replans: int, **route) -> LbcsController:
     """A controller with the escape and a route of the pseudo-target alone (law (13) as
-    without a route), planned again at most ``replans`` times."""
+    without a route), planned again at most ``replans`` times (``route``: more settings)."""
     from lbcs_drake.model.route import RouteSettings
 
-    return LbcsController(
-        params, escape_settings=escape_settings,
-        route=(RouteSettings(mode="plan", replans=replans), np.array([params.pseudo_target])))
+    settings = RouteSettings(mode="plan", replans=replans, **route)
+    return LbcsController(params, escape_settings=escape_settings,
+                          route=(settings, np.array([params.pseudo_target])))
 
 
-def _leg_run(per_leg: int, replans: int, duration: float = 90.0) -> dict:
+def _leg_run(per_leg: int, replans: int, duration: float = 90.0, **route) -> dict:
     """Field 2, where law (13) stalls, with escapes too short to leave the stall (landmarks
     0.5 ft away, 0.5 s each) and :func:`_leg_controller`, in a plain Simulator: the records
-    of the route and of the escape at ``duration``."""
+    of the route and of the escape at ``duration``, and the waypoints then in force
+    (``route_waypoints``)."""
     scenario = _field(f"{{mode: landmark, max_escapes: 5, distance: 0.5, max_duration: 0.5, "
                       f"max_per_leg: {per_leg}}}")
     params = potentials.LbcsParameters.from_scenario(scenario)
     controller = _leg_controller(
-        params, escape.EscapeSettings.from_config(scenario.escape), replans)
+        params, escape.EscapeSettings.from_config(scenario.escape), replans, **route)
     diagram, _ = build_diagram(scenario, controller=controller)
     simulator = Simulator(diagram)
     simulator.get_mutable_context().SetAccuracy(1e-6)
     simulator.AdvanceTo(duration)
     context = controller.GetMyContextFromRoot(simulator.get_context())
-    return controller.summary_records(context)
+    records = controller.summary_records(context)
+    records["route_waypoints"] = np.array(controller.query("route_waypoints", context))
+    return records
 
 
 def _times(log, *kinds) -> list[float]:

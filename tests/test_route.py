@@ -140,6 +140,32 @@ def test_with_the_anchor_margin_a_way_keeps_the_anchor_off_a_bar_just_above_the_
                  planner).waypoints, after.waypoints)
 
 
+@pytest.mark.parametrize("planner", route.PLANNERS)
+def test_a_straight_way_searched_all_the_same_is_cut_into_legs_of_at_most_max_leg(planner):
+    """ERRATA E30: where the straight way keeps the margin, the route is the goal alone; with
+    ``straight=False`` (``route.replan_legs``, for plans made again) the way is searched and
+    cut into legs of at most ``max_leg``, each clear of the post beside the straight way."""
+    start, goal = (-15.0, 10.0), (10.0, -10.0)
+    params = _params(rods=[_post(-2.8, 6.0, 0.6)])  # 4.5 ft beside the straight way
+    settings = route.RouteSettings(mode="plan", planner=planner, max_leg=4.0)
+    whole = plan_way(params, start, 0.0, settings, planner)
+    assert whole.found and np.array_equal(whole.waypoints, [goal])
+    legs = plan_way(params, start, 0.0, settings, planner, straight=False)
+    assert legs.found and legs.margin_kept
+    assert np.array_equal(legs.waypoints[-1], goal)
+    corners = np.vstack([start, legs.waypoints])
+    lengths = np.hypot(*np.diff(corners, axis=0).T)
+    length = math.hypot(goal[0] - start[0], goal[1] - start[1])
+    assert len(legs.waypoints) >= math.ceil(length / 4.0)
+    assert np.all(lengths <= 4.0 + 1e-9), lengths
+    # no longer than the detour the margin asks round the post allows
+    assert length <= lengths.sum() <= 1.1 * length
+    points = np.vstack([a + np.linspace(0, 1, 40)[:, None] * (b - a)
+                        for a, b in itertools.pairwise(corners)])
+    need = params.robot.half_width + params.robot.safety_margin
+    assert np.min(np.hypot(points[:, 0] + 2.8, points[:, 1] - 6.0)) >= 0.6 + need - 0.05
+
+
 def test_a_route_through_a_gap_in_a_wall_of_posts_keeps_its_clearance():
     # a wall of posts across the workspace at x = 0 with one gap near y = 12
     posts = [_post(0.0, y) for y in np.arange(-19.5, 20.0, 1.0) if abs(y - 12.0) > 3.5]
@@ -461,6 +487,52 @@ def test_the_route_plans_again_while_another_group_has_given_up_and_then_lets_th
     waypoints = np.array(controller.query("route_waypoints", context))
     np.testing.assert_allclose(waypoints, expected.waypoints)
     assert not np.allclose(waypoints[0], plan.waypoints[0])  # not the first plan's
+
+
+@pytest.mark.parametrize("planner", route.PLANNERS)
+def test_with_replan_legs_a_plan_made_again_on_a_straight_way_is_cut_into_legs(planner):
+    """ERRATA E30, in a plain Simulator: in an open workspace the way from the start is
+    straight, and a plan made again (another group has given up) is the pseudo-target alone;
+    with ``replan_legs`` it is the way searched from where the platform stands, in legs of at
+    most ``max_leg``, so L falls with G to the first waypoint's."""
+    from pydrake.systems.analysis import Simulator
+
+    from lbcs_drake.systems.builders import build_diagram
+    from lbcs_drake.systems.controller import LbcsController
+    from lbcs_drake.systems.modes.base import ModeGroup
+
+    class GivesUp(ModeGroup):
+        def gave_up(self, context) -> bool:
+            return True
+
+    s = config.load_scenario(name="scenario1", text="{spheres: [], rods: []}")
+    P = LbcsParameters.from_scenario(s)
+    x0 = P.initial_state(s)
+    runs = {}
+    for legs in (False, True):
+        settings = route.RouteSettings(mode="plan", replans=1, max_leg=4.0, planner=planner,
+                                       replanner=planner, replan_legs=legs)
+        controller = LbcsController(P, route=(settings, np.array([P.pseudo_target])),
+                                    extra_groups=[GivesUp()])
+        diagram, _ = build_diagram(s, controller=controller)
+        simulator = Simulator(diagram)
+        simulator.get_mutable_context().SetAccuracy(1e-6)
+        simulator.AdvanceTo(0.25)
+        context = controller.GetMyContextFromRoot(simulator.get_context())
+        (replan,) = controller.summary_records(context)["route_log"]
+        runs[legs] = replan, np.array(controller.query("route_waypoints", context))
+    (plain, whole), (cut, waypoints) = runs[False], runs[True]
+    assert plain["time"] == cut["time"] == 0.0 and plain["kind"] == cut["kind"] == "replan"
+    np.testing.assert_array_equal(whole, [P.pseudo_target])
+    expected = plan_way(P, x0[:2], float(x0[2]), settings, planner, straight=False)
+    np.testing.assert_allclose(waypoints, expected.waypoints)
+    lengths = np.hypot(*np.diff(np.vstack([x0[:2], waypoints]), axis=0).T)
+    assert len(waypoints) >= 8 and np.all(lengths <= 4.0 + 1e-9)
+    np.testing.assert_allclose(waypoints[-1], P.pseudo_target)
+    # the same L before; after, G of a waypoint within 4 ft instead of e0's, 32 ft away
+    assert cut["lyapunov_before"] == pytest.approx(plain["lyapunov_before"], rel=1e-12)
+    assert plain["lyapunov_after"] == pytest.approx(plain["lyapunov_before"], rel=1e-12)
+    assert cut["lyapunov_after"] < 0.05 * cut["lyapunov_before"]
 
 
 def test_a_straight_way_with_room_is_the_pseudo_target_alone():

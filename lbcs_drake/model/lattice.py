@@ -308,12 +308,13 @@ def _search(free, weight, goal, rows, cols, dxs, dys, lengths, resolution,
 def plan_pose_route(params, start, heading: float, goal, *,
                     resolution: float = grid.RESOLUTION, max_leg: float = grid.MAX_LEG,
                     waypoint_radius: float = 2.0,
-                    plan: grid.FloorPlan | None = None) -> grid.Route:
+                    plan: grid.FloorPlan | None = None, straight: bool = True) -> grid.Route:
     """The route over the platform's poses (``route: {planner: poses}``): the grid route's
     verdict and length (:func:`lbcs_drake.model.route.plan_route`), with the waypoints and
     radii of :func:`plan_poses` where the pose search finds a way (else the grid's). Where
     the grid's route is the pseudo-target alone (a straight way with room, on which law (13)
-    needs no waypoint) it stands as it is.
+    needs no waypoint) it stands as it is, unless ``straight`` is false (``route.replan_legs``,
+    ERRATA E30: the poses are searched all the same, and the grid's fallback searched too).
 
     Args:
         params: the scheme's parameters.
@@ -323,17 +324,20 @@ def plan_pose_route(params, start, heading: float, goal, *,
         max_leg: the longest straight leg [ft].
         waypoint_radius: the radius of a waypoint passed straight on [ft].
         plan: the grid route's floor plan, else built here.
+        straight: whether a straight way with room stands as the pseudo-target alone.
     """
     clock = time.perf_counter()
     plan = grid.floor_plan(params, resolution) if plan is None else plan
     way = grid.plan_route(params, start, goal, resolution=resolution, max_leg=max_leg,
                           plan=plan)
-    if not way.found or len(way.waypoints) == 1:  # no way, or a straight way with room
+    if not way.found or (straight and len(way.waypoints) == 1):  # no way, or straight
         return way
     poses = plan_poses(params, start, heading, goal, max_leg=max_leg,
                        waypoint_radius=waypoint_radius, plan=plan)
     if not poses.found:
-        return way
+        return way if straight else grid.plan_route(
+            params, start, goal, resolution=resolution, max_leg=max_leg, plan=plan,
+            straight=False)
     return dataclasses.replace(way, waypoints=poses.waypoints, radii=poses.radii,
                                margin_kept=way.margin_kept and poses.margin_kept,
                                plan_time=time.perf_counter() - clock, planner="poses")

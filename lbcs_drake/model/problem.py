@@ -113,12 +113,14 @@ class Problem:
 
 
 def plan_way(params: LbcsParameters, start, heading: float, settings: RouteSettings,
-             planner: str, *, plan=None) -> Route:
+             planner: str, *, plan=None, straight: bool = True) -> Route:
     """The platform's route from ``start`` (x, y) [ft], facing ``heading`` [rad], to the
     pseudo-target, by ``planner``: ``grid`` (:func:`lbcs_drake.model.route.plan_route`) or
     ``poses`` (:func:`lbcs_drake.model.lattice.plan_pose_route`, ERRATA E26), with the
-    settings' cell, longest leg and waypoint radius; ``plan``: the floor plan, if built. A
-    start that stands round an obstacle it cannot leave has no route (ERRATA E27,
+    settings' cell, longest leg and waypoint radius; ``plan``: the floor plan, if built;
+    ``straight``: whether a straight way with room is the pseudo-target alone (False: it is
+    searched and cut into legs all the same, ERRATA E30). A start that stands round an
+    obstacle it cannot leave has no route (ERRATA E27,
     :func:`lbcs_drake.model.route.enclosure`)."""
     if planner not in PLANNERS:
         raise ValueError(f"route planner must be one of {', '.join(PLANNERS)}, got {planner!r}")
@@ -127,7 +129,8 @@ def plan_way(params: LbcsParameters, start, heading: float, settings: RouteSetti
     enclosed = enclosure(params, start, heading, params.pseudo_target, prints=plan.prints)
     if enclosed is not None:  # an obstacle inside the platform's outline (ERRATA E27)
         return enclosed
-    options = {"resolution": settings.resolution, "max_leg": settings.max_leg, "plan": plan}
+    options = {"resolution": settings.resolution, "max_leg": settings.max_leg, "plan": plan,
+               "straight": straight}
     if planner == "grid":
         return plan_route(params, start, params.pseudo_target, **options)
     from lbcs_drake.model import lattice  # numba at import: only for a pose route

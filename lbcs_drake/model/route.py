@@ -63,6 +63,7 @@ class RouteSettings:
     planner: str = "grid"  # grid: the centre's way; poses: the platform's poses (E26) [-]
     replanner: str = "grid"  # the planner of the plans made again when the escape gives up [-]
     anchor_margin: bool = False  # the margin kept for the arm's anchor too (ERRATA E28) [-]
+    replan_legs: bool = False  # a plan made again is searched, even for a straight way (E30)
 
     @property
     def enabled(self) -> bool:
@@ -317,7 +318,8 @@ def _measure(prints, grid, slack, need):
 
 
 def plan_route(params, start, goal, *, resolution: float = RESOLUTION,
-               max_leg: float = MAX_LEG, plan: FloorPlan | None = None) -> Route:
+               max_leg: float = MAX_LEG, plan: FloorPlan | None = None,
+               straight: bool = True) -> Route:
     """The platform centre's route from ``start`` to ``goal`` (x, y) [ft] through free space.
 
     Args:
@@ -326,6 +328,9 @@ def plan_route(params, start, goal, *, resolution: float = RESOLUTION,
         resolution: the grid's cell size [ft].
         max_leg: the longest straight leg between two waypoints [ft].
         plan: a floor plan already built for these parameters (else built here).
+        straight: where the straight way keeps the margin, the route is the goal alone
+            (law (13) needs no waypoint there); False: the way is searched and cut into legs
+            of at most ``max_leg`` all the same (``route.replan_legs``, ERRATA E30).
 
     Returns:
         A :class:`Route`; without a route, ``blocked_by`` and ``reason`` say why. The route
@@ -333,7 +338,7 @@ def plan_route(params, start, goal, *, resolution: float = RESOLUTION,
     """
     clock = time.perf_counter()
     plan = floor_plan(params, resolution) if plan is None else plan
-    return _plan_centre(params, start, goal, resolution, max_leg, plan, clock)
+    return _plan_centre(params, start, goal, resolution, max_leg, plan, clock, straight)
 
 
 def enclosure(params, start, heading: float, goal, *, prints=None) -> Route | None:
@@ -372,7 +377,8 @@ def enclosure(params, start, heading: float, goal, *, prints=None) -> Route | No
     return None
 
 
-def _plan_centre(params, start, goal, resolution, max_leg, plan, clock) -> Route:
+def _plan_centre(params, start, goal, resolution, max_leg, plan, clock,
+                 straight: bool = True) -> Route:
     """:func:`plan_route`'s grid search (``planner: grid``)."""
     start, goal = np.asarray(start, float)[:2], np.asarray(goal, float)[:2]
     margin = float(params.robot.safety_margin)
@@ -385,7 +391,8 @@ def _plan_centre(params, start, goal, resolution, max_leg, plan, clock) -> Route
                          f"({_xy(goal)}): {name} is {-slack - margin:.2f} ft too close")
     half = params.robot.half_length
     ends_near = (start, goal, half)  # where the anchor, like the box, may keep less
-    if _segment_free(plan, start, goal, lambda points: np.zeros(len(points)), ends_near):
+    if straight and _segment_free(plan, start, goal, lambda points: np.zeros(len(points)),
+                                  ends_near):
         # the straight way keeps w/2 + ε beside the platform: the pseudo-target alone
         length = float(np.hypot(*(goal - start)))
         return Route(goal[None, :].copy(), length, float(min(plan.slack_at(

@@ -224,7 +224,8 @@ class Route(SingleGroupMode):
             return EventStatus.DidNothing()
         x = self._state_port.Eval(context)
         plan = plan_way(self._params, (value(x[0]), value(x[1])), value(x[2]),
-                        self._settings, self._settings.replanner)
+                        self._settings, self._settings.replanner,
+                        straight=not self._settings.replan_legs)  # (ERRATA E30)
         group = state.get_mutable_discrete_state(self._index)
         if not plan.found:  # no way from here: no more plans
             group.SetAtIndex(PLANS, 1.0 + self._settings.replans)
