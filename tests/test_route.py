@@ -164,6 +164,9 @@ def test_a_straight_way_searched_all_the_same_is_cut_into_legs_of_at_most_max_le
                         for a, b in itertools.pairwise(corners)])
     need = params.robot.half_width + params.robot.safety_margin
     assert np.min(np.hypot(points[:, 0] + 2.8, points[:, 1] - 6.0)) >= 0.6 + need - 0.05
+    # from within a foot of the goal (the pose search's tolerance) the goal alone, not no way
+    near = plan_way(params, (9.6, -9.4), -0.5, settings, planner, straight=False)
+    assert near.found and np.array_equal(near.waypoints, [goal])
 
 
 def test_a_route_through_a_gap_in_a_wall_of_posts_keeps_its_clearance():

@@ -439,6 +439,8 @@ def _waypoints(path: PosePath, max_leg, radius, box_at, ends_near):
     start, goal, half = ends_near
     centres, headings, moves = path.centres, path.headings, path.moves
     last = len(centres) - 1
+    if last == 0:  # the start is within GOAL_TOLERANCE of the goal: the goal alone
+        return centres[[0]].reshape(-1, 2), np.full(1, float(radius))
     out = []  # the path's indices of the waypoints
     i = 0
     while i < last:
