@@ -449,6 +449,17 @@ def _start_state(s):
     return LbcsParameters.from_scenario(s).initial_state(s)
 
 
+def _giving_up():
+    """A mode group (defined here) that has given up from the start."""
+    from lbcs_drake.systems.modes.base import ModeGroup
+
+    class GivesUp(ModeGroup):
+        def gave_up(self, context) -> bool:
+            return True
+
+    return GivesUp()
+
+
 def test_the_route_plans_again_while_another_group_has_given_up_and_then_lets_the_run_end():
     """A group that gives up from the start (defined here): the route plans again from where
     the platform stands at each check, ``replans`` times, and the controller says the run may
@@ -457,17 +468,12 @@ def test_the_route_plans_again_while_another_group_has_given_up_and_then_lets_th
 
     from lbcs_drake.systems.builders import build_diagram
     from lbcs_drake.systems.controller import LbcsController
-    from lbcs_drake.systems.modes.base import ModeGroup
-
-    class GivesUp(ModeGroup):
-        def gave_up(self, context) -> bool:
-            return True
 
     s = _walled_scenario()
     P = LbcsParameters.from_scenario(s)
     plan = route.plan_route(P, s.start.position, s.goal.pseudo_target)
     settings = route.RouteSettings(mode="plan", replans=3, check_period=0.5)
-    controller = LbcsController(P, route=(settings, plan.waypoints), extra_groups=[GivesUp()])
+    controller = LbcsController(P, route=(settings, plan.waypoints), extra_groups=[_giving_up()])
     diagram, handles = build_diagram(s, controller=controller)
     simulator = Simulator(diagram)
     simulator.get_mutable_context().SetAccuracy(1e-6)
@@ -502,11 +508,6 @@ def test_with_replan_legs_a_plan_made_again_on_a_straight_way_is_cut_into_legs(p
 
     from lbcs_drake.systems.builders import build_diagram
     from lbcs_drake.systems.controller import LbcsController
-    from lbcs_drake.systems.modes.base import ModeGroup
-
-    class GivesUp(ModeGroup):
-        def gave_up(self, context) -> bool:
-            return True
 
     s = config.load_scenario(name="scenario1", text="{spheres: [], rods: []}")
     P = LbcsParameters.from_scenario(s)
@@ -516,7 +517,7 @@ def test_with_replan_legs_a_plan_made_again_on_a_straight_way_is_cut_into_legs(p
         settings = route.RouteSettings(mode="plan", replans=1, max_leg=4.0, planner=planner,
                                        replanner=planner, replan_legs=legs)
         controller = LbcsController(P, route=(settings, np.array([P.pseudo_target])),
-                                    extra_groups=[GivesUp()])
+                                    extra_groups=[_giving_up()])
         diagram, _ = build_diagram(s, controller=controller)
         simulator = Simulator(diagram)
         simulator.get_mutable_context().SetAccuracy(1e-6)
