@@ -60,6 +60,26 @@ def test_a_falling_l_or_a_dissipating_motion_is_no_stall_unless_held():
     assert note.startswith("stalled")  # held: the dissipation does not count (E16)
 
 
+def test_a_stall_on_a_route_gives_the_distance_to_the_pseudo_target_and_to_the_e0_in_force(
+        params):
+    """Where the L in force attracts the platform to a waypoint, the message's platform
+    distance is the pseudo-target's (the summary's ``platform_error``), with the waypoint's
+    beside it; where they agree it is said once, as before."""
+    check = monitor.Convergence(params, 0.1)
+    x = _state(params, p=[params.pseudo_target[0] - 6.0, params.pseudo_target[1] + 8.0])
+    assert check.platform_error(x) == pytest.approx(10.0)
+    messages = []
+    for error in (check.platform_error(x), 3.0):
+        stall = monitor.LyapunovStall(1.0)
+        for k in range(11):
+            note = stall.check(0.1 * k, 5.0, 0.0, _ev(pseudo_target_distance=3.0), (1, 0.0),
+                               platform_error=error)
+        messages.append(note)
+    assert "platform 10 ft from the pseudo-target (3 ft from the e0 of the L in force), " \
+        "end-effector 2 ft from the target" in messages[0]
+    assert "platform 3 ft from the pseudo-target, end-effector 2 ft" in messages[1]
+
+
 def test_a_rest_away_from_the_goal_stalls_and_a_motion_resets_it(params):
     omega = StateIndex(params.n).omega
     rest = monitor.RestStall(stall_time=1.0, tolerance=0.1, omega=omega)

@@ -140,12 +140,14 @@ class Convergence:
         self._e0 = (float(params.pseudo_target[0]), float(params.pseudo_target[1]))
         self._omega = StateIndex(params.n).omega
 
+    def platform_error(self, x) -> float:
+        """‖(x0, y0) − e0‖ [ft], e0 the pseudo-target (not a waypoint or a landmark)."""
+        return math.hypot(x[0] - self._e0[0], x[1] - self._e0[1])
+
     def reached(self, x, ev) -> bool:
         tol = self.tolerance
-        dx = x[0] - self._e0[0]
-        dy = x[1] - self._e0[1]
         return (
-            math.sqrt(dx * dx + dy * dy) < tol
+            self.platform_error(x) < tol
             and ev.end_effector_error < tol
             and largest_speed(x, self._omega) < tol
         )
@@ -197,11 +199,14 @@ class LyapunovStall:
         self._dissipated = 0.0  # ∫ −dissipation dt within the segment
         self._last = None  # (t, dissipation) of the previous step
 
-    def check(self, t, lyapunov, dissipation, ev, segment, held: bool = False) -> str:
+    def check(self, t, lyapunov, dissipation, ev, segment, held: bool = False,
+              platform_error: float | None = None) -> str:
         """The stall's message, or "". With ``held`` (the escape's own check found a stall
         with the platform held that it cannot leave, ERRATA E16) the dissipated energy is not
         asked for: speeds chattering across a kink of the minimum distance (ERRATA E7)
-        dissipate without moving the robot."""
+        dissipate without moving the robot. ``platform_error``: the platform's distance to the
+        pseudo-target where the L in force attracts it to another point (a waypoint of the
+        route); the message then gives both."""
         if self._window.enter(segment):
             self._dissipated = 0.0
             self._last = None
@@ -218,10 +223,19 @@ class LyapunovStall:
             return (
                 f"stalled at t = {t:.1f} s: L = {lyapunov:.4g} fell by {fall:.3g} "
                 f"({100 * fall / L_start:.3g} %) over the last {t - t_start:.1f} s; platform "
-                f"{ev.pseudo_target_distance:.3g} ft from the pseudo-target, end-effector "
-                f"{ev.end_effector_error:.3g} ft from the target"
+                f"{_platform_distances(ev.pseudo_target_distance, platform_error)}, "
+                f"end-effector {ev.end_effector_error:.3g} ft from the target"
             )
         return ""
+
+
+def _platform_distances(in_force: float, platform_error: float | None) -> str:
+    """The platform's distance to the pseudo-target, and to the e0 of the L in force where
+    that is another point."""
+    if platform_error is None or abs(platform_error - in_force) <= 1e-6:
+        return f"{in_force:.3g} ft from the pseudo-target"
+    return (f"{platform_error:.3g} ft from the pseudo-target ({in_force:.3g} ft from the e0 of "
+            f"the L in force)")
 
 
 class RestStall:
@@ -611,7 +625,8 @@ class RunMonitor:
         if self.convergence.reached(xs, ev):
             return self._finish("converged", self.convergence.arrive(t, x, ev))
         segment, gave_up = self._segment_state(controller_context)
-        stall = self.stall.check(t, lyapunov, ev.dissipation, ev, segment, gave_up)
+        stall = self.stall.check(t, lyapunov, ev.dissipation, ev, segment, gave_up,
+                                 self.convergence.platform_error(xs))
         if stall:
             status = self._controller.escape_status(controller_context)
             return self._finish("stalled", stall + escape_note(status))
