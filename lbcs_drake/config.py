@@ -298,23 +298,27 @@ class Route:
     #: ``max_leg`` even where the way from there is straight, so far from the goal its first
     #: waypoint, not the pseudo-target, sets G (E30)
     replan_legs: bool = False
+    #: a plan made again keeps off the waypoints the route stalled on where the search can
+    #: (a cost within 2 ft of each), so it does not lead the platform back to them (E31)
+    avoid_stalled: bool = False
 
 
 #: The presets (``preset: NAME``): the keys each sets, under the scenario's own (a key given
 #: explicitly, in the file or in the text override, wins). ``cluttered`` is the configuration
 #: for a workspace of many obstacles: a planned route (E23) over the platform's poses, its
-#: legs at most 4 ft, its plans made again when the escape gives up over poses too (E26) and
-#: cut into legs even where the way is straight (E30), its way kept off obstacles just above
-#: the platform for the arm's anchor (E28), its waypoints waiting for speeds of at most 0.7 ×
-#: their limits (E23), obstacles that act near the robot (E22), speed barriers that do not
-#: fade (E25), the escape (E16), parking in niches too, at most 3 escapes per leg of the route
-#: (E29), the damping boost (E20), the minimum step (E7), the step rejection (E21) and every
-#: platform corner bounded (E5).
+#: legs at most 4 ft, its plans made again when the escape gives up over poses too (E26), cut
+#: into legs even where the way is straight (E30) and kept off the waypoints stalled on
+#: (E31), its way kept off obstacles just above the platform for the arm's anchor (E28), its
+#: waypoints waiting for speeds of at most 0.7 × their limits (E23), obstacles that act near
+#: the robot (E22), speed barriers that do not fade (E25), the escape (E16), parking in
+#: niches too, at most 3 escapes per leg of the route (E29), the damping boost (E20), the
+#: minimum step (E7), the step rejection (E21) and every platform corner bounded (E5).
 PRESETS = {
     "none": {},
     "cluttered": {
         "route": {"mode": "plan", "switch_speed": 0.7, "planner": "poses", "replanner": "poses",
-                  "max_leg": 4.0, "anchor_margin": True, "replan_legs": True},
+                  "max_leg": 4.0, "anchor_margin": True, "replan_legs": True,
+                  "avoid_stalled": True},
         "barriers": {"range": 4.0, "speed_floor": 1.0},
         "escape": {"mode": "landmark", "max_escapes": 10, "park_in_niche": True,
                    "max_per_leg": 3},

@@ -169,6 +169,38 @@ def test_a_straight_way_searched_all_the_same_is_cut_into_legs_of_at_most_max_le
     assert near.found and np.array_equal(near.waypoints, [goal])
 
 
+def test_the_cost_near_a_stalled_waypoint_is_its_closed_form():
+    """ERRATA E31: AVOID_COST per avoided waypoint within AVOID_RADIUS of it, none beyond,
+    none within AVOID_RADIUS of the start."""
+    r, c = route.AVOID_RADIUS, route.AVOID_COST
+    avoid = [(0.0, 0.0), (1.0, 0.0)]
+    points = np.array([[0.5, 0.0], [-1.9, 0.0], [2.9, 0.0], [0.0, 2.1], [8.0, 8.0]])
+    np.testing.assert_array_equal(route.avoid_cost(points, (20.0, 20.0), avoid),
+                                  [2 * c, c, c, 0.0, 0.0])
+    assert route.avoid_cost(points, (0.5, 0.5), avoid)[0] == 0.0  # beside the start
+    assert route.avoid_cost(points[None], (20.0, 20.0), avoid).shape == (1, 5)
+    assert not np.any(route.avoid_cost(points, (20.0, 20.0), ()))
+    assert r == 2.0 and c > route.PROXIMITY_COST
+
+
+@pytest.mark.parametrize("planner", route.PLANNERS)
+def test_a_plan_that_avoids_a_stalled_waypoint_keeps_off_it(planner):
+    """ERRATA E31: round a post on the straight way, a plan that avoids the waypoint of the
+    first plan nearest the post keeps every waypoint more than AVOID_RADIUS from it; without
+    ``avoid`` it is the first plan again."""
+    start, goal = (-15.0, 10.0), (10.0, -10.0)
+    params = _params(rods=[_post(-2.5, 0.0, 1.5)])
+    settings = route.RouteSettings(mode="plan", planner=planner, max_leg=4.0)
+    first = plan_way(params, start, 0.0, settings, planner)
+    assert first.found and len(first.waypoints) > 2
+    stalled = first.waypoints[np.argmin(np.hypot(*(first.waypoints - (-2.5, 0.0)).T))]
+    again = plan_way(params, start, 0.0, settings, planner, avoid=[stalled])
+    assert again.found and again.margin_kept
+    assert np.min(np.hypot(*(again.waypoints - stalled).T)) > route.AVOID_RADIUS
+    np.testing.assert_array_equal(plan_way(params, start, 0.0, settings, planner).waypoints,
+                                  first.waypoints)
+
+
 def test_a_route_through_a_gap_in_a_wall_of_posts_keeps_its_clearance():
     # a wall of posts across the workspace at x = 0 with one gap near y = 12
     posts = [_post(0.0, y) for y in np.arange(-19.5, 20.0, 1.0) if abs(y - 12.0) > 3.5]
@@ -537,6 +569,43 @@ def test_with_replan_legs_a_plan_made_again_on_a_straight_way_is_cut_into_legs(p
     assert cut["lyapunov_before"] == pytest.approx(plain["lyapunov_before"], rel=1e-12)
     assert plain["lyapunov_after"] == pytest.approx(plain["lyapunov_before"], rel=1e-12)
     assert cut["lyapunov_after"] < 0.05 * cut["lyapunov_before"]
+
+
+def test_with_avoid_stalled_a_plan_made_again_keeps_off_the_waypoint_in_force():
+    """ERRATA E31, in a plain Simulator: a group gives up at the start, on the way round a
+    post; with ``avoid_stalled`` the route stores the waypoint in force in its context and
+    the plan made again is the plan that avoids it; without, nothing is stored and the plan
+    made again is the first plan."""
+    from pydrake.systems.analysis import Simulator
+
+    from lbcs_drake.systems.builders import build_diagram
+    from lbcs_drake.systems.controller import LbcsController
+
+    s = config.load_scenario(name="scenario1", text=(
+        "{spheres: [], rods: [{start: [-2.5, 0.0, 0.0], end: [-2.5, 0.0, 6.0], radius: 1.5}]}"))
+    P = LbcsParameters.from_scenario(s)
+    x0 = P.initial_state(s)
+    runs = {}
+    for avoid in (False, True):
+        settings = route.RouteSettings(mode="plan", replans=1, max_leg=4.0,
+                                       avoid_stalled=avoid)
+        first = plan_way(P, x0[:2], float(x0[2]), settings, "grid")
+        controller = LbcsController(P, route=(settings, first.waypoints),
+                                    extra_groups=[_giving_up()])
+        diagram, _ = build_diagram(s, controller=controller)
+        simulator = Simulator(diagram)
+        simulator.get_mutable_context().SetAccuracy(1e-6)
+        simulator.AdvanceTo(0.25)
+        context = controller.GetMyContextFromRoot(simulator.get_context())
+        runs[avoid] = (first, np.array(controller.query("route_waypoints", context)),
+                       controller.query("stalled_waypoints", context))
+    (first, plain, none), (_, avoided, stored) = runs[False], runs[True]
+    assert none == [] and len(first.waypoints) > 2
+    np.testing.assert_allclose(plain, first.waypoints)  # the same way from the same spot
+    np.testing.assert_allclose(stored, [first.waypoints[0]])
+    expected = plan_way(P, x0[:2], float(x0[2]), settings, "grid", avoid=stored)
+    np.testing.assert_allclose(avoided, expected.waypoints)
+    assert np.min(np.hypot(*(avoided - first.waypoints[0]).T)) > route.AVOID_RADIUS
 
 
 def test_a_straight_way_with_room_is_the_pseudo_target_alone():

@@ -308,7 +308,8 @@ def _search(free, weight, goal, rows, cols, dxs, dys, lengths, resolution,
 def plan_pose_route(params, start, heading: float, goal, *,
                     resolution: float = grid.RESOLUTION, max_leg: float = grid.MAX_LEG,
                     waypoint_radius: float = 2.0,
-                    plan: grid.FloorPlan | None = None, straight: bool = True) -> grid.Route:
+                    plan: grid.FloorPlan | None = None, straight: bool = True,
+                    avoid=()) -> grid.Route:
     """The route over the platform's poses (``route: {planner: poses}``): the grid route's
     verdict and length (:func:`lbcs_drake.model.route.plan_route`), with the waypoints and
     radii of :func:`plan_poses` where the pose search finds a way (else the grid's). Where
@@ -325,19 +326,20 @@ def plan_pose_route(params, start, heading: float, goal, *,
         waypoint_radius: the radius of a waypoint passed straight on [ft].
         plan: the grid route's floor plan, else built here.
         straight: whether a straight way with room stands as the pseudo-target alone.
+        avoid: (K, 2) waypoints to keep off where the search can (ERRATA E31).
     """
     clock = time.perf_counter()
     plan = grid.floor_plan(params, resolution) if plan is None else plan
     way = grid.plan_route(params, start, goal, resolution=resolution, max_leg=max_leg,
-                          plan=plan)
+                          plan=plan, avoid=avoid)
     if not way.found or (straight and len(way.waypoints) == 1):  # no way, or straight
         return way
     poses = plan_poses(params, start, heading, goal, max_leg=max_leg,
-                       waypoint_radius=waypoint_radius, plan=plan)
+                       waypoint_radius=waypoint_radius, plan=plan, avoid=avoid)
     if not poses.found:
         return way if straight else grid.plan_route(
             params, start, goal, resolution=resolution, max_leg=max_leg, plan=plan,
-            straight=False)
+            straight=False, avoid=avoid)
     return dataclasses.replace(way, waypoints=poses.waypoints, radii=poses.radii,
                                margin_kept=way.margin_kept and poses.margin_kept,
                                plan_time=time.perf_counter() - clock, planner="poses")
@@ -345,7 +347,7 @@ def plan_pose_route(params, start, heading: float, goal, *,
 
 def plan_poses(params, start, heading: float, goal, *, resolution: float = RESOLUTION,
                max_leg: float = grid.MAX_LEG, waypoint_radius: float = 2.0,
-               plan: grid.FloorPlan | None = None) -> LatticePlan:
+               plan: grid.FloorPlan | None = None, avoid=()) -> LatticePlan:
     """The platform's path from ``start`` (its centre (x, y) [ft], facing ``heading`` [rad])
     to a pose with its centre at ``goal``, and its waypoints (see the module's text).
 
@@ -357,6 +359,8 @@ def plan_poses(params, start, heading: float, goal, *, resolution: float = RESOL
         max_leg: the longest straight leg [ft].
         waypoint_radius: the radius of a waypoint the platform passes straight on [ft].
         plan: the grid route's floor plan (its weights near the footprints), else built here.
+        avoid: (K, 2) waypoints to keep off where the search can
+            (:func:`lbcs_drake.model.route.avoid_cost`, ERRATA E31).
 
     Returns:
         A :class:`LatticePlan`; ``found`` false where no pose path was found (which does not
@@ -389,6 +393,7 @@ def plan_poses(params, start, heading: float, goal, *, resolution: float = RESOL
         tight = tight & (plan.anchor_at(centres.reshape(-1, 2)) >= 0.0).reshape(tight.shape)
     weight = 1.0 + grid.PROXIMITY_COST * np.clip(
         1.0 - plan.comfort[plan.cells(centres)] / grid.COMFORT, 0.0, 1.0)
+    weight = weight + grid.avoid_cost(centres, start, avoid)
     goal_poses = to_goal <= GOAL_TOLERANCE
     h0 = int(np.argmin(np.abs(np.angle(np.exp(1j * (ANGLES - heading))))))
     source_axle = start - half_axle * np.array([math.cos(heading), math.sin(heading)])

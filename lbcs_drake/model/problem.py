@@ -113,15 +113,15 @@ class Problem:
 
 
 def plan_way(params: LbcsParameters, start, heading: float, settings: RouteSettings,
-             planner: str, *, plan=None, straight: bool = True) -> Route:
+             planner: str, *, plan=None, straight: bool = True, avoid=()) -> Route:
     """The platform's route from ``start`` (x, y) [ft], facing ``heading`` [rad], to the
     pseudo-target, by ``planner``: ``grid`` (:func:`lbcs_drake.model.route.plan_route`) or
     ``poses`` (:func:`lbcs_drake.model.lattice.plan_pose_route`, ERRATA E26), with the
     settings' cell, longest leg and waypoint radius; ``plan``: the floor plan, if built;
     ``straight``: whether a straight way with room is the pseudo-target alone (False: it is
-    searched and cut into legs all the same, ERRATA E30). A start that stands round an
-    obstacle it cannot leave has no route (ERRATA E27,
-    :func:`lbcs_drake.model.route.enclosure`)."""
+    searched and cut into legs all the same, ERRATA E30); ``avoid``: (K, 2) waypoints to
+    keep off where the search can (ERRATA E31). A start that stands round an obstacle it
+    cannot leave has no route (ERRATA E27, :func:`lbcs_drake.model.route.enclosure`)."""
     if planner not in PLANNERS:
         raise ValueError(f"route planner must be one of {', '.join(PLANNERS)}, got {planner!r}")
     if plan is None:
@@ -130,7 +130,7 @@ def plan_way(params: LbcsParameters, start, heading: float, settings: RouteSetti
     if enclosed is not None:  # an obstacle inside the platform's outline (ERRATA E27)
         return enclosed
     options = {"resolution": settings.resolution, "max_leg": settings.max_leg, "plan": plan,
-               "straight": straight}
+               "straight": straight, "avoid": avoid}
     if planner == "grid":
         return plan_route(params, start, params.pseudo_target, **options)
     from lbcs_drake.model import lattice  # numba at import: only for a pose route

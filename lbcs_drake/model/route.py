@@ -31,6 +31,11 @@ RESOLUTION = 0.25
 #: linearly to zero at :data:`COMFORT` feet of slack, so a route keeps to the middle of a gap.
 PROXIMITY_COST = 4.0
 COMFORT = 2.0  # [ft]
+#: A plan made again keeps off the waypoints the route stalled on (``route.avoid_stalled``,
+#: ERRATA E31): a step within this of one [ft], and not within it of the start, costs
+#: :data:`AVOID_COST` more, relative to one in open space [-].
+AVOID_RADIUS = 2.0
+AVOID_COST = 20.0
 #: The longest leg between two waypoints [ft].
 MAX_LEG = 8.0
 #: Where no way keeps the margin ε beside the platform, the route may pass with this much
@@ -64,6 +69,7 @@ class RouteSettings:
     replanner: str = "grid"  # the planner of the plans made again when the escape gives up [-]
     anchor_margin: bool = False  # the margin kept for the arm's anchor too (ERRATA E28) [-]
     replan_legs: bool = False  # a plan made again is searched, even for a straight way (E30)
+    avoid_stalled: bool = False  # a plan made again keeps off the waypoints stalled on (E31)
 
     @property
     def enabled(self) -> bool:
@@ -317,9 +323,24 @@ def _measure(prints, grid, slack, need):
     return slack, nearest
 
 
+def avoid_cost(points, start, avoid) -> np.ndarray:
+    """The extra cost of a step at ``points`` (..., 2) [ft] near the waypoints ``avoid``
+    (K, 2) (:data:`AVOID_RADIUS`, :data:`AVOID_COST`; ERRATA E31): zero beyond the radius of
+    every one, and within the radius of the ``start``."""
+    points = np.asarray(points, float)
+    extra = np.zeros(points.shape[:-1])
+    if len(avoid) == 0:
+        return extra
+    away = np.hypot(*np.moveaxis(points - np.asarray(start, float)[:2], -1, 0)) > AVOID_RADIUS
+    for a in np.asarray(avoid, float).reshape(-1, 2):
+        near = np.hypot(*np.moveaxis(points - a, -1, 0)) <= AVOID_RADIUS
+        extra += AVOID_COST * (near & away)
+    return extra
+
+
 def plan_route(params, start, goal, *, resolution: float = RESOLUTION,
                max_leg: float = MAX_LEG, plan: FloorPlan | None = None,
-               straight: bool = True) -> Route:
+               straight: bool = True, avoid=()) -> Route:
     """The platform centre's route from ``start`` to ``goal`` (x, y) [ft] through free space.
 
     Args:
@@ -331,6 +352,8 @@ def plan_route(params, start, goal, *, resolution: float = RESOLUTION,
         straight: where the straight way keeps the margin, the route is the goal alone
             (law (13) needs no waypoint there); False: the way is searched and cut into legs
             of at most ``max_leg`` all the same (``route.replan_legs``, ERRATA E30).
+        avoid: (K, 2) waypoints to keep off where the search can (:func:`avoid_cost`,
+            ``route.avoid_stalled``, ERRATA E31).
 
     Returns:
         A :class:`Route`; without a route, ``blocked_by`` and ``reason`` say why. The route
@@ -338,7 +361,8 @@ def plan_route(params, start, goal, *, resolution: float = RESOLUTION,
     """
     clock = time.perf_counter()
     plan = floor_plan(params, resolution) if plan is None else plan
-    return _plan_centre(params, start, goal, resolution, max_leg, plan, clock, straight)
+    return _plan_centre(params, start, goal, resolution, max_leg, plan, clock, straight,
+                        avoid)
 
 
 def enclosure(params, start, heading: float, goal, *, prints=None) -> Route | None:
@@ -378,7 +402,7 @@ def enclosure(params, start, heading: float, goal, *, prints=None) -> Route | No
 
 
 def _plan_centre(params, start, goal, resolution, max_leg, plan, clock,
-                 straight: bool = True) -> Route:
+                 straight: bool = True, avoid=()) -> Route:
     """:func:`plan_route`'s grid search (``planner: grid``)."""
     start, goal = np.asarray(start, float)[:2], np.asarray(goal, float)[:2]
     margin = float(params.robot.safety_margin)
@@ -407,6 +431,7 @@ def _plan_centre(params, start, goal, resolution, max_leg, plan, clock,
     ends = (near[0] & (plan.slack >= start_floor)) | (near[1] & (plan.slack >= -margin))
     s, g = plan.cell(start), plan.cell(goal)
     weight = 1.0 + PROXIMITY_COST * np.clip(1.0 - plan.comfort / COMFORT, 0.0, 1.0)
+    weight = weight + avoid_cost(centres, start, avoid)
     target = g[0] * plan.slack.shape[1] + g[1]
     # with the margin beside the platform (and the anchor's, E28) if there is such a way,
     # else with NARROW_SLACK

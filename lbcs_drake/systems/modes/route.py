@@ -35,7 +35,9 @@ from lbcs_drake.systems.modes.base import (
 
 #: Elements of the route's discrete group: the current waypoint, how many there are, the
 #: plans made in the run (the first included), the record count; then the waypoints (x, y)
-#: from WAYPOINTS on, the radius of each (ERRATA E26), then the switch records.
+#: from WAYPOINTS on, the radius of each (ERRATA E26), the switch records, and with
+#: ``avoid_stalled`` the waypoints stalled on, one (x, y) per plan made again (NaN where
+#: none, ERRATA E31).
 CURRENT, COUNT, PLANS, RECORD_COUNT, WAYPOINTS = range(5)
 #: Room for this many waypoints in the context (a longer plan is thinned further).
 MAX_WAYPOINTS = 96
@@ -68,7 +70,7 @@ class Route(SingleGroupMode):
             settings' ``waypoint_radius`` for all.
     """
 
-    ANSWERS = ("route_log", "route_waypoints")
+    ANSWERS = ("route_log", "route_waypoints", "stalled_waypoints")
     RECORDS = ("route_log",)
 
     def __init__(self, params: LbcsParameters, settings: RouteSettings, waypoints, radii=None):
@@ -89,7 +91,10 @@ class Route(SingleGroupMode):
         super().declare(controller)
         self._radii_at = WAYPOINTS + 2 * MAX_WAYPOINTS
         self._records_at = self._radii_at + MAX_WAYPOINTS
-        group = np.full(self._records_at + MAX_RECORDS * len(RECORD_FIELDS), np.nan)
+        self._stalled_at = self._records_at + MAX_RECORDS * len(RECORD_FIELDS)
+        self._stalled_size = (2 * max(0, int(self._settings.replans))
+                              if self._settings.avoid_stalled else 0)
+        group = np.full(self._stalled_at + self._stalled_size, np.nan)
         group[[CURRENT, COUNT, PLANS, RECORD_COUNT]] = 0.0, len(self._waypoints), 1.0, 0.0
         group[WAYPOINTS : WAYPOINTS + self._waypoints.size] = self._waypoints.ravel()
         group[self._radii_at : self._radii_at + len(self._radii)] = self._radii
@@ -147,6 +152,30 @@ class Route(SingleGroupMode):
         """The waypoints of the route in force, the pseudo-target last."""
         _, count = self._current(context)
         return [list(self._point(context, k)) for k in range(count)]
+
+    def _stalled(self, context, group) -> np.ndarray:
+        """With ``avoid_stalled`` (ERRATA E31): the waypoints the route stalled on (K, 2),
+        the one in force now stored in ``group`` first when it is not the last (the
+        pseudo-target); else none."""
+        if not self._settings.avoid_stalled:
+            return np.zeros((0, 2))
+        k, count = self._current(context)
+        if k < count - 1:
+            slot = self._stalled_at + 2 * (int(value(group.GetAtIndex(PLANS))) - 1)
+            for i, v in enumerate(self._point(context, k)):
+                group.SetAtIndex(slot + i, v)
+        return self._read_stalled(group)
+
+    def _read_stalled(self, group) -> np.ndarray:
+        stored = np.array([value(group.GetAtIndex(i)) for i in range(
+            self._stalled_at, self._stalled_at + self._stalled_size)])
+        stored = stored.reshape(-1, 2)
+        return stored[np.all(np.isfinite(stored), axis=1)]
+
+    def stalled_waypoints(self, context) -> list[list[float]]:
+        """The waypoints the route stalled on, which its plans made again keep off (ERRATA
+        E31)."""
+        return self._read_stalled(context.get_discrete_state(self._index)).tolist()
 
     def route_log(self, context) -> list[dict]:
         """Every switch of the route, in order: {time, kind ("waypoint" or "replan"),
@@ -223,10 +252,11 @@ class Route(SingleGroupMode):
         if not controller.any_gave_up(context) or not self.recovers(context):
             return EventStatus.DidNothing()
         x = self._state_port.Eval(context)
+        group = state.get_mutable_discrete_state(self._index)
         plan = plan_way(self._params, (value(x[0]), value(x[1])), value(x[2]),
                         self._settings, self._settings.replanner,
-                        straight=not self._settings.replan_legs)  # (ERRATA E30)
-        group = state.get_mutable_discrete_state(self._index)
+                        straight=not self._settings.replan_legs,  # (ERRATA E30)
+                        avoid=self._stalled(context, group))  # (E31)
         if not plan.found:  # no way from here: no more plans
             group.SetAtIndex(PLANS, 1.0 + self._settings.replans)
             return EventStatus.Succeeded()
