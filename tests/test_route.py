@@ -492,6 +492,23 @@ def _giving_up():
     return GivesUp()
 
 
+def _planned_again_at_the_start(s, P, settings, waypoints):
+    """A controller with the route (``settings``, ``waypoints``) and a group that has given
+    up, in a plain Drake Simulator advanced past the route's first check (t = 0, so the plan
+    made again starts at x(0)): (the controller, its context)."""
+    from pydrake.systems.analysis import Simulator
+
+    from lbcs_drake.systems.builders import build_diagram
+    from lbcs_drake.systems.controller import LbcsController
+
+    controller = LbcsController(P, route=(settings, waypoints), extra_groups=[_giving_up()])
+    diagram, _ = build_diagram(s, controller=controller)
+    simulator = Simulator(diagram)
+    simulator.get_mutable_context().SetAccuracy(1e-6)
+    simulator.AdvanceTo(0.25)
+    return controller, controller.GetMyContextFromRoot(simulator.get_context())
+
+
 def test_the_route_plans_again_while_another_group_has_given_up_and_then_lets_the_run_end():
     """A group that gives up from the start (defined here): the route plans again from where
     the platform stands at each check, ``replans`` times, and the controller says the run may
@@ -536,11 +553,6 @@ def test_with_replan_legs_a_plan_made_again_on_a_straight_way_is_cut_into_legs(p
     straight, and a plan made again (another group has given up) is the pseudo-target alone;
     with ``replan_legs`` it is the way searched from where the platform stands, in legs of at
     most ``max_leg``, so L falls with G to the first waypoint's."""
-    from pydrake.systems.analysis import Simulator
-
-    from lbcs_drake.systems.builders import build_diagram
-    from lbcs_drake.systems.controller import LbcsController
-
     s = config.load_scenario(name="scenario1", text="{spheres: [], rods: []}")
     P = LbcsParameters.from_scenario(s)
     x0 = P.initial_state(s)
@@ -548,13 +560,8 @@ def test_with_replan_legs_a_plan_made_again_on_a_straight_way_is_cut_into_legs(p
     for legs in (False, True):
         settings = route.RouteSettings(mode="plan", replans=1, max_leg=4.0, planner=planner,
                                        replanner=planner, replan_legs=legs)
-        controller = LbcsController(P, route=(settings, np.array([P.pseudo_target])),
-                                    extra_groups=[_giving_up()])
-        diagram, _ = build_diagram(s, controller=controller)
-        simulator = Simulator(diagram)
-        simulator.get_mutable_context().SetAccuracy(1e-6)
-        simulator.AdvanceTo(0.25)
-        context = controller.GetMyContextFromRoot(simulator.get_context())
+        controller, context = _planned_again_at_the_start(
+            s, P, settings, np.array([P.pseudo_target]))
         (replan,) = controller.summary_records(context)["route_log"]
         runs[legs] = replan, np.array(controller.query("route_waypoints", context))
     (plain, whole), (cut, waypoints) = runs[False], runs[True]
@@ -576,11 +583,6 @@ def test_with_avoid_stalled_a_plan_made_again_keeps_off_the_waypoint_in_force():
     post; with ``avoid_stalled`` the route stores the waypoint in force in its context and
     the plan made again is the plan that avoids it; without, nothing is stored and the plan
     made again is the first plan."""
-    from pydrake.systems.analysis import Simulator
-
-    from lbcs_drake.systems.builders import build_diagram
-    from lbcs_drake.systems.controller import LbcsController
-
     s = config.load_scenario(name="scenario1", text=(
         "{spheres: [], rods: [{start: [-2.5, 0.0, 0.0], end: [-2.5, 0.0, 6.0], radius: 1.5}]}"))
     P = LbcsParameters.from_scenario(s)
@@ -590,13 +592,7 @@ def test_with_avoid_stalled_a_plan_made_again_keeps_off_the_waypoint_in_force():
         settings = route.RouteSettings(mode="plan", replans=1, max_leg=4.0,
                                        avoid_stalled=avoid)
         first = plan_way(P, x0[:2], float(x0[2]), settings, "grid")
-        controller = LbcsController(P, route=(settings, first.waypoints),
-                                    extra_groups=[_giving_up()])
-        diagram, _ = build_diagram(s, controller=controller)
-        simulator = Simulator(diagram)
-        simulator.get_mutable_context().SetAccuracy(1e-6)
-        simulator.AdvanceTo(0.25)
-        context = controller.GetMyContextFromRoot(simulator.get_context())
+        controller, context = _planned_again_at_the_start(s, P, settings, first.waypoints)
         runs[avoid] = (first, np.array(controller.query("route_waypoints", context)),
                        controller.query("stalled_waypoints", context))
     (first, plain, none), (_, avoided, stored) = runs[False], runs[True]
