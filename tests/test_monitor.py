@@ -69,11 +69,11 @@ def test_a_stall_on_a_route_gives_the_distance_to_the_pseudo_target_and_to_the_e
     x = _state(params, p=[params.pseudo_target[0] - 6.0, params.pseudo_target[1] + 8.0])
     assert check.platform_error(x) == pytest.approx(10.0)
     messages = []
-    for error in (check.platform_error(x), 3.0):
-        stall = monitor.LyapunovStall(1.0)
+    for position in (x, [params.pseudo_target[0] + 3.0, params.pseudo_target[1]]):
+        stall = monitor.LyapunovStall(1.0, params.pseudo_target)
         for k in range(11):
             note = stall.check(0.1 * k, 5.0, 0.0, _ev(pseudo_target_distance=3.0), (1, 0.0),
-                               platform_error=error)
+                               position=position)
         messages.append(note)
     assert "platform 10 ft from the pseudo-target (3 ft from the e0 of the L in force), " \
         "end-effector 2 ft from the target" in messages[0]

@@ -192,21 +192,25 @@ class _Window:
 
 class LyapunovStall:
     """ERRATA E12: L has not fallen (nor energy been dissipated) for ``stall_time`` seconds
-    within one segment = (phase, segment): the window restarts at a switch."""
+    within one segment = (phase, segment): the window restarts at a switch. With the
+    ``pseudo_target`` e0 (x, y), a stall's message gives the platform's distance to it, read
+    from the ``position`` the check is given, beside the distance to the e0 of the L in force
+    where that is another point (a waypoint of the route)."""
 
-    def __init__(self, stall_time):
+    def __init__(self, stall_time, pseudo_target=None):
         self._window = _Window(stall_time)
+        self._e0 = None if pseudo_target is None else (float(pseudo_target[0]),
+                                                       float(pseudo_target[1]))
         self._dissipated = 0.0  # ∫ −dissipation dt within the segment
         self._last = None  # (t, dissipation) of the previous step
 
     def check(self, t, lyapunov, dissipation, ev, segment, held: bool = False,
-              platform_error: float | None = None) -> str:
+              position=None) -> str:
         """The stall's message, or "". With ``held`` (the escape's own check found a stall
         with the platform held that it cannot leave, ERRATA E16) the dissipated energy is not
         asked for: speeds chattering across a kink of the minimum distance (ERRATA E7)
-        dissipate without moving the robot. ``platform_error``: the platform's distance to the
-        pseudo-target where the L in force attracts it to another point (a waypoint of the
-        route); the message then gives both."""
+        dissipate without moving the robot. ``position``: the state, or its (x0, y0), for the
+        distance to the pseudo-target (read only when the message is made)."""
         if self._window.enter(segment):
             self._dissipated = 0.0
             self._last = None
@@ -220,6 +224,10 @@ class LyapunovStall:
         fall = L_start - lyapunov
         work = self._dissipated - dissipated_start
         if (fall if held else max(fall, work)) < STALL_RELATIVE_FALL * L_start:
+            platform_error = None
+            if self._e0 is not None and position is not None:
+                platform_error = math.hypot(position[0] - self._e0[0],
+                                            position[1] - self._e0[1])
             return (
                 f"stalled at t = {t:.1f} s: L = {lyapunov:.4g} fell by {fall:.3g} "
                 f"({100 * fall / L_start:.3g} %) over the last {t - t_start:.1f} s; platform "
@@ -576,7 +584,7 @@ class RunMonitor:
             params, bool(run.reject_crossing_steps) and lbcs,
             diagram.num_continuous_states() == self._plant.num_continuous_states())
         self.minimum_step = MinimumStep(float(run.minimum_step_size) if lbcs else 0.0, params)
-        self.stall = LyapunovStall(run.stall_time)
+        self.stall = LyapunovStall(run.stall_time, params.pseudo_target)
         self.rest = RestStall(run.stall_time, run.convergence_tolerance, omega)
         self.clock = WallClock(max_wall_time)
         self.progress = progress_line(run.duration, progress)
@@ -625,8 +633,7 @@ class RunMonitor:
         if self.convergence.reached(xs, ev):
             return self._finish("converged", self.convergence.arrive(t, x, ev))
         segment, gave_up = self._segment_state(controller_context)
-        stall = self.stall.check(t, lyapunov, ev.dissipation, ev, segment, gave_up,
-                                 self.convergence.platform_error(xs))
+        stall = self.stall.check(t, lyapunov, ev.dissipation, ev, segment, gave_up, xs)
         if stall:
             status = self._controller.escape_status(controller_context)
             return self._finish("stalled", stall + escape_note(status))
