@@ -153,20 +153,17 @@ class Route(SingleGroupMode):
         _, count = self._current(context)
         return [list(self._point(context, k)) for k in range(count)]
 
-    def _stalled(self, context, group) -> np.ndarray:
-        """With ``avoid_stalled`` (ERRATA E31): the waypoints the route stalled on (K, 2),
-        the one in force now stored in ``group`` first when it is not the last (the
-        pseudo-target); else none."""
-        if not self._settings.avoid_stalled:
-            return np.zeros((0, 2))
+    def _store_stalled(self, context, group) -> None:
+        """With ``avoid_stalled`` (ERRATA E31): the waypoint in force, stored in ``group`` in
+        the slot of this plan made again, unless it is the last one (the pseudo-target)."""
         k, count = self._current(context)
-        if k < count - 1:
+        if self._stalled_size and k < count - 1:
             slot = self._stalled_at + 2 * (int(value(group.GetAtIndex(PLANS))) - 1)
             for i, v in enumerate(self._point(context, k)):
                 group.SetAtIndex(slot + i, v)
-        return self._read_stalled(group)
 
     def _read_stalled(self, group) -> np.ndarray:
+        """The stored waypoints (K, 2); none without ``avoid_stalled``."""
         stored = np.array([value(group.GetAtIndex(i)) for i in range(
             self._stalled_at, self._stalled_at + self._stalled_size)])
         stored = stored.reshape(-1, 2)
@@ -253,10 +250,11 @@ class Route(SingleGroupMode):
             return EventStatus.DidNothing()
         x = self._state_port.Eval(context)
         group = state.get_mutable_discrete_state(self._index)
+        self._store_stalled(context, group)  # (ERRATA E31)
         plan = plan_way(self._params, (value(x[0]), value(x[1])), value(x[2]),
                         self._settings, self._settings.replanner,
                         straight=not self._settings.replan_legs,  # (ERRATA E30)
-                        avoid=self._stalled(context, group))  # (E31)
+                        avoid=self._read_stalled(group))
         if not plan.found:  # no way from here: no more plans
             group.SetAtIndex(PLANS, 1.0 + self._settings.replans)
             return EventStatus.Succeeded()
