@@ -223,6 +223,9 @@ class Escape:
     #: to the next) while the route can still plan again: the next stall gives up, and the
     #: route plans again from there (ERRATA E29); 0: no limit [-]
     max_per_leg: int = 0
+    #: a stall at a critical point of L is escaped like a nonholonomic one (a landmark, or
+    #: near the goal a parking), not the end of the run (ERRATA E32) [-]
+    critical_points: bool = False
 
 
 @dataclasses.dataclass
@@ -321,7 +324,7 @@ PRESETS = {
                   "avoid_stalled": True},
         "barriers": {"range": 4.0, "speed_floor": 1.0},
         "escape": {"mode": "landmark", "max_escapes": 10, "park_in_niche": True,
-                   "max_per_leg": 3},
+                   "max_per_leg": 3, "critical_points": True},
         "damping": {"boost": 10.0},
         "simulation": {"minimum_step_size": 0.001, "reject_crossing_steps": True},
         "workspace": {"bound_all_corners": True},

@@ -101,6 +101,7 @@ scenario1:
     max_escapes: 5              # escapes per run at most
     park_in_niche: false        # parking may keep only the stall's own room
     max_per_leg: 0              # escapes per leg of a route while it can plan again; 0: no limit
+    critical_points: false      # a stall at a critical point of L is escaped too (E32)
   damping:                      # the damping boost for energetic starts (ERRATA E20)
     boost: 1.0                  # factor on δ while L is energetic; 1: off
     enter_drain_time: 10.0      # boost when L / D_max exceeds this [s]
@@ -215,6 +216,7 @@ scenario2:
     max_escapes: 5
     park_in_niche: false
     max_per_leg: 0
+    critical_points: false
   damping:
     boost: 1.0
     enter_drain_time: 10.0
@@ -333,6 +335,7 @@ scenario3:
     max_escapes: 5
     park_in_niche: false
     max_per_leg: 0
+    critical_points: false
   damping:
     boost: 1.0
     enter_drain_time: 10.0
@@ -450,6 +453,7 @@ scenario3_tuned:
     max_escapes: 5
     park_in_niche: false
     max_per_leg: 0
+    critical_points: false
   damping:
     boost: 1.0
     enter_drain_time: 10.0
@@ -570,6 +574,7 @@ scenario3_escape:
     max_escapes: 5
     park_in_niche: false
     max_per_leg: 0
+    critical_points: false
   damping:
     boost: 1.0
     enter_drain_time: 10.0

@@ -101,6 +101,7 @@ class EscapeSettings:
     max_escapes: int = 5
     park_in_niche: bool = False  # a parking keeps no more room than the stall's, if less
     max_per_leg: int = 0  # escapes per leg while a route can plan again; 0: no limit (E29)
+    critical_points: bool = False  # a stall at a critical point of L is escaped too (E32)
 
     @property
     def enabled(self) -> bool:

@@ -236,8 +236,8 @@ class Escape(ModeGroup):
                                            controller.nominal_phase(context)).gradient
             forces = stall.rest_forces(gradient, x, params.robot.axle_distance)
             kind = stall.stall_kind(forces)  # about the platform; the arm may creep (E7)
-            if kind == "critical_point":
-                refusal = escape.REFUSED_CRITICAL
+            if kind == "critical_point" and not settings.critical_points:
+                refusal = escape.REFUSED_CRITICAL  # the run ends there (E11), unless E32
             elif not escape.platform_held(x, mark_xy, params):
                 refusal = escape.REFUSED_UNRESOLVED
         if not refusal and self._leg_spent(book) and controller.can_recover(context):
