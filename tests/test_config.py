@@ -537,7 +537,7 @@ def test_the_cluttered_preset_sets_its_keys_and_an_explicit_key_wins():
     assert s.route.avoid_stalled
     assert s.barriers.range == 4.0 and s.barriers.speed_floor == 1.0
     assert s.escape.mode == "landmark" and s.escape.max_escapes == 10
-    assert s.escape.park_in_niche and s.escape.max_per_leg == 3
+    assert s.escape.park_in_niche and s.escape.max_per_leg == 3 and s.escape.critical_points
     assert s.damping.boost == 10.0 and s.workspace.bound_all_corners
     assert s.simulation.minimum_step_size == 0.001 and s.simulation.reject_crossing_steps
     # the scenario's own key wins, and the rest of the section is still the preset's
@@ -552,6 +552,7 @@ def test_the_cluttered_preset_sets_its_keys_and_an_explicit_key_wins():
     assert not plain.route.anchor_margin and not plain.route.replan_legs
     assert not plain.route.avoid_stalled
     assert not plain.escape.park_in_niche and plain.escape.max_per_leg == 0
+    assert not plain.escape.critical_points
 
 
 def test_an_unknown_preset_is_named():

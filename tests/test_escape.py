@@ -505,6 +505,40 @@ def test_a_stall_beside_the_goal_is_left_by_parking_and_converges():
     assert s["min_clearance"] > 0 and s["min_workspace_margin"] > 0
 
 
+@pytest.mark.parametrize("critical_points", [False, True])
+def test_a_critical_point_is_escaped_only_with_critical_points(critical_points):
+    """The exact switch's ring trap (ERRATA E11) is a critical point of L 1 ft from e0. By
+    default the escape leaves it alone and the run ends there; with ``critical_points``
+    (ERRATA E32) it is parked from like a nonholonomic stall, and since the ring is the exact
+    switch's own the parking comes back to it: the cap ends the run at the same L."""
+    text = (f"{{two_step: exact, escape: {{mode: landmark, max_escapes: 1, "
+            f"critical_points: {str(critical_points).lower()}}}}}")
+    result = simulate(config.load_scenario(PAPER, "scenario1", text), crosscheck=False,
+                      max_wall_time=120)
+    s = result.summary
+    assert s["outcome"] == "stalled" and s["stall_kind"] == "critical_point", s["message"]
+    params = potentials.LbcsParameters.from_scenario(result.scenario)
+    gradient = potentials.evaluate(result.state[-1], params, int(result.phase[-1])).gradient
+    forces = diagnosis.rest_forces(gradient, result.state[-1], params.robot.axle_distance)
+    assert np.linalg.norm(forces.position) < diagnosis.CRITICAL_GRADIENT
+    if not critical_points:
+        assert s["escapes"] == 0
+        assert "not escaped: the stall is a critical point of L" in s["message"]
+        return
+    (park, back) = s["escape_log"]
+    assert park["kind"] == "park" and back["kind"].startswith("return_")
+    # it parked from the critical point: ∇L there below the threshold, beside e0
+    i = int(np.searchsorted(result.time, park["time"]))
+    x = result.state[i]
+    at_park = potentials.evaluate(x, params, int(result.phase[i])).gradient
+    assert np.linalg.norm(diagnosis.rest_forces(at_park, x, params.robot.axle_distance)
+                          .position) < diagnosis.CRITICAL_GRADIENT
+    assert np.linalg.norm(x[:2] - params.pseudo_target) < result.scenario.escape.distance
+    assert "the escape cap was reached (1 of max_escapes 1)" in s["message"]
+    assert s["lyapunov_final"] == pytest.approx(park["lyapunov_before"], rel=1e-3)
+    assert max(s["lyapunov_identity_error_by_mode"].values()) <= 1e-9
+
+
 def test_a_platform_is_held_at_rest_or_near_its_progress_mark():
     scenario = config.load_scenario(PAPER, "scenario1")
     P = potentials.LbcsParameters.from_scenario(scenario)

@@ -150,10 +150,10 @@ class _ModeGroupHost:
     def escape_gave_up(self, context) -> bool:
         """Whether a mode group has found a state it cannot leave: the escape's check, a stall
         with the platform held that it cannot escape (:data:`escape.FINAL_REFUSALS`: a
-        critical point of L, no feasible landmark, the last of ``max_escapes`` escapes made,
-        or two failed escapes from a stall at this L; the run's monitor ends the run there,
-        ERRATA E16) and no group can recover (a route planned again, E23); from the cache
-        entry of :meth:`segment`."""
+        critical point of L without ``critical_points``, E32, no feasible landmark, the last of
+        ``max_escapes`` escapes made, or two failed escapes from a stall at this L; the run's
+        monitor ends the run there, ERRATA E16) and no group can recover (a route planned
+        again, E23); from the cache entry of :meth:`segment`."""
         return self._segment.Eval(context)[2]
 
     def any_gave_up(self, context) -> bool:
