@@ -305,24 +305,29 @@ class Route:
     #: a plan made again keeps off the waypoints the route stalled on where the search can
     #: (a cost within 2 ft of each), so it does not lead the platform back to them (E31)
     avoid_stalled: bool = False
+    #: a plan made again over poses ends at a pose whose centre is within this of the
+    #: pseudo-target, not the first plan's 1 ft: near the goal it is a manoeuvre that brings
+    #: the platform in, not the pseudo-target alone (E33) [ft]
+    replan_goal_tolerance: float = 1.0
 
 
 #: The presets (``preset: NAME``): the keys each sets, under the scenario's own (a key given
 #: explicitly, in the file or in the text override, wins). ``cluttered`` is the configuration
 #: for a workspace of many obstacles: a planned route (E23) over the platform's poses, its
 #: legs at most 4 ft, its plans made again when the escape gives up over poses too (E26), cut
-#: into legs even where the way is straight (E30) and kept off the waypoints stalled on
-#: (E31), its way kept off obstacles just above the platform for the arm's anchor (E28), its
-#: waypoints waiting for speeds of at most 0.7 × their limits (E23), obstacles that act near
-#: the robot (E22), speed barriers that do not fade (E25), the escape (E16), parking in
-#: niches too, at most 3 escapes per leg of the route (E29), the damping boost (E20), the
-#: minimum step (E7), the step rejection (E21) and every platform corner bounded (E5).
+#: into legs even where the way is straight (E30), kept off the waypoints stalled on (E31)
+#: and ending within 0.36 ft of the pseudo-target (E33), its way kept off obstacles just
+#: above the platform for the arm's anchor (E28), its waypoints waiting for speeds of at most
+#: 0.7 × their limits (E23), obstacles that act near the robot (E22), speed barriers that do
+#: not fade (E25), the escape (E16), parking in niches too, at most 3 escapes per leg of the
+#: route (E29), critical points of L escaped too (E32), the damping boost (E20), the minimum
+#: step (E7), the step rejection (E21) and every platform corner bounded (E5).
 PRESETS = {
     "none": {},
     "cluttered": {
         "route": {"mode": "plan", "switch_speed": 0.7, "planner": "poses", "replanner": "poses",
                   "max_leg": 4.0, "anchor_margin": True, "replan_legs": True,
-                  "avoid_stalled": True},
+                  "avoid_stalled": True, "replan_goal_tolerance": 0.36},
         "barriers": {"range": 4.0, "speed_floor": 1.0},
         "escape": {"mode": "landmark", "max_escapes": 10, "park_in_niche": True,
                    "max_per_leg": 3, "critical_points": True},
@@ -831,6 +836,7 @@ _POSITIVE = (
     "route.max_leg",
     "route.resolution",
     "route.check_period",
+    "route.replan_goal_tolerance",
 )
 
 

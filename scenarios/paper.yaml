@@ -123,6 +123,7 @@ scenario1:
     anchor_margin: false        # a way with the margin keeps it for the arm's anchor too (E28)
     replan_legs: false          # a plan made again is cut into legs even where its way is straight (E30)
     avoid_stalled: false        # a plan made again keeps off the waypoints the route stalled on (E31)
+    replan_goal_tolerance: 1.0  # a plan made again over poses ends this near e0 [ft] (E33)
 
 # Scenario 2 (section 7.2, Table 1, Figures 7-10): two links, a low bar of three rods.
 scenario2:
@@ -238,6 +239,7 @@ scenario2:
     anchor_margin: false        # a way with the margin keeps it for the arm's anchor too (E28)
     replan_legs: false          # a plan made again is cut into legs even where its way is straight (E30)
     avoid_stalled: false        # a plan made again keeps off the waypoints the route stalled on (E31)
+    replan_goal_tolerance: 1.0  # a plan made again over poses ends this near e0 [ft] (E33)
 
 # Scenario 3 (section 7.3, Table 2, Figures 11-13): four links, a sphere, a shelf.
 scenario3:
@@ -357,6 +359,7 @@ scenario3:
     anchor_margin: false        # a way with the margin keeps it for the arm's anchor too (E28)
     replan_legs: false          # a plan made again is cut into legs even where its way is straight (E30)
     avoid_stalled: false        # a plan made again keeps off the waypoints the route stalled on (E31)
+    replan_goal_tolerance: 1.0  # a plan made again over poses ends this near e0 [ft] (E33)
 
 # Scenario 3 with two gains changed: with Table 2's gains the platform stalls in front of
 # the sphere, a real local minimum of L (ERRATA E12). Identical to scenario3 otherwise.
@@ -475,6 +478,7 @@ scenario3_tuned:
     anchor_margin: false        # a way with the margin keeps it for the arm's anchor too (E28)
     replan_legs: false          # a plan made again is cut into legs even where its way is straight (E30)
     avoid_stalled: false        # a plan made again keeps off the waypoints the route stalled on (E31)
+    replan_goal_tolerance: 1.0  # a plan made again over poses ends this near e0 [ft] (E33)
 
 # Scenario 3 with Table 2's gains and the escape on: where law (13) alone stalls in front
 # of the sphere (ERRATA E12, E16), the escape manoeuvres round it. Identical to scenario3
@@ -596,3 +600,4 @@ scenario3_escape:
     anchor_margin: false        # a way with the margin keeps it for the arm's anchor too (E28)
     replan_legs: false          # a plan made again is cut into legs even where its way is straight (E30)
     avoid_stalled: false        # a plan made again keeps off the waypoints the route stalled on (E31)
+    replan_goal_tolerance: 1.0  # a plan made again over poses ends this near e0 [ft] (E33)

@@ -67,6 +67,10 @@ TURN_RADIUS = 1.0
 #: The search ends at a pose whose centre is within this of the goal [ft]; law (13) drives
 #: the last waypoint, the goal itself, home.
 GOAL_TOLERANCE = 1.0
+#: Half a cell's diagonal [ft]: for each heading the pose centres make a grid of
+#: ``RESOLUTION`` (the axle's, shifted by ℓ0/2 along the heading), so every point has a pose
+#: of every heading within this of it; ``route.replan_goal_tolerance`` of the preset.
+HALF_DIAGONAL = RESOLUTION * math.sqrt(0.5)
 #: Moves of the path: forward, reverse, a turn in place.
 FORWARD, REVERSE, TURN = 0, 1, 2
 
@@ -309,7 +313,7 @@ def plan_pose_route(params, start, heading: float, goal, *,
                     resolution: float = grid.RESOLUTION, max_leg: float = grid.MAX_LEG,
                     waypoint_radius: float = 2.0,
                     plan: grid.FloorPlan | None = None, straight: bool = True,
-                    avoid=()) -> grid.Route:
+                    avoid=(), goal_tolerance: float = GOAL_TOLERANCE) -> grid.Route:
     """The route over the platform's poses (``route: {planner: poses}``): the grid route's
     verdict and length (:func:`lbcs_drake.model.route.plan_route`), with the waypoints and
     radii of :func:`plan_poses` where the pose search finds a way (else the grid's). Where
@@ -327,6 +331,7 @@ def plan_pose_route(params, start, heading: float, goal, *,
         plan: the grid route's floor plan, else built here.
         straight: whether a straight way with room stands as the pseudo-target alone.
         avoid: (K, 2) waypoints to keep off where the search can (ERRATA E31).
+        goal_tolerance: the pose search ends within this of the goal [ft] (ERRATA E33).
     """
     clock = time.perf_counter()
     plan = grid.floor_plan(params, resolution) if plan is None else plan
@@ -335,7 +340,8 @@ def plan_pose_route(params, start, heading: float, goal, *,
     if not way.found or (straight and len(way.waypoints) == 1):  # no way, or straight
         return way
     poses = plan_poses(params, start, heading, goal, max_leg=max_leg,
-                       waypoint_radius=waypoint_radius, plan=plan, avoid=avoid)
+                       waypoint_radius=waypoint_radius, plan=plan, avoid=avoid,
+                       goal_tolerance=goal_tolerance)
     if not poses.found:
         return way if straight else grid.plan_route(
             params, start, goal, resolution=resolution, max_leg=max_leg, plan=plan,
@@ -347,7 +353,8 @@ def plan_pose_route(params, start, heading: float, goal, *,
 
 def plan_poses(params, start, heading: float, goal, *, resolution: float = RESOLUTION,
                max_leg: float = grid.MAX_LEG, waypoint_radius: float = 2.0,
-               plan: grid.FloorPlan | None = None, avoid=()) -> LatticePlan:
+               plan: grid.FloorPlan | None = None, avoid=(),
+               goal_tolerance: float = GOAL_TOLERANCE) -> LatticePlan:
     """The platform's path from ``start`` (its centre (x, y) [ft], facing ``heading`` [rad])
     to a pose with its centre at ``goal``, and its waypoints (see the module's text).
 
@@ -361,6 +368,8 @@ def plan_poses(params, start, heading: float, goal, *, resolution: float = RESOL
         plan: the grid route's floor plan (its weights near the footprints), else built here.
         avoid: (K, 2) waypoints to keep off where the search can
             (:func:`lbcs_drake.model.route.avoid_cost`, ERRATA E31).
+        goal_tolerance: the search ends at the first pose whose centre is within this of
+            ``goal`` [ft]; from :data:`HALF_DIAGONAL` down every heading has such a pose.
 
     Returns:
         A :class:`LatticePlan`; ``found`` false where no pose path was found (which does not
@@ -394,7 +403,7 @@ def plan_poses(params, start, heading: float, goal, *, resolution: float = RESOL
     weight = 1.0 + grid.PROXIMITY_COST * np.clip(
         1.0 - plan.comfort[plan.cells(centres)] / grid.COMFORT, 0.0, 1.0)
     weight = weight + grid.avoid_cost(centres, start, avoid)
-    goal_poses = to_goal <= GOAL_TOLERANCE
+    goal_poses = to_goal <= goal_tolerance
     h0 = int(np.argmin(np.abs(np.angle(np.exp(1j * (ANGLES - heading))))))
     source_axle = start - half_axle * np.array([math.cos(heading), math.sin(heading)])
     r0 = min(max(round((source_axle[1] - origin[1]) / resolution), 0), rows - 1)
@@ -444,7 +453,7 @@ def _waypoints(path: PosePath, max_leg, radius, box_at, ends_near):
     start, goal, half = ends_near
     centres, headings, moves = path.centres, path.headings, path.moves
     last = len(centres) - 1
-    if last == 0:  # the start is within GOAL_TOLERANCE of the goal: the goal alone
+    if last == 0:  # the start is within the goal tolerance of the goal: the goal alone
         return centres[[0]].reshape(-1, 2), np.full(1, float(radius))
     out = []  # the path's indices of the waypoints
     i = 0

@@ -113,15 +113,18 @@ class Problem:
 
 
 def plan_way(params: LbcsParameters, start, heading: float, settings: RouteSettings,
-             planner: str, *, plan=None, straight: bool = True, avoid=()) -> Route:
+             planner: str, *, plan=None, straight: bool = True, avoid=(),
+             goal_tolerance: float | None = None) -> Route:
     """The platform's route from ``start`` (x, y) [ft], facing ``heading`` [rad], to the
     pseudo-target, by ``planner``: ``grid`` (:func:`lbcs_drake.model.route.plan_route`) or
     ``poses`` (:func:`lbcs_drake.model.lattice.plan_pose_route`, ERRATA E26), with the
     settings' cell, longest leg and waypoint radius; ``plan``: the floor plan, if built;
     ``straight``: whether a straight way with room is the pseudo-target alone (False: it is
     searched and cut into legs all the same, ERRATA E30); ``avoid``: (K, 2) waypoints to
-    keep off where the search can (ERRATA E31). A start that stands round an obstacle it
-    cannot leave has no route (ERRATA E27, :func:`lbcs_drake.model.route.enclosure`)."""
+    keep off where the search can (ERRATA E31); ``goal_tolerance``: how near the
+    pseudo-target the pose search ends [ft] (None: ``lattice.GOAL_TOLERANCE``; ERRATA E33).
+    A start that stands round an obstacle it cannot leave has no route (ERRATA E27,
+    :func:`lbcs_drake.model.route.enclosure`)."""
     if planner not in PLANNERS:
         raise ValueError(f"route planner must be one of {', '.join(PLANNERS)}, got {planner!r}")
     if plan is None:
@@ -135,8 +138,10 @@ def plan_way(params: LbcsParameters, start, heading: float, settings: RouteSetti
         return plan_route(params, start, params.pseudo_target, **options)
     from lbcs_drake.model import lattice  # numba at import: only for a pose route
 
+    tolerance = lattice.GOAL_TOLERANCE if goal_tolerance is None else goal_tolerance
     return lattice.plan_pose_route(params, start, heading, params.pseudo_target,
-                                   waypoint_radius=settings.waypoint_radius, **options)
+                                   waypoint_radius=settings.waypoint_radius,
+                                   goal_tolerance=tolerance, **options)
 
 
 def resolve(scenario, *, params: LbcsParameters | None = None,

@@ -70,6 +70,7 @@ class RouteSettings:
     anchor_margin: bool = False  # the margin kept for the arm's anchor too (ERRATA E28) [-]
     replan_legs: bool = False  # a plan made again is searched, even for a straight way (E30)
     avoid_stalled: bool = False  # a plan made again keeps off the waypoints stalled on (E31)
+    replan_goal_tolerance: float = 1.0  # a plan made again over poses ends this near e0 (E33)
 
     @property
     def enabled(self) -> bool:

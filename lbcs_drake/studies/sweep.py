@@ -219,11 +219,12 @@ _LATER_DEFAULTS = {"preset": "none", "barriers": dataclasses.asdict(config.Barri
 #: The keys added later inside a section, at their defaults: left out of the section's text
 #: for the same reason (``barriers.speed_floor``, ERRATA E25; ``route.switch_speed``, E23;
 #: ``escape.park_in_niche``, E16; ``route.anchor_margin``, E28; ``escape.max_per_leg``, E29;
-#: ``route.replan_legs``, E30; ``route.avoid_stalled``, E31; ``escape.critical_points``, E32).
+#: ``route.replan_legs``, E30; ``route.avoid_stalled``, E31; ``escape.critical_points``, E32;
+#: ``route.replan_goal_tolerance``, E33).
 _LATER_SUBKEYS = {"barriers": {"speed_floor": 0.0},
                   "route": {"switch_speed": 1.0, "planner": "grid", "replanner": "grid",
                             "anchor_margin": False, "replan_legs": False,
-                            "avoid_stalled": False},
+                            "avoid_stalled": False, "replan_goal_tolerance": 1.0},
                   "escape": {"park_in_niche": False, "max_per_leg": 0,
                              "critical_points": False}}
 

@@ -254,7 +254,8 @@ class Route(SingleGroupMode):
         plan = plan_way(self._params, (value(x[0]), value(x[1])), value(x[2]),
                         self._settings, self._settings.replanner,
                         straight=not self._settings.replan_legs,  # (ERRATA E30)
-                        avoid=self._read_stalled(group))
+                        avoid=self._read_stalled(group),
+                        goal_tolerance=self._settings.replan_goal_tolerance)  # (ERRATA E33)
         if not plan.found:  # no way from here: no more plans
             group.SetAtIndex(PLANS, 1.0 + self._settings.replans)
             return EventStatus.Succeeded()
