@@ -534,7 +534,7 @@ def test_the_cluttered_preset_sets_its_keys_and_an_explicit_key_wins():
     assert s.route.mode == "plan" and s.route.switch_speed == 0.7
     assert s.route.planner == "poses" and s.route.replanner == "poses"
     assert s.route.max_leg == 4.0 and s.route.anchor_margin and s.route.replan_legs
-    assert s.route.avoid_stalled
+    assert s.route.avoid_stalled and s.route.replan_goal_tolerance == 0.36
     assert s.barriers.range == 4.0 and s.barriers.speed_floor == 1.0
     assert s.escape.mode == "landmark" and s.escape.max_escapes == 10
     assert s.escape.park_in_niche and s.escape.max_per_leg == 3 and s.escape.critical_points
@@ -550,7 +550,7 @@ def test_the_cluttered_preset_sets_its_keys_and_an_explicit_key_wins():
     assert plain.route.planner == plain.route.replanner == "grid"
     assert plain.route.max_leg == 8.0  # route.MAX_LEG
     assert not plain.route.anchor_margin and not plain.route.replan_legs
-    assert not plain.route.avoid_stalled
+    assert not plain.route.avoid_stalled and plain.route.replan_goal_tolerance == 1.0
     assert not plain.escape.park_in_niche and plain.escape.max_per_leg == 0
     assert not plain.escape.critical_points
 

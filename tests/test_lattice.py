@@ -194,6 +194,32 @@ def test_a_straight_way_with_room_stays_the_pseudo_target_alone_over_poses():
     assert lattice.plan_poses(params, start, 0.0, goal).found  # a pose path there is
 
 
+def test_a_search_from_beside_the_goal_ends_as_near_as_its_goal_tolerance_asks():
+    """ERRATA E33: from a start 0.66 ft beside the goal, across the heading, the search with
+    its goal tolerance of 1 ft ends where it starts (the goal alone, which law (13) cannot
+    reach sideways). Asked for half a cell's diagonal, it ends at a pose whose centre is
+    within it, so the path leaves the start and comes back in; every pose of the path keeps
+    the box clear, and the last waypoint is the goal."""
+    params = _params()
+    goal = np.array([10.0, -10.0])
+    start = goal + np.array([0.0, 0.66])
+    alone = lattice.plan_poses(params, start, 0.0, goal)
+    assert alone.found and np.array_equal(alone.waypoints, [goal])
+    tolerance = lattice.HALF_DIAGONAL
+    assert tolerance == pytest.approx(0.5 * lattice.RESOLUTION * math.sqrt(2.0))
+    near = lattice.plan_poses(params, start, 0.0, goal, goal_tolerance=tolerance)
+    assert near.found and near.margin_kept
+    path = near.path
+    assert len(path.centres) > 2 and len(near.waypoints) >= 2
+    np.testing.assert_allclose(near.waypoints[-1], goal)
+    assert {int(m) for m in path.moves[1:]} - {lattice.TURN}  # it moves, not only turns
+    clear = lattice.pose_clearance(params, path.centres[1:-1], path.headings[1:-1])
+    assert np.all(clear >= 0.0)
+    # the search's own end (the path's last pose, before the goal replaced its centre) is
+    # within the tolerance: it ends at the first such pose, one move after the one before
+    assert np.hypot(*(path.centres[-2] - goal)) > tolerance
+
+
 def test_plan_way_chooses_the_planner_and_refuses_an_unknown_one():
     s = config.load_scenario(name="scenario1", text=(
         "{rods: [" + ", ".join(f"{{start: [0.0, {y}, 0.0], end: [0.0, {y}, 6.0], radius: 0.5}}"

@@ -604,6 +604,39 @@ def test_with_avoid_stalled_a_plan_made_again_keeps_off_the_waypoint_in_force():
     assert np.min(np.hypot(*(avoided - first.waypoints[0]).T)) > route.AVOID_RADIUS
 
 
+def test_with_replan_goal_tolerance_a_plan_made_again_beside_the_goal_is_a_manoeuvre():
+    """ERRATA E33, in a plain Simulator: the platform starts 1.5 ft beside the pseudo-target,
+    across its heading (outside the switch distance c = 1 ft, so in phase 1), and another
+    group gives up. The plan made again over poses, ending within 1 ft of e0, is e0 alone
+    after a turn in place (L as it was); with ``replan_goal_tolerance`` at half a cell's
+    diagonal it is the pose search's way in: a waypoint to back up to, then e0."""
+    from lbcs_drake.model import lattice
+
+    s = config.load_scenario(name="scenario1", text=(
+        "{spheres: [], rods: [], start: {position: [10.0, -8.5]}}"))
+    P = LbcsParameters.from_scenario(s)
+    x0 = P.initial_state(s)
+    runs = {}
+    for tolerance in (lattice.GOAL_TOLERANCE, lattice.HALF_DIAGONAL):
+        settings = route.RouteSettings(mode="plan", replans=1, max_leg=4.0, planner="poses",
+                                       replanner="poses", replan_legs=True,
+                                       replan_goal_tolerance=tolerance)
+        controller, context = _planned_again_at_the_start(
+            s, P, settings, np.array([P.pseudo_target]))
+        (replan,) = controller.summary_records(context)["route_log"]
+        runs[tolerance] = replan, np.array(controller.query("route_waypoints", context))
+    (plain, alone), (near, waypoints) = runs[lattice.GOAL_TOLERANCE], runs[lattice.HALF_DIAGONAL]
+    assert plain["kind"] == near["kind"] == "replan" and plain["time"] == near["time"] == 0.0
+    np.testing.assert_array_equal(alone, [P.pseudo_target])
+    assert plain["lyapunov_after"] == pytest.approx(plain["lyapunov_before"], rel=1e-12)
+    expected = plan_way(P, x0[:2], float(x0[2]), settings, "poses", straight=False,
+                        goal_tolerance=lattice.HALF_DIAGONAL)
+    assert len(expected.waypoints) >= 2
+    np.testing.assert_allclose(waypoints, expected.waypoints)
+    np.testing.assert_allclose(waypoints[-1], P.pseudo_target)
+    assert near["lyapunov_after"] != pytest.approx(near["lyapunov_before"], rel=1e-6)
+
+
 def test_a_straight_way_with_room_is_the_pseudo_target_alone():
     """Where the straight line from the start keeps w/2 + ε beside the platform, the route is
     the pseudo-target itself: law (13) as without a route (in seed 1's fields the route's legs
@@ -613,6 +646,14 @@ def test_a_straight_way_with_room_is_the_pseudo_target_alone():
     assert r.found and np.array_equal(r.waypoints, [[10.0, -10.0]])
     assert r.length == pytest.approx(math.hypot(25.0, 20.0))
     assert r.clearance >= 0.0
+
+
+@pytest.mark.parametrize("tolerance", [0.0, -0.5])
+def test_a_replan_goal_tolerance_that_is_not_positive_is_refused(tolerance):
+    with pytest.raises(config.ScenarioError,
+                       match=f"route.replan_goal_tolerance: must be positive, got {tolerance}"):
+        config.load_scenario(name="scenario1",
+                             text=f"{{route: {{replan_goal_tolerance: {tolerance}}}}}")
 
 
 @pytest.mark.parametrize("fraction", [0.0, 1.5])
