@@ -116,6 +116,8 @@ class CrosscheckReport:
         )
         if self.top_face:
             text += f"; {self.top_face} platform pairs closest to the box's top face, not compared"
+            if self.top_face_violations:
+                text += f", {self.top_face_violations} of them with ours below Drake's"
         if self.refined:
             text += (
                 f"; {self.refined} capsule pairs refined by Drake's point query (pairwise query "
@@ -123,8 +125,6 @@ class CrosscheckReport:
             )
         if self.penetrating:
             text += f"; {self.penetrating} overlapping pairs, not compared"
-        if self.top_face_violations:
-            text += f"; {self.top_face_violations} of them with ours below Drake's"
         if not self.ok:
             text += f"; worst: {self.worst}"
         return text
@@ -251,12 +251,18 @@ class DistanceCrosscheck:
             tolerance = np.where(sphere, SPHERE_TOLERANCE, CAPSULE_TOLERANCE)
             error = np.abs(ours - drake)
             max_pairwise = max(max_pairwise, float(np.where(compared, error, 0.0).max(initial=0)))
-            for row, col in zip(*np.nonzero(compared & ~sphere & (error > CAPSULE_TOLERANCE))):
+            top = ~on_side & ~overlap[0]  # the platform's pairs on the box's top face
+            # a pair the pairwise query puts too far from ours is refined: one compared, or
+            # one on the top face that ours would come below (ours cannot: a side face is no
+            # nearer than the box)
+            suspect = compared & (error > CAPSULE_TOLERANCE)
+            suspect[0] |= top & (ours[0] < drake[0] - CAPSULE_TOLERANCE)
+            for row, col in zip(*np.nonzero(suspect & ~sphere)):
                 drake[row, col] = min(drake[row, col], self.refine(row, col))
                 refined += 1
             error = np.abs(ours - drake)
-            top_face += int((~on_side & ~overlap[0]).sum())
-            violations += int((ours[0] < drake[0] - tolerance)[~on_side & ~overlap[0]].sum())
+            top_face += int(top.sum())
+            violations += int((ours[0] < drake[0] - tolerance)[top].sum())
             error = np.where(compared, error, 0.0)
             if error[:, sphere].size:
                 max_sphere = max(max_sphere, float(error[:, sphere].max()))
