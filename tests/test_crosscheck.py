@@ -79,6 +79,36 @@ def test_near_contact(rng, n, gap):
     np.testing.assert_allclose(ours[:, :2], drake[:, :2], atol=crosscheck.SPHERE_TOLERANCE)
 
 
+@pytest.mark.parametrize("exact", [True, False])
+def test_a_top_face_pair_that_the_pairwise_query_puts_too_far_is_refined(rng, exact):
+    """A rod pair on the box's top face is not compared, but ours below Drake's is a
+    violation (a side face is no nearer than the box). The pairwise capsule query can be
+    3e-4 ft too far, here put in by hand: the pair is refined by the point query, and only if
+    that agrees with the pairwise value does the violation stand, named after the top-face
+    count it belongs to."""
+    base = random_scenario(rng, 2, spheres=0, rods=1)
+    check = crosscheck.DistanceCrosscheck(base)
+    x = LbcsParameters.from_scenario(base).initial_state(base)
+    shape = (1 + 2, 1)
+    ours = np.full(shape, 5.0)
+    ours[0, 0] = 1.0
+    drake = ours.copy()
+    drake[0, 0] = 1.0 + 3e-4  # the pairwise query's error
+    check.ours = lambda state: ours.copy()
+    check.drake = lambda state: (drake.copy(), np.array([False]))
+    refined = 1.0 + 1e-6 if exact else drake[0, 0]
+    check.refine = lambda row, col: refined
+    report = check.compare(x[None])
+    assert report.top_face == 1 and report.refined == 1
+    if exact:
+        assert report.top_face_violations == 0 and report.ok
+        assert "MISMATCH" not in report.message()
+    else:
+        assert report.top_face_violations == 1 and not report.ok
+        assert ("1 platform pairs closest to the box's top face, not compared, 1 of them "
+                "with ours below Drake's") in report.message()
+
+
 def test_obstacle_above_the_platform_is_not_compared_with_the_top_face(rng):
     """A sphere over the platform: Drake's box distance is to the top face, ours to the side
     faces' top edges; ours is larger, and the pair is counted, not compared."""
