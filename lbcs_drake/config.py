@@ -202,9 +202,9 @@ class Escape:
     With ``mode: landmark`` the controller watches its own progress every ``check_period``;
     when L has fallen by less than 0.1 % for ``stall_time`` at rest and the stall is
     nonholonomic (not a critical point of L, unless ``critical_points``), it drives, by the
-    same LbCS, to a landmark beside
-    the platform where L is lower, and returns to the pseudo-target when L has fallen below its
-    value at the stall, at the landmark, or after ``max_duration``. Near the goal, where no
+    same LbCS, to a landmark beside the platform where L is lower, and returns to the
+    pseudo-target when L has fallen below its value at the stall, at the landmark, or after
+    ``max_duration``. Near the goal, where no
     pose has a lower L, it parks: backs up to a point behind the pseudo-target on the heading
     line and comes in straight (lbcs_drake.model.escape).
     """

@@ -369,7 +369,7 @@ def plan_poses(params, start, heading: float, goal, *, resolution: float = RESOL
         avoid: (K, 2) waypoints to keep off where the search can
             (:func:`lbcs_drake.model.route.avoid_cost`, ERRATA E31).
         goal_tolerance: the search ends at the first pose whose centre is within this of
-            ``goal`` [ft]; from :data:`HALF_DIAGONAL` down every heading has such a pose.
+            ``goal`` [ft]; from :data:`HALF_DIAGONAL` up every heading has such a pose.
 
     Returns:
         A :class:`LatticePlan`; ``found`` false where no pose path was found (which does not
