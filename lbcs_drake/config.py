@@ -204,9 +204,9 @@ class Escape:
     nonholonomic (not a critical point of L, unless ``critical_points``), it drives, by the
     same LbCS, to a landmark beside the platform where L is lower, and returns to the
     pseudo-target when L has fallen below its value at the stall, at the landmark, or after
-    ``max_duration``. Near the goal, where no
-    pose has a lower L, it parks: backs up to a point behind the pseudo-target on the heading
-    line and comes in straight (lbcs_drake.model.escape).
+    ``max_duration``. Near the goal, where no pose has a lower L, it parks: backs up to a
+    point behind the pseudo-target on the heading line and comes in straight
+    (lbcs_drake.model.escape).
     """
 
     mode: str = "none"  # none | landmark (ESCAPE_MODES); none: law (13) alone [-]
