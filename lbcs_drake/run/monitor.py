@@ -129,6 +129,12 @@ class Extrema:
             self.max_speed_ratio = float(ratio)
 
 
+def _distance(position, point) -> float:
+    """The distance [ft] of the platform centre (x0, y0), read from ``position`` (a state, or
+    its first two entries), to ``point`` (x, y)."""
+    return math.hypot(position[0] - point[0], position[1] - point[1])
+
+
 class Convergence:
     """Arrival: the platform within ``tolerance`` of e0, the end-effector within it of ea, and
     every speed below it."""
@@ -136,13 +142,12 @@ class Convergence:
     def __init__(self, params, tolerance):
         self.tolerance = tolerance
         self.time = None  # when it converged
-        self._params = params
         self._e0 = (float(params.pseudo_target[0]), float(params.pseudo_target[1]))
         self._omega = StateIndex(params.n).omega
 
     def platform_error(self, x) -> float:
         """‖(x0, y0) − e0‖ [ft], e0 the pseudo-target (not a waypoint or a landmark)."""
-        return math.hypot(x[0] - self._e0[0], x[1] - self._e0[1])
+        return _distance(x, self._e0)
 
     def reached(self, x, ev) -> bool:
         tol = self.tolerance
@@ -155,9 +160,8 @@ class Convergence:
     def arrive(self, t, x, ev) -> str:
         """Records the time of arrival and returns the message; ``x`` the state's array."""
         self.time = t
-        return (f"converged at t = {t:.1f} s: platform error "
-                f"{np.linalg.norm(x[:2] - self._params.pseudo_target):.3g} ft, end-effector "
-                f"error {ev.end_effector_error:.3g} ft")
+        return (f"converged at t = {t:.1f} s: platform error {self.platform_error(x):.3g} ft, "
+                f"end-effector error {ev.end_effector_error:.3g} ft")
 
 
 class _Window:
@@ -226,8 +230,7 @@ class LyapunovStall:
         if (fall if held else max(fall, work)) < STALL_RELATIVE_FALL * L_start:
             platform_error = None
             if self._e0 is not None and position is not None:
-                platform_error = math.hypot(position[0] - self._e0[0],
-                                            position[1] - self._e0[1])
+                platform_error = _distance(position, self._e0)
             return (
                 f"stalled at t = {t:.1f} s: L = {lyapunov:.4g} fell by {fall:.3g} "
                 f"({100 * fall / L_start:.3g} %) over the last {t - t_start:.1f} s; platform "
