@@ -186,9 +186,10 @@ def test_the_cost_near_a_stalled_waypoint_is_its_closed_form():
 @pytest.mark.parametrize("planner", route.PLANNERS)
 def test_a_plan_that_avoids_a_stalled_waypoint_keeps_off_it(planner):
     """ERRATA E31: round a post on the straight way, a plan that avoids the waypoint of the
-    first plan nearest the post keeps every waypoint more than AVOID_RADIUS from it; without
-    ``avoid`` it is the first plan again."""
-    start, goal = (-15.0, 10.0), (10.0, -10.0)
+    first plan nearest the post keeps every waypoint more than AVOID_RADIUS from it; a
+    waypoint to avoid far from the first plan's way costs nothing on it, and the plan is the
+    first plan again."""
+    start = (-15.0, 10.0)
     params = _params(rods=[_post(-2.5, 0.0, 1.5)])
     settings = route.RouteSettings(mode="plan", planner=planner, max_leg=4.0)
     first = plan_way(params, start, 0.0, settings, planner)
@@ -197,8 +198,13 @@ def test_a_plan_that_avoids_a_stalled_waypoint_keeps_off_it(planner):
     again = plan_way(params, start, 0.0, settings, planner, avoid=[stalled])
     assert again.found and again.margin_kept
     assert np.min(np.hypot(*(again.waypoints - stalled).T)) > route.AVOID_RADIUS
-    np.testing.assert_array_equal(plan_way(params, start, 0.0, settings, planner).waypoints,
-                                  first.waypoints)
+    far = np.array([10.0, 10.0])
+    way = np.vstack([start, first.waypoints])  # its legs, each a straight line
+    a, d = way[:-1], np.diff(way, axis=0)
+    s = np.clip(np.einsum("ij,ij->i", far - a, d) / np.einsum("ij,ij->i", d, d), 0.0, 1.0)
+    assert np.min(np.hypot(*(a + s[:, None] * d - far).T)) > 3.0 * route.AVOID_RADIUS
+    np.testing.assert_array_equal(
+        plan_way(params, start, 0.0, settings, planner, avoid=[far]).waypoints, first.waypoints)
 
 
 def test_a_route_through_a_gap_in_a_wall_of_posts_keeps_its_clearance():
